@@ -1,0 +1,5 @@
+import sys
+
+from flynerf.cli import main
+
+sys.exit(main())
