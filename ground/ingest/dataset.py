@@ -89,6 +89,8 @@ class FlightDataset:
         self.fsync = fsync
         self._lock = threading.Lock()
         self._metas: dict[int, dict] = {}
+        for leftover in self.dir.glob("*/.tmp.*"):
+            leftover.unlink(missing_ok=True)  # a write that a crash interrupted
         for p in (self.dir / "meta").glob("*.json"):
             if p.stem.isdigit():
                 try:

@@ -1,0 +1,153 @@
+import math
+
+import msgpack
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from flynerf.shared import keys
+from flynerf.shared.codec import decode_depth_png, decode_jpeg, encode_depth_png, encode_jpeg
+from flynerf.shared.messages import (
+    SCHEMA_VERSION,
+    CapturePlan,
+    CapturePose,
+    Frame,
+    Intrinsics,
+    MessageError,
+    PlanReply,
+    Status,
+    Telemetry,
+    decode,
+    encode,
+)
+
+
+def make_frame(**kw) -> Frame:
+    rgb = np.random.default_rng(0).integers(0, 255, (24, 32, 3), dtype=np.uint8)
+    base = dict(
+        drone_id="d1", flight_id="f1", seq=3, t_capture_s=1.7e9, position_m=(1.0, 2.0, 3.0),
+        quat_wxyz=(1.0, 0.0, 0.0, 0.0), intrinsics=Intrinsics(32, 24, 30.0, 30.0, 16.0, 12.0),
+        image=encode_jpeg(rgb),
+    )
+    base.update(kw)
+    return Frame(**base)
+
+
+def wire(frame: Frame) -> dict:
+    return msgpack.unpackb(encode(frame), raw=False)
+
+
+def repack(d: dict) -> bytes:
+    return msgpack.packb(d, use_bin_type=True)
+
+
+def test_frame_round_trip():
+    f = make_frame(depth=encode_depth_png(np.full((24, 32), 2.5)))
+    assert decode(encode(f)) == f
+
+
+def test_all_types_round_trip():
+    msgs = [
+        Telemetry("d1", 1.0, (0, 0, 1), (0, 0, 0), (1, 0, 0, 0), 80.0, True, True, "OFFBOARD"),
+        CapturePlan("d1", "p1", 4, 2.0, "gs1", (CapturePose((1, 2, 3), 90.0, -10.0),), 1.5, b"sig"),
+        PlanReply("d1", "p1", False, "outside geofence"),
+        Status("d1", 3.0, "streaming", "f1", 10, 11, ""),
+    ]
+    for m in msgs:
+        assert decode(encode(m)) == m
+
+
+@given(st.integers(0, 2**40), st.floats(0, 2e9, allow_nan=False))
+def test_frame_round_trip_property(seq, t):
+    f = make_frame(seq=seq, t_capture_s=t)
+    assert decode(encode(f), Frame) == f
+
+
+@pytest.mark.parametrize(
+    "mutate, reason",
+    [
+        (lambda d: d.update(v=SCHEMA_VERSION + 1), "schema version"),
+        (lambda d: d.update(type="nonsense"), "unknown message type"),
+        (lambda d: d.update(seq=-1), "'seq'"),
+        (lambda d: d.update(seq="3"), "'seq' must be an integer"),
+        (lambda d: d.update(position_m=[1.0, math.nan, 0.0]), "finite"),
+        (lambda d: d.update(position_m=[1.0, 2.0]), "list of 3"),
+        (lambda d: d.update(quat_wxyz=[1.0, 1.0, 0.0, 0.0]), "not unit"),
+        (lambda d: d.update(image=b"not a jpeg"), "not JPEG"),
+        (lambda d: d.update(image=b""), "empty"),
+        (lambda d: d["intrinsics"].update(width=64), "intrinsics say 64x24"),
+        (lambda d: d["intrinsics"].update(fx=math.inf), "finite"),
+        (lambda d: d.update(drone_id="../etc"), "may only use"),
+        (lambda d: d.pop("flight_id"), "'flight_id'"),
+        (lambda d: d.update(image=b"\xff\xd8" + b"\x00" * (25 * 2**20)), "over the cap"),
+    ],
+)
+def test_frame_rejects(mutate, reason):
+    d = wire(make_frame())
+    mutate(d)
+    with pytest.raises(MessageError, match=reason):
+        decode(repack(d))
+
+
+@pytest.mark.parametrize("raw", [b"", b"\xc1", b"\x93\x01\x02", msgpack.packb([1, 2]), b"\x85\xa1v\x01"])
+def test_garbage_rejected(raw):
+    with pytest.raises(MessageError):
+        decode(raw)
+
+
+def test_truncated_rejected():
+    raw = encode(make_frame())
+    for n in (1, 10, len(raw) // 2, len(raw) - 1):
+        with pytest.raises(MessageError):
+            decode(raw[:n])
+
+
+def test_key_consistency():
+    raw = encode(make_frame(drone_id="d1"))
+    with pytest.raises(MessageError, match="arrived on the key"):
+        decode(raw, drone_id=keys.drone_of(keys.frame("d2")))
+    assert decode(raw, drone_id="d1").drone_id == "d1"
+
+
+def test_expect_type():
+    with pytest.raises(MessageError, match="expected a 'status'"):
+        decode(encode(make_frame()), Status)
+
+
+def test_encode_refuses_bad_message():
+    with pytest.raises(MessageError):
+        encode(make_frame(position_m=(0.0, math.nan, 0.0)))
+
+
+def test_plan_rejects():
+    good = CapturePlan("d1", "p1", 1, 2.0, "gs", (CapturePose((0, 0, 3), 0.0),))
+    d = msgpack.unpackb(encode(good), raw=False)
+    d["poses"] = []
+    with pytest.raises(MessageError, match="non-empty"):
+        decode(repack(d))
+    d["poses"] = [{"position_m": [0, 0, 1], "yaw_deg": 0, "pitch_deg": 120}]
+    with pytest.raises(MessageError, match=r"poses\[0\].*pitch_deg"):
+        decode(repack(d))
+
+
+def test_store_keys():
+    k = keys.store_frame("d1", "f1", 42)
+    assert k == "flynerf/d1/store/f1/42"
+    assert keys.parse_store_key(k) == ("d1", "f1", 42)
+    assert keys.parse_store_key(keys.store_index("d1", "f1")) == ("d1", "f1", None)
+    with pytest.raises(MessageError):
+        keys.parse_store_key("flynerf/d1/store/f1/x")
+    with pytest.raises(MessageError):
+        keys.frame("bad/id")
+
+
+def test_codecs():
+    rgb = np.random.default_rng(1).integers(0, 255, (40, 50, 3), dtype=np.uint8)
+    out = decode_jpeg(encode_jpeg(rgb, quality=100))
+    assert out.shape == rgb.shape and np.abs(out.astype(int) - rgb).mean() < 6
+    depth = np.random.default_rng(2).uniform(0.2, 60, (30, 20))
+    back = decode_depth_png(encode_depth_png(depth))
+    assert np.abs(back - depth).max() <= 0.0005 + 1e-6  # mm quantisation
+    with pytest.raises(ValueError):
+        decode_jpeg(b"\xff\xd8garbage")
