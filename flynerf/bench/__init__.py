@@ -1,0 +1,1 @@
+"""Benchmarks: commands that print one JSON line of numbers (never timed tests)."""
