@@ -10,6 +10,7 @@ import sys
 COMMANDS = {
     "onboard": ("flynerf.onboard.cli", "the drone side: stream frames, run the agent"),
     "ground": ("flynerf.ground.cli", "the ground station: ingest frames into datasets"),
+    "sim": ("flynerf.sim.cli", "the simulated world: scenes, datasets, pictures"),
     "bench": ("flynerf.bench.cli", "benchmarks that print JSON lines (stream, ...)"),
     "demo": ("flynerf.demo", "the loopback demo: a simulated drone streams to a ground station"),
 }

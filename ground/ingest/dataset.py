@@ -8,10 +8,7 @@ them, so a process killed at any point restarts without losing or duplicating a 
 Per mission: ``ROOT/transforms.json`` merges every flight of every drone, paths relative to
 ``ROOT``.
 
-``transforms.json`` follows nerfstudio's dataparser: ``transform_matrix`` is OpenGL
-camera-to-world in the world frame (ENU, metres); intrinsics are global when every frame
-shares them, per frame otherwise; ``camera_model`` is ``OPENCV`` with ``k1 k2 p1 p2`` when
-distortion is known, else ``PINHOLE``.
+``transforms.json`` is written by :mod:`flynerf.shared.nsformat`.
 """
 
 from __future__ import annotations
@@ -21,10 +18,10 @@ import os
 import threading
 from pathlib import Path
 
-import numpy as np
 
 from flynerf.shared import geometry
-from flynerf.shared.messages import Frame, check_id
+from flynerf.shared.messages import Frame, Intrinsics, check_id
+from flynerf.shared.nsformat import FrameEntry, transforms_body
 
 __all__ = ["FlightDataset", "write_merged", "atomic_write"]
 
@@ -40,41 +37,16 @@ def atomic_write(path: Path, data: bytes, fsync: bool = True) -> None:
     os.replace(tmp, path)
 
 
-def _intrinsics_json(meta: dict) -> dict:
-    i = meta["intrinsics"]
-    out = {"fl_x": i["fx"], "fl_y": i["fy"], "cx": i["cx"], "cy": i["cy"], "w": i["width"], "h": i["height"]}
-    if i.get("distortion") is not None:
-        out.update(dict(zip(("k1", "k2", "p1", "p2"), i["distortion"])))
-        out["camera_model"] = "OPENCV"
-    else:
-        out["camera_model"] = "PINHOLE"
-    return out
-
-
-def transforms_from_metas(metas: list[dict], prefix: str = "") -> dict:
+def transforms_from_metas(metas: list[dict]) -> dict:
     """A nerfstudio ``transforms.json`` body from frame metas (sorted by the caller)."""
-    intr = [_intrinsics_json(m) for m in metas]
-    shared = len({json.dumps(i, sort_keys=True) for i in intr}) <= 1
-    body: dict = {"camera_model": intr[0]["camera_model"] if intr else "PINHOLE"}
-    if shared and intr:
-        body.update(intr[0])
-    frames = []
-    for m, i in zip(metas, intr):
-        c2w = geometry.pose_matrix(m["position_m"], m["quat_wxyz"])
-        f = {
-            "file_path": prefix + m["file_path"],
-            "transform_matrix": geometry.opengl_from_opencv_c2w(c2w).tolist(),
-            "drone_id": m["drone_id"],
-            "flight_id": m["flight_id"],
-            "seq": m["seq"],
-            "t_capture_s": m["t_capture_s"],
-        }
-        if not shared:
-            f.update(i)
-        frames.append(f)
-    body["frames"] = frames
-    body["world_frame"] = "ENU (x east, y north, z up), metres"
-    return body
+    entries = [
+        FrameEntry(m["file_path"], geometry.pose_matrix(m["position_m"], m["quat_wxyz"]),
+                   Intrinsics.from_dict(m["intrinsics"]),
+                   {"drone_id": m["drone_id"], "flight_id": m["flight_id"], "seq": m["seq"],
+                    "t_capture_s": m["t_capture_s"]})
+        for m in metas
+    ]
+    return transforms_body(entries)
 
 
 class FlightDataset:
@@ -164,8 +136,3 @@ def write_merged(root: Path, flights: list[FlightDataset], fsync: bool = True) -
     path = Path(root) / "transforms.json"
     atomic_write(path, json.dumps(transforms_from_metas(metas), indent=1).encode(), fsync)
     return path
-
-
-def load_c2w_opencv(frame_entry: dict) -> np.ndarray:
-    """OpenCV camera-to-world of one ``transforms.json`` frame entry."""
-    return geometry.opencv_from_opengl_c2w(np.asarray(frame_entry["transform_matrix"], dtype=float))

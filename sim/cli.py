@@ -1,0 +1,72 @@
+"""``flynerf sim ...``: the simulated world."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+__all__ = ["main"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="flynerf sim", description=__doc__)
+    sub = p.add_subparsers(dest="cmd", required=True)
+    s = sub.add_parser("scenes", help="list the scenes and their train/test split")
+    s.add_argument("--json", action="store_true")
+    d = sub.add_parser("dataset", help="render a nerfstudio-format dataset of a scene")
+    d.add_argument("scene")
+    d.add_argument("--poses", default="survey", help="survey, sphere, or a JSON file of poses")
+    d.add_argument("--n", type=int, default=40, help="number of poses (survey / sphere)")
+    d.add_argument("--out", type=Path, required=True)
+    d.add_argument("--downscale", type=float, default=6.0, help="divide the 1920x1080 camera by this")
+    d.add_argument("--seed", type=int, default=0, help="scene seed")
+    d.add_argument("--depth", action="store_true", help="also write 16-bit depth PNGs")
+    r = sub.add_parser("picture", help="render one overview picture of a scene to a PNG")
+    r.add_argument("scene")
+    r.add_argument("--out", type=Path, required=True)
+    r.add_argument("--size", default="640x360")
+    return p
+
+
+def main(argv: list[str]) -> int:
+    a = build_parser().parse_args(argv)
+    from .world import SPLITS, get_scene
+
+    if a.cmd == "scenes":
+        if a.json:
+            print(json.dumps(SPLITS))
+        else:
+            for split, names in SPLITS.items():
+                for n in names:
+                    print(f"{split:5}  {n:12}  {get_scene(n).description}")
+        return 0
+    if a.cmd == "dataset":
+        from .dataset import poses_for, render_dataset
+
+        scene = get_scene(a.scene, a.seed)
+        poses = poses_for(scene, a.poses, a.n)
+        path = render_dataset(scene, poses, a.out, downscale=a.downscale, depth=a.depth,
+                              progress=lambda i, n: print(f"\rrendered {i}/{n}", end="", file=sys.stderr))
+        print(f"\n{path}")
+        return 0
+    if a.cmd == "picture":
+        import numpy as np
+        from PIL import Image
+
+        from flynerf.shared import geometry
+        from flynerf.shared.messages import Intrinsics
+
+        from .world import render
+
+        w, h = (int(x) for x in a.size.split("x"))
+        scene = get_scene(a.scene)
+        lo, hi = scene.bounds_array()
+        eye = [hi[0] + 5, lo[1] - 3, hi[2] + 3]
+        out = render(scene, geometry.look_at_cam2world(eye, scene.look_at), Intrinsics(w, h, 0.6 * w, 0.6 * w, w / 2, h / 2))
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        Image.fromarray((out.rgb * 255 + 0.5).astype(np.uint8)).save(a.out)
+        print(a.out)
+        return 0
+    return 2

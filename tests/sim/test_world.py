@@ -1,0 +1,103 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from flynerf.shared import geometry as g
+from flynerf.shared.messages import Intrinsics
+from flynerf.sim.world import SPLITS, Box, Material, Scene, Sphere, check_split, get_scene, render, scene_names
+
+INTR = Intrinsics(64, 48, 50.0, 50.0, 32.0, 24.0)
+
+
+def bare_scene(*prims) -> Scene:
+    return Scene("t", 0, "train", "test scene", tuple(prims), Material("checker", 1.0),
+                 ((-5, -5, 0), (5, 5, 3)), ((-10, -10, 1), (10, 10, 10)), (0, 0, 0), shadows=False)
+
+
+def test_renders_are_deterministic():
+    s = get_scene("courtyard")
+    c2w = g.look_at_cam2world([12, -10, 7], s.look_at)
+    a, b = render(s, c2w, INTR), render(s, c2w, INTR)
+    assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.depth_m, b.depth_m)
+    assert a.rgb.shape == (48, 64, 3) and a.rgb.dtype == np.float32
+
+
+def test_ground_depth_matches_geometry():
+    # camera 10 m above the ground looking straight down: z-depth is 10 m at every pixel
+    c2w = g.look_at_cam2world([0, 0, 10], [0, 0, 0])
+    out = render(bare_scene(), c2w, INTR)
+    assert np.allclose(out.depth_m, 10.0, atol=1e-3)
+    # tilted camera: depth along the optical axis of the ground point seen at each pixel
+    c2w = g.look_at_cam2world([0, -10, 5], [0, 0, 0])
+    out = render(bare_scene(), c2w, INTR)
+    v = np.arange(48) + 0.5
+    ray_cam = np.stack([np.zeros(48), (v - 24) / 50, np.ones(48)], -1)  # central column
+    d_world = ray_cam @ c2w[:3, :3].T
+    z = -5.0 / d_world[:, 2]  # hits ground at z = 0 after travelling z (camera z = 1 per unit)
+    col = out.depth_m[:, 32]
+    hit = (d_world[:, 2] < 0) & np.isfinite(col)  # beyond the ground's 60 m extent: sky
+    assert hit.sum() >= 40
+    # pixel column 32 is centred at x = 32.5, half a pixel off the axis: 1e-3 relative slack
+    assert np.allclose(col[hit], z[hit], rtol=2e-3)
+
+
+def test_sphere_depth_and_position():
+    # a sphere 2 m east of the look-at point, camera south looking north: it must appear right of centre
+    s = bare_scene(Sphere((2.0, 0.0, 1.0), 0.5, Material("solid")))
+    c2w = g.look_at_cam2world([0, -10, 1], [0, 0, 1])
+    out = render(s, c2w, INTR)
+    ys, xs = np.nonzero(out.hit == 0)
+    # projection of the sphere centre: x_cam = 2, z_cam = 10 -> u = 50 * 2 / 10 + 32 = 42
+    assert abs(xs.mean() + 0.5 - 42.0) < 1.0
+    assert abs(ys.mean() + 0.5 - 24.0) < 1.0  # same height as the camera: image centre row
+    # depth at the sphere's centre pixel: the near surface, 10 - 0.5 m along z (approximately)
+    zc = out.depth_m[24, 42]
+    assert 9.4 < zc < 9.6
+
+
+def test_up_is_up():
+    # a tall box: its top must be near the top of the image (row 0), the ground at the bottom
+    s = bare_scene(Box((0, 0, 2.0), (1.0, 1.0, 4.0), Material("solid")))
+    out = render(s, g.look_at_cam2world([0, -8, 2], [0, 0, 2]), INTR)
+    assert out.hit[47, 0] == -1  # ground at the bottom-left corner
+    assert out.hit[0, 0] == -2  # sky at the top-left corner
+    assert out.hit[14, 32] == 0 and out.hit[8, 32] == -2  # top edge at z = 4 m: row ~10.7
+
+
+def test_scene_library_and_split():
+    names = scene_names()
+    assert len(names) >= 6 and len(set(names)) == len(names)
+    assert set(SPLITS["train"]).isdisjoint(SPLITS["test"])
+    for n in names:
+        s = get_scene(n)
+        assert s.split == ("test" if n in SPLITS["test"] else "train")
+        assert len(s.obstacles()) >= 3
+        lo, hi = s.bounds_array()
+        assert np.all(hi > lo)
+    assert get_scene("rubble", 1) != get_scene("rubble", 2)
+    assert get_scene("rubble", 1) == get_scene("rubble", 1)
+    with pytest.raises(ValueError, match="only use train scenes"):
+        check_split(["arch_plaza", "courtyard"], "train", "the evaluator's data")
+
+
+def test_cli_scenes_json():
+    out = subprocess.run([sys.executable, "-m", "flynerf", "sim", "scenes", "--json"], capture_output=True,
+                         text=True, timeout=60)
+    assert json.loads(out.stdout) == SPLITS
+
+
+def test_dataset_command(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "flynerf", "sim", "dataset", "pillars", "--n", "4", "--out",
+                          str(tmp_path), "--downscale", "20", "--depth"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    body = json.loads((tmp_path / "transforms.json").read_text())
+    assert len(body["frames"]) == 4 and body["w"] == 96 and body["h"] == 54
+    assert all((tmp_path / f["file_path"]).is_file() for f in body["frames"])
+    # OpenGL convention: a survey camera looks (-z) toward the look-at point
+    f = body["frames"][0]
+    c2w = np.array(f["transform_matrix"])
+    to_target = np.array(body["look_at"]) - c2w[:3, 3]
+    assert np.dot(-c2w[:3, 2], to_target / np.linalg.norm(to_target)) > 0.999
