@@ -102,3 +102,19 @@ def test_ground_killed_mid_stream_loses_nothing(procs, tmp_path):
     assert stats["written"] == n - killed_at, stats  # the restart wrote only what was missing
     drone.send_signal(signal.SIGTERM)
     drone.wait(timeout=20)
+
+
+def test_one_ground_station_many_drones(procs, tmp_path):
+    ports = [free_port(), free_port()]
+    out, n = tmp_path / "ground", 15
+    ground = procs.flynerf("ground", "ingest", "--out", str(out), "--no-multicast-scouting",
+                           *[x for p in ports for x in ("--connect", f"tcp/127.0.0.1:{p}")],
+                           "--until-frames", str(2 * n), "--timeout", "60", name="ground")
+    for drone, p in zip(("dA", "dB"), ports):
+        procs.flynerf("onboard", "stream", "--drone", drone, "--flight", "f1", "--store", str(tmp_path / drone),
+                      "--frames", str(n), "--rate", "20", "--size", "160x120", "--listen", f"tcp/127.0.0.1:{p}",
+                      "--no-multicast-scouting", "--wait-ground", "10", "--linger", "30", name=drone)
+    assert ground.wait(timeout=60) == 0, ground.log_path.read_text()
+    merged = json.loads((out / "transforms.json").read_text())
+    assert sorted((f["drone_id"], f["seq"]) for f in merged["frames"]) == sorted(
+        (d, s) for d in ("dA", "dB") for s in range(n))
