@@ -11,6 +11,9 @@ COMMANDS = {
     "onboard": ("flynerf.onboard.cli", "the drone side: stream frames, run the agent"),
     "ground": ("flynerf.ground.cli", "the ground station: ingest frames into datasets"),
     "sim": ("flynerf.sim.cli", "the simulated world: scenes, datasets, pictures"),
+    "train": ("flynerf.ground.nerf.cli", "train a NeRF on a dataset or sim scene"),
+    "render": ("flynerf.ground.nerf.cli", "render a trained NeRF at given poses"),
+    "export": ("flynerf.ground.nerf.cli", "export a trained NeRF's point cloud and mesh (PLY)"),
     "bench": ("flynerf.bench.cli", "benchmarks that print JSON lines (stream, ...)"),
     "demo": ("flynerf.demo", "the loopback demo: a simulated drone streams to a ground station"),
 }
@@ -38,7 +41,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"flynerf: unknown command {argv[0]!r}\n\n{usage()}", file=sys.stderr)
         return 2
     module = importlib.import_module(entry[0])
-    return int(module.main(argv[1:]) or 0)
+    rest = argv if entry[0] == "flynerf.ground.nerf.cli" else argv[1:]
+    return int(module.main(rest) or 0)
 
 
 if __name__ == "__main__":

@@ -23,6 +23,10 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--downscale", type=float, default=6.0, help="divide the 1920x1080 camera by this")
     d.add_argument("--seed", type=int, default=0, help="scene seed")
     d.add_argument("--depth", action="store_true", help="also write 16-bit depth PNGs")
+    d.add_argument("--format", choices=["nerfstudio", "blender"], default="nerfstudio",
+                   help="blender: RGBA object views on a sphere (object scenes such as 'totem')")
+    d.add_argument("--size", type=int, default=100, help="image side (blender format)")
+    d.add_argument("--n-test", type=int, default=200, help="test views (blender format)")
     r = sub.add_parser("picture", help="render one overview picture of a scene to a PNG")
     r.add_argument("scene")
     r.add_argument("--out", type=Path, required=True)
@@ -46,6 +50,13 @@ def main(argv: list[str]) -> int:
         from .dataset import poses_for, render_dataset
 
         scene = get_scene(a.scene, a.seed)
+        if a.format == "blender":
+            from .blender import render_blender_dataset
+
+            path = render_blender_dataset(scene, a.out, a.size, n_train=a.n, n_test=a.n_test, seed=a.seed,
+                                          progress=lambda i, n: print(f"\rrendered {i}/{n}", end="", file=sys.stderr))
+            print(f"\n{path}")
+            return 0
         poses = poses_for(scene, a.poses, a.n)
         path = render_dataset(scene, poses, a.out, downscale=a.downscale, depth=a.depth,
                               progress=lambda i, n: print(f"\rrendered {i}/{n}", end="", file=sys.stderr))

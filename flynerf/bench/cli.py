@@ -7,6 +7,7 @@ import sys
 
 BENCHES = {
     "stream": "flynerf.bench.stream",
+    "nerf": "flynerf.bench.nerf",
 }
 
 

@@ -37,6 +37,7 @@ class RenderOutput:
     rgb: np.ndarray  #: (H, W, 3) float32 in [0, 1]
     depth_m: np.ndarray  #: (H, W) float32 z-depth, inf where the centre ray sees sky
     hit: np.ndarray  #: (H, W) int16: primitive index, -1 ground, -2 sky (centre ray)
+    alpha: np.ndarray  #: (H, W) float32: fraction of the pixel's rays that hit a surface
 
 
 def camera_rays(cam2world: np.ndarray, intr: Intrinsics, px: np.ndarray, py: np.ndarray):
@@ -246,6 +247,7 @@ def render(scene: Scene, cam2world: np.ndarray, intr: Intrinsics, antialias: boo
     rgb = _shade(scene, o, d, t, ids, pix_angle, shadows)
     depth = np.where(np.isfinite(t), t * zf, np.inf).astype(np.float32).reshape(H, W)
     ids_img = ids.reshape(H, W)
+    alpha = (ids != SKY).astype(np.float32)
     if antialias:
         edge = np.nonzero(_edges(ids_img, depth).reshape(-1))[0]
         if len(edge):
@@ -255,4 +257,5 @@ def render(scene: Scene, cam2world: np.ndarray, intr: Intrinsics, antialias: boo
             eo, ed, _, et, eids = shoot(ex, ey)
             extra = _shade(scene, eo, ed, et, eids, pix_angle, shadows).reshape(len(edge), k, 3)
             rgb[edge] = (rgb[edge] + extra.sum(1)) / (k + 1)
-    return RenderOutput(np.clip(rgb.reshape(H, W, 3), 0, 1), depth, ids_img)
+            alpha[edge] = (alpha[edge] + (eids != SKY).reshape(len(edge), k).sum(1)) / (k + 1)
+    return RenderOutput(np.clip(rgb.reshape(H, W, 3), 0, 1), depth, ids_img, alpha.reshape(H, W))

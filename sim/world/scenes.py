@@ -213,6 +213,8 @@ def scene_names(split: str | None = None) -> list[str]:
 
 def get_scene(name: str, seed: int = 0) -> Scene:
     """A library scene by name; the same name and seed always give the same scene."""
+    if name in OBJECTS:
+        return OBJECTS[name](seed)
     if name not in _BUILDERS:
         raise ValueError(f"unknown scene {name!r}; scenes: {', '.join(scene_names())}")
     scene = _BUILDERS[name](seed)
@@ -231,3 +233,26 @@ def check_split(names, split: str, what: str) -> None:
 
 def splits_json() -> str:
     return json.dumps(SPLITS)
+
+
+# ----------------------------------------------------------------------------- objects
+
+
+def totem(seed: int) -> Scene:
+    """An object on no ground (Blender-style datasets): about 2.6 m across, centred at 0."""
+    rng = np.random.default_rng(seed)
+    prims = [Box((0, 0, -0.9), (1.8, 1.8, 0.4), _m("photo:brick", 0.8)),
+             Cylinder((0, 0, -0.7), 0.35, 1.0, _m("photo:coffee", 0.7)),
+             Sphere((0, 0, 0.65), 0.45, _m("photo:astronaut", 1.2)),
+             Box((0.7, 0.5, -0.45), (0.4, 0.4, 0.5), _m("photo:rocket", 0.6), 30 * rng.random()),
+             Sphere((-0.6, 0.55, -0.45), 0.25, _m("photo:chelsea", 0.6)),
+             Box((-0.55, -0.6, -0.3), (0.5, 0.2, 0.8), _m("bricks", 0.5, (0.8, 0.9, 1.0)), 20.0)]
+    prims += [Cylinder((0.75 * np.cos(a), 0.75 * np.sin(a) - 0.1, -0.7), 0.03, 1.3, _m("solid", 1, (0.2, 0.2, 0.25)))
+              for a in np.radians([200, 250, 300])]
+    return Scene("totem", seed, "object", "a small totem of textured shapes on a plinth, no ground",
+                 tuple(prims), _m("solid"), ((-1.0, -1.0, -1.1), (1.0, 1.0, 1.1)), ((-5, -5, -5), (5, 5, 5)),
+                 (0.0, 0.0, 0.0), ground_extent_m=0.0, sky_horizon=(1, 1, 1), sky_zenith=(1, 1, 1))
+
+
+#: object scenes (no ground, for Blender-format datasets); outside the train/test split
+OBJECTS: dict[str, Callable[[int], Scene]] = {"totem": totem}

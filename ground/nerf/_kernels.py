@@ -1,0 +1,198 @@
+"""CPU kernels (numba) for the grid engine's hot loops: ray marching with occupancy,
+trilinear grid lookup and its gradient, and Adam over touched rows.
+
+Each has a torch reference (:mod:`.sampler`, :mod:`.grid`, :mod:`.optim`) that runs on any
+device and that tests hold these to. Vertex layout, corner order and contraction are the
+same as there: row = (ix * R + iy) * R + iz, vertices spanning [-bound, bound].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+__all__ = ["march", "grid_forward", "grid_density", "grid_backward", "adam_rows"]
+
+
+@njit(cache=True, inline="always")
+def _contract(x, y, z):
+    n = max(abs(x), abs(y), abs(z))
+    if n <= 1.0:
+        return x, y, z
+    s = (2.0 - 1.0 / n) / n
+    return x * s, y * s, z * s
+
+
+@njit(cache=True, inline="always")
+def _occupied(x, y, z, occ, cells, bound):
+    scale = cells / (2.0 * bound)
+    i = min(max(int(np.floor((x + bound) * scale)), 0), cells - 1)
+    j = min(max(int(np.floor((y + bound) * scale)), 0), cells - 1)
+    k = min(max(int(np.floor((z + bound) * scale)), 0), cells - 1)
+    return occ[(i * cells + j) * cells + k]
+
+
+@njit(cache=True, inline="always")
+def _outer(te, m, n_outer, far):
+    """Midpoint and length of the m-th outer segment: evenly spaced in s, t = te / (1 - s)."""
+    s0 = m / n_outer * (1.0 - te / far)
+    s1 = (m + 1) / n_outer * (1.0 - te / far)
+    e0, e1 = te / (1.0 - s0), te / (1.0 - s1)
+    return 0.5 * (e0 + e1), e1 - e0
+
+
+@njit(cache=True, parallel=True)
+def march(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, near):
+    """Occupied samples along each ray: (ray_id, t, delta, xg) flat, grouped by ray."""
+    n = o.shape[0]
+    counts = np.zeros(n, np.int64)
+    for r in prange(n):
+        c = 0
+        if t1[r] > t0[r]:
+            k = 0
+            while True:
+                t = t0[r] + (k + u[r]) * step
+                if t >= t1[r]:
+                    break
+                x, y, z = o[r, 0] + d[r, 0] * t, o[r, 1] + d[r, 1] * t, o[r, 2] + d[r, 2] * t
+                if contracted:
+                    x, y, z = _contract(x, y, z)
+                if _occupied(x, y, z, occ, cells, bound):
+                    c += 1
+                k += 1
+        if contracted:
+            te = max(t1[r] if t1[r] > t0[r] else near, near)
+            for m in range(n_outer):
+                t, _ = _outer(te, m, n_outer, far)
+                x, y, z = _contract(o[r, 0] + d[r, 0] * t, o[r, 1] + d[r, 1] * t, o[r, 2] + d[r, 2] * t)
+                if _occupied(x, y, z, occ, cells, bound):
+                    c += 1
+        counts[r] = c
+    offsets = np.zeros(n + 1, np.int64)
+    for r in range(n):
+        offsets[r + 1] = offsets[r] + counts[r]
+    total = offsets[n]
+    rid = np.empty(total, np.int64)
+    ts = np.empty(total, np.float32)
+    deltas = np.empty(total, np.float32)
+    xg = np.empty((total, 3), np.float32)
+    for r in prange(n):
+        p = offsets[r]
+        if t1[r] > t0[r]:
+            k = 0
+            while True:
+                t = t0[r] + (k + u[r]) * step
+                if t >= t1[r]:
+                    break
+                x, y, z = o[r, 0] + d[r, 0] * t, o[r, 1] + d[r, 1] * t, o[r, 2] + d[r, 2] * t
+                if contracted:
+                    x, y, z = _contract(x, y, z)
+                if _occupied(x, y, z, occ, cells, bound):
+                    rid[p] = r
+                    ts[p] = t
+                    deltas[p] = step
+                    xg[p, 0], xg[p, 1], xg[p, 2] = x, y, z
+                    p += 1
+                k += 1
+        if contracted:
+            te = max(t1[r] if t1[r] > t0[r] else near, near)
+            for m in range(n_outer):
+                t, seg = _outer(te, m, n_outer, far)
+                x, y, z = _contract(o[r, 0] + d[r, 0] * t, o[r, 1] + d[r, 1] * t, o[r, 2] + d[r, 2] * t)
+                if _occupied(x, y, z, occ, cells, bound):
+                    rid[p] = r
+                    ts[p] = t
+                    deltas[p] = seg
+                    xg[p, 0], xg[p, 1], xg[p, 2] = x, y, z
+                    p += 1
+    return rid, ts, deltas, xg
+
+
+@njit(cache=True, inline="always")
+def _cell(v, res, bound):
+    u = (v + bound) * ((res - 1) / (2.0 * bound))
+    u = min(max(u, 0.0), res - 1.0)
+    i = min(int(np.floor(u)), res - 2)
+    return i, u - i
+
+
+@njit(cache=True, parallel=True)
+def grid_forward(xg, res, bound, dens, col, out_d, out_c):
+    """Trilinear density (P,) and colour (P, C) at grid points xg (P, 3)."""
+    nc = col.shape[1]
+    for p in prange(xg.shape[0]):
+        ix, fx = _cell(xg[p, 0], res, bound)
+        iy, fy = _cell(xg[p, 1], res, bound)
+        iz, fz = _cell(xg[p, 2], res, bound)
+        acc_d = 0.0
+        for c in range(nc):
+            out_c[p, c] = 0.0
+        for a in range(2):
+            wa = fx if a else 1.0 - fx
+            for b in range(2):
+                wb = fy if b else 1.0 - fy
+                for e in range(2):
+                    w = wa * wb * (fz if e else 1.0 - fz)
+                    row = ((ix + a) * res + iy + b) * res + iz + e
+                    acc_d += w * dens[row, 0]
+                    for c in range(nc):
+                        out_c[p, c] += w * col[row, c]
+        out_d[p] = acc_d
+
+
+@njit(cache=True, parallel=True)
+def grid_density(xg, res, bound, dens, out_d):
+    for p in prange(xg.shape[0]):
+        ix, fx = _cell(xg[p, 0], res, bound)
+        iy, fy = _cell(xg[p, 1], res, bound)
+        iz, fz = _cell(xg[p, 2], res, bound)
+        acc = 0.0
+        for a in range(2):
+            wa = fx if a else 1.0 - fx
+            for b in range(2):
+                wb = fy if b else 1.0 - fy
+                for e in range(2):
+                    acc += wa * wb * (fz if e else 1.0 - fz) * dens[((ix + a) * res + iy + b) * res + iz + e, 0]
+        out_d[p] = acc
+
+
+@njit(cache=True)
+def grid_backward(xg, res, bound, g_d, g_c, buf_d, buf_c, flag):
+    """Accumulate the gradient of the lookups into dense buffers; flag the rows touched."""
+    nc = buf_c.shape[1]
+    for p in range(xg.shape[0]):
+        ix, fx = _cell(xg[p, 0], res, bound)
+        iy, fy = _cell(xg[p, 1], res, bound)
+        iz, fz = _cell(xg[p, 2], res, bound)
+        for a in range(2):
+            wa = fx if a else 1.0 - fx
+            for b in range(2):
+                wb = fy if b else 1.0 - fy
+                for e in range(2):
+                    w = wa * wb * (fz if e else 1.0 - fz)
+                    row = ((ix + a) * res + iy + b) * res + iz + e
+                    flag[row] = True
+                    buf_d[row, 0] += w * g_d[p]
+                    for c in range(nc):
+                        buf_c[row, c] += w * g_c[p, c]
+
+
+@njit(cache=True, parallel=True)
+def adam_rows(param, buf, m, v, flag, lr, b1, b2, eps, c1, c2, clear_flag):
+    """Adam on the flagged rows of ``param``; clears their buffer (and the flag if asked)."""
+    nc = param.shape[1]
+    n_rows = 0
+    for r in prange(param.shape[0]):
+        if flag[r]:
+            n_rows += 1
+            for c in range(nc):
+                g = buf[r, c]
+                mm = b1 * m[r, c] + (1 - b1) * g
+                vv = b2 * v[r, c] + (1 - b2) * g * g
+                m[r, c] = mm
+                v[r, c] = vv
+                param[r, c] -= lr * (mm / c1) / (np.sqrt(vv / c2) + eps)
+                buf[r, c] = 0.0
+            if clear_flag:
+                flag[r] = False
+    return n_rows

@@ -1,0 +1,175 @@
+"""``flynerf train | render | export``: the NeRF engine's commands."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+__all__ = ["main"]
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must look like 128x96, got {text!r}") from None
+    return w, h
+
+
+def add_data_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("data", help="dataset folder (nerfstudio, instant-ngp or Blender format) or a sim scene name")
+    p.add_argument("--downscale", type=float, default=1.0, help="divide image sides by this on load")
+    p.add_argument("--max-size", type=int, default=None, help="cap the longer image side (pixels)")
+    p.add_argument("--holdout-every", type=int, default=8, help="hold out every N-th view (not Blender)")
+    p.add_argument("--max-test", type=int, default=None, help="evaluate on at most this many held-out views")
+    p.add_argument("--views", type=int, default=60, help="views of a sim scene dataset")
+    p.add_argument("--size", type=_size, default=(128, 96), help="image size of a sim scene dataset")
+
+
+def load_data(a):
+    from .data import load_dataset
+    from .sources import resolve_dataset
+
+    root = resolve_dataset(a.data, a.views, a.size)
+    return load_dataset(root, downscale=a.downscale, max_size=a.max_size, holdout_every=a.holdout_every,
+                        max_test=a.max_test)
+
+
+def train_config(a):
+    import dataclasses
+
+    from .trainer import TrainConfig
+
+    cfg = TrainConfig(device=a.device, seed=a.seed)
+    model = dataclasses.replace(cfg.model, pose_refine=a.pose_refine)
+    if a.sh_degree is not None:
+        model = dataclasses.replace(model, field=dataclasses.replace(model.field, sh_degree=a.sh_degree))
+    return dataclasses.replace(cfg, model=model)
+
+
+def add_train_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--steps", type=int, default=None, help="training steps")
+    p.add_argument("--seconds", type=float, default=None, help="training time budget")
+    p.add_argument("--device", default="cpu", help="cpu (cuda: not in this build yet)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--pose-refine", action="store_true", help="learn per-image camera corrections")
+    p.add_argument("--sh-degree", type=int, default=None, help="view-dependent colour degree (0-3)")
+
+
+def _setup(device: str) -> None:
+    import os
+
+    import torch
+
+    if device != "cpu":
+        raise SystemExit(f"flynerf: device {device!r} is not supported by this build (cpu only so far)")
+    torch.set_num_threads(os.cpu_count() or 1)
+
+
+def cmd_train(argv) -> int:
+    p = argparse.ArgumentParser(prog="flynerf train", description="train a NeRF on a dataset")
+    add_data_args(p)
+    p.add_argument("--out", type=Path, required=True, help="run folder (resumed if it holds a run)")
+    p.add_argument("--no-eval", action="store_true", help="skip the held-out evaluation at the end")
+    add_train_args(p)
+    a = p.parse_args(argv)
+    if a.steps is None and a.seconds is None:
+        p.error("give --steps or --seconds")
+    _setup(a.device)
+    from .evaluate import evaluate, summary
+    from .trainer import Trainer, resume
+
+    ds = load_data(a)
+    tr = resume(a.out, ds) if (a.out / "config.json").is_file() else Trainer(ds, train_config(a))
+    info = tr.fit(seconds=a.seconds, steps=a.steps, checkpoint_dir=a.out)
+    if not a.no_eval and len(ds.test_idx):
+        views, vps = evaluate(tr.model, ds)
+        info.update(summary(views), render_views_per_s=round(vps, 2), n_test=len(views))
+        (a.out / "eval.json").write_text(json.dumps({**info, "views": [v.__dict__ for v in views]}, indent=1))
+    print(json.dumps(info))
+    return 0
+
+
+def cmd_render(argv) -> int:
+    p = argparse.ArgumentParser(prog="flynerf render", description="render a trained run at given poses")
+    p.add_argument("run", type=Path)
+    p.add_argument("--poses", type=Path, required=True,
+                   help="a transforms.json (poses and intrinsics) or a JSON list of {position_m, yaw_deg, pitch_deg}")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--size", type=_size, default=(320, 180), help="image size for a pose list")
+    p.add_argument("--fov-deg", type=float, default=69.4, help="horizontal field of view for a pose list")
+    a = p.parse_args(argv)
+    _setup("cpu")
+    import math
+
+    import numpy as np
+    from PIL import Image
+
+    from flynerf.shared import geometry
+    from flynerf.shared.codec import encode_depth_png
+    from flynerf.shared.messages import Intrinsics
+
+    from .render import render_view
+    from .trainer import load_run
+
+    model, _ = load_run(a.run)
+    body = json.loads(a.poses.read_text())
+    if isinstance(body, dict) and "frames" in body:
+        from .data import _intrinsics, _pose
+
+        cams = [(_pose(f, str(a.poses)), _intrinsics(f, body, None, str(a.poses))) for f in body["frames"]]
+    else:
+        from flynerf.sim.dataset import load_poses
+
+        w, h = a.size
+        f = 0.5 * w / math.tan(math.radians(a.fov_deg) / 2)
+        k = Intrinsics(w, h, f, f, w / 2, h / 2)
+        cams = [(geometry.cam2world_from_yaw_pitch(q.position_m, q.yaw_deg, q.pitch_deg), k) for q in load_poses(a.poses)]
+    a.out.mkdir(parents=True, exist_ok=True)
+    for i, (c2w, k) in enumerate(cams):
+        v = render_view(model, c2w, k)
+        Image.fromarray((v.rgb * 255 + 0.5).astype(np.uint8)).save(a.out / f"render_{i:05d}.png")
+        (a.out / f"depth_{i:05d}.png").write_bytes(encode_depth_png(np.where(v.acc > 0.5, v.depth, 0)))
+        print(f"\rrendered {i + 1}/{len(cams)}", end="", file=sys.stderr)
+    print(file=sys.stderr)
+    print(a.out)
+    return 0
+
+
+def cmd_export(argv) -> int:
+    p = argparse.ArgumentParser(prog="flynerf export", description="export a point cloud and a mesh (PLY)")
+    p.add_argument("run", type=Path)
+    p.add_argument("--pointcloud", type=Path, default=None)
+    p.add_argument("--mesh", type=Path, default=None)
+    p.add_argument("--max-points", type=int, default=200_000)
+    a = p.parse_args(argv)
+    if a.pointcloud is None and a.mesh is None:
+        p.error("give --pointcloud and/or --mesh")
+    _setup("cpu")
+    from .data import load_dataset
+    from .export import mesh, point_cloud, write_mesh, write_point_cloud
+    from .trainer import load_run
+
+    model, body = load_run(a.run)
+    if a.pointcloud is not None:
+        ds = load_dataset(body["dataset"], **body.get("load", {}))
+        pts, cols = point_cloud(model, ds, a.max_points)
+        write_point_cloud(a.pointcloud, pts, cols)
+        print(f"{a.pointcloud}: {len(pts)} points")
+    if a.mesh is not None:
+        v, f, c = mesh(model)
+        write_mesh(a.mesh, v, f, c)
+        print(f"{a.mesh}: {len(v)} vertices, {len(f)} faces")
+    return 0
+
+
+COMMANDS = {"train": cmd_train, "render": cmd_render, "export": cmd_export}
+
+
+def main(argv: list[str]) -> int:
+    if not argv or argv[0] not in COMMANDS:
+        print("usage: flynerf {train,render,export} ...", file=sys.stderr)
+        return 2
+    return COMMANDS[argv[0]](argv[1:])

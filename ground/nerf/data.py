@@ -1,0 +1,211 @@
+"""Datasets for the NeRF engine: nerfstudio, instant-ngp and Blender formats.
+
+Everything is turned into one :class:`NerfDataset`: float32 RGB images in [0, 1], OpenCV
+camera-to-world poses in the dataset's own world frame, per-image pinhole intrinsics with
+OpenCV distortion (k1 k2 p1 p2) where the format gives it, which images are held out, and the
+background colour *only* when the format declares one (Blender's white). RGBA images are
+composited onto that background and the alpha is then dropped: it is never used as a mask.
+
+Formats, told apart by their files:
+
+* **Blender**: ``transforms_{train,val,test}.json`` with ``camera_angle_x``; RGBA PNGs named
+  by ``file_path`` without a suffix; held-out views are the ``test`` split.
+* **nerfstudio**: ``transforms.json`` with ``fl_x fl_y cx cy w h`` globally or per frame,
+  ``camera_model`` PINHOLE / OPENCV (``k1 k2 p1 p2``), optional ``applied_transform`` (kept
+  for reference; poses are used as given).
+* **instant-ngp**: ``transforms.json`` with ``camera_angle_x`` (and ``_y``) or ``fl_x``,
+  optional ``aabb_scale`` (a hint that the scene is unbounded).
+
+For nerfstudio and instant-ngp every ``holdout_every``-th frame is held out.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from flynerf.shared import geometry
+from flynerf.shared.messages import Intrinsics
+
+__all__ = ["NerfDataset", "load_dataset", "DatasetError"]
+
+
+class DatasetError(ValueError):
+    """A dataset that cannot be read; the text says which file and what is wrong."""
+
+
+@dataclass
+class NerfDataset:
+    images: np.ndarray  #: (N, H, W, 3) float32 in [0, 1]
+    cam2world: np.ndarray  #: (N, 4, 4) float64, OpenCV camera-to-world
+    intrinsics: list[Intrinsics]  #: per image (after downscaling)
+    train_idx: np.ndarray
+    test_idx: np.ndarray
+    background: np.ndarray | None  #: declared background colour (3,), or None when unknown
+    fmt: str
+    root: Path
+    scene_box: np.ndarray | None = None  #: (2, 3) declared region of interest, if any
+    unbounded_hint: bool = False
+    names: list[str] = field(default_factory=list)
+    meta: dict = field(default_factory=dict)
+    load_args: dict = field(default_factory=dict)  #: how load_dataset was called (to load it again)
+
+    @property
+    def hw(self) -> tuple[int, int]:
+        return self.images.shape[1], self.images.shape[2]
+
+    def subset(self, idx) -> "NerfDataset":
+        idx = np.asarray(idx)
+        return NerfDataset(self.images[idx], self.cam2world[idx], [self.intrinsics[i] for i in idx],
+                           np.arange(len(idx)), np.arange(0), self.background, self.fmt, self.root,
+                           self.scene_box, self.unbounded_hint, [self.names[i] for i in idx], self.meta,
+                           self.load_args)
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise DatasetError(f"cannot read {path}: {e}") from None
+
+
+def _resolve_image(root: Path, file_path: str) -> Path:
+    p = root / file_path
+    if p.is_file():
+        return p
+    for suffix in (".png", ".jpg", ".jpeg", ".PNG", ".JPG"):
+        q = p.with_name(p.name + suffix)
+        if q.is_file():
+            return q
+    raise DatasetError(f"image {p} does not exist")
+
+
+def _load_image(path: Path, size: tuple[int, int] | None, background: np.ndarray | None) -> np.ndarray:
+    from PIL import Image
+
+    with Image.open(path) as im:
+        has_alpha = im.mode in ("RGBA", "LA") or (im.mode == "P" and "transparency" in im.info)
+        im = im.convert("RGBA" if has_alpha else "RGB")
+        if size is not None and im.size != size:
+            im = im.resize(size, Image.Resampling.BOX if size[0] < im.size[0] else Image.Resampling.BICUBIC)
+        a = np.asarray(im, dtype=np.float32) / 255.0
+    if a.shape[-1] == 4:
+        bg = background if background is not None else np.zeros(3, np.float32)
+        a = a[..., :3] * a[..., 3:] + bg * (1 - a[..., 3:])  # composite, then forget alpha
+    return a
+
+
+def _intrinsics(d: dict, top: dict, img_wh: tuple[int, int] | None, where: str) -> Intrinsics:
+    m = {**top, **d}
+    w = int(m.get("w", img_wh[0] if img_wh else 0))
+    h = int(m.get("h", img_wh[1] if img_wh else 0))
+    if w <= 0 or h <= 0:
+        raise DatasetError(f"{where}: image size unknown (no w/h)")
+    if "fl_x" in m:
+        fx = float(m["fl_x"])
+        fy = float(m.get("fl_y", fx))
+    elif "camera_angle_x" in m:
+        fx = 0.5 * w / math.tan(0.5 * float(m["camera_angle_x"]))
+        fy = 0.5 * h / math.tan(0.5 * float(m["camera_angle_y"])) if "camera_angle_y" in m else fx
+    else:
+        raise DatasetError(f"{where}: no focal length (fl_x or camera_angle_x)")
+    cx = float(m.get("cx", w / 2))
+    cy = float(m.get("cy", h / 2))
+    model = str(m.get("camera_model", "OPENCV"))
+    if model not in ("PINHOLE", "SIMPLE_PINHOLE", "OPENCV", "SIMPLE_RADIAL", "RADIAL"):
+        raise DatasetError(f"{where}: camera_model {model!r} is not supported (pinhole / OPENCV only)")
+    dist = tuple(float(m.get(k, 0.0)) for k in ("k1", "k2", "p1", "p2"))
+    return Intrinsics(w, h, fx, fy, cx, cy, dist if any(dist) else None)
+
+
+def _pose(f: dict, where: str) -> np.ndarray:
+    t = np.asarray(f.get("transform_matrix"), dtype=np.float64)
+    if t.shape == (3, 4):
+        t = np.vstack([t, [0, 0, 0, 1]])
+    if t.shape != (4, 4) or not np.all(np.isfinite(t)):
+        raise DatasetError(f"{where}: transform_matrix must be a finite 4x4 matrix")
+    return geometry.opencv_from_opengl_c2w(t)
+
+
+def _target_size(w: int, h: int, downscale: float, max_size: int | None) -> tuple[int, int]:
+    s = 1.0 / downscale
+    if max_size is not None and max(w, h) * s > max_size:
+        s = max_size / max(w, h)
+    return max(1, round(w * s)), max(1, round(h * s))
+
+
+def load_dataset(path: str | Path, downscale: float = 1.0, max_size: int | None = None,
+                 holdout_every: int = 8, background: tuple[float, float, float] | None = None,
+                 max_test: int | None = None) -> NerfDataset:
+    """Read a dataset folder (or its transforms file) in any of the three formats."""
+    root = Path(path)
+    if root.is_file():
+        root = root.parent
+    if not root.is_dir():
+        raise DatasetError(f"dataset {root} does not exist")
+    if (root / "transforms_train.json").is_file():
+        fmt = "blender"
+        splits = {s: _read_json(root / f"transforms_{s}.json") for s in ("train", "test")
+                  if (root / f"transforms_{s}.json").is_file()}
+        items = [(s, f, body) for s, body in splits.items() for f in body.get("frames", [])]
+        bg = np.asarray(background if background is not None else (1.0, 1.0, 1.0), np.float32)
+        top = {}
+    elif (root / "transforms.json").is_file():
+        body = _read_json(root / "transforms.json")
+        fmt = "nerfstudio" if ("fl_x" in body or "fl_x" in (body.get("frames") or [{}])[0]) and "aabb_scale" not in body else "instant-ngp"
+        frames = body.get("frames")
+        if not isinstance(frames, list) or not frames:
+            raise DatasetError(f"{root / 'transforms.json'}: 'frames' must be a non-empty list")
+        items = [("all", f, body) for f in frames]
+        bg = None if background is None else np.asarray(background, np.float32)
+        top = body
+    else:
+        raise DatasetError(f"{root} holds no transforms.json nor transforms_train.json")
+    images, poses, intr, split, names = [], [], [], [], []
+    for i, (s, f, body) in enumerate(items):
+        where = f"{root} frame {i}"
+        if "file_path" not in f:
+            raise DatasetError(f"{where}: no file_path")
+        img_path = _resolve_image(root, f["file_path"])
+        from PIL import Image
+
+        with Image.open(img_path) as im:
+            wh = im.size
+        k = _intrinsics(f, {k: v for k, v in body.items() if k != "frames"}, wh, where)
+        if (k.width, k.height) != wh:
+            k = Intrinsics(wh[0], wh[1], k.fx * wh[0] / k.width, k.fy * wh[1] / k.height,
+                           k.cx * wh[0] / k.width, k.cy * wh[1] / k.height, k.distortion)
+        size = _target_size(wh[0], wh[1], downscale, max_size)
+        images.append(_load_image(img_path, size, bg))
+        intr.append(k if size == wh else k.scaled(size[0] / wh[0]))
+        poses.append(_pose(f, where))
+        split.append(s)
+        names.append(str(f["file_path"]))
+    shapes = {im.shape for im in images}
+    if len(shapes) != 1:
+        raise DatasetError(f"{root}: images of different sizes {sorted(shapes)} are not supported")
+    split = np.asarray(split)
+    if fmt == "blender":
+        train_idx = np.nonzero(split == "train")[0]
+        test_idx = np.nonzero(split == "test")[0]
+    else:
+        n = len(images)
+        test_mask = np.zeros(n, bool)
+        if holdout_every > 0:
+            test_mask[::holdout_every] = True
+        train_idx, test_idx = np.nonzero(~test_mask)[0], np.nonzero(test_mask)[0]
+    if max_test is not None and len(test_idx) > max_test:
+        test_idx = test_idx[np.linspace(0, len(test_idx) - 1, max_test).round().astype(int)]
+    box = top.get("scene_bounds") or top.get("aabb")
+    scene_box = np.asarray(box, dtype=np.float64) if box is not None else None
+    if scene_box is not None and scene_box.shape != (2, 3):
+        raise DatasetError(f"{root}: scene_bounds / aabb must be [[xmin, ymin, zmin], [xmax, ymax, zmax]]")
+    load_args = {"downscale": downscale, "max_size": max_size, "holdout_every": holdout_every,
+                 "background": None if background is None else list(background), "max_test": max_test}
+    return NerfDataset(np.stack(images), np.stack(poses), intr, train_idx, test_idx, bg, fmt, root,
+                       scene_box, bool(top.get("aabb_scale", 1) > 1) if fmt == "instant-ngp" else False, names,
+                       {"applied_transform": top.get("applied_transform")}, load_args)

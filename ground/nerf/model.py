@@ -1,0 +1,141 @@
+"""The NeRF model: scene normalisation + grid field + sampler + background + per-image terms.
+
+Pieces beyond the field, each optional:
+
+* **background**: the colour the dataset declares (Blender's white) when it declares one;
+  otherwise a learned environment map (SH degree 3 of the ray direction) for what lies beyond
+  the contracted grid (sky).
+* **appearance**: a per-image affine colour transform (3x3 + bias, starting at identity) —
+  the grid-engine counterpart of Nerfacto's appearance embeddings, absorbing exposure and
+  white-balance changes between drone frames. Novel views use the identity.
+* **pose refinement**: a per-image rotation (axis-angle) and translation added to the camera,
+  learned with the rest (drone poses are noisy).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .field import FieldConfig, GridField
+from .sampler import OccupancyGrid, SamplerConfig, sample_rays
+from .sh import sh_basis
+from .volume import composite, composite_transmittance
+
+__all__ = ["SceneNorm", "ModelConfig", "NerfModel", "RenderResult"]
+
+
+@dataclass(frozen=True)
+class SceneNorm:
+    """World -> normalised coordinates: x_n = (x - center) / half_size."""
+
+    center: tuple[float, float, float]
+    half_size: float
+    contracted: bool
+
+    def to_norm(self, o: torch.Tensor) -> torch.Tensor:
+        return (o - torch.tensor(self.center, dtype=o.dtype)) / self.half_size
+
+    def to_world(self, x: torch.Tensor) -> torch.Tensor:
+        return x * self.half_size + torch.tensor(self.center, dtype=x.dtype)
+
+    def to_dict(self) -> dict:
+        return {"center": list(self.center), "half_size": self.half_size, "contracted": self.contracted}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "SceneNorm":
+        return cls(tuple(d["center"]), float(d["half_size"]), bool(d["contracted"]))
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    field: FieldConfig = FieldConfig()
+    sampler: SamplerConfig = SamplerConfig()
+    appearance: bool = True
+    """per-image affine colour correction"""
+    pose_refine: bool = False
+    """learn per-image camera corrections"""
+
+
+@dataclass
+class RenderResult:
+    rgb: torch.Tensor  #: (R, 3)
+    depth: torch.Tensor  #: (R,) expected distance along the ray, world units
+    acc: torch.Tensor  #: (R,) accumulated opacity
+    n_samples: int
+
+
+def _rotvec_to_matrix(r: torch.Tensor) -> torch.Tensor:
+    """Rodrigues: (N, 3) axis-angle -> (N, 3, 3)."""
+    theta = r.norm(dim=-1, keepdim=True).clamp(min=1e-12)
+    k = r / theta
+    kx, ky, kz = k.unbind(-1)
+    zero = torch.zeros_like(kx)
+    kmat = torch.stack([zero, -kz, ky, kz, zero, -kx, -ky, kx, zero], -1).view(-1, 3, 3)
+    s, c = torch.sin(theta)[..., None], torch.cos(theta)[..., None]
+    return torch.eye(3)[None] + s * kmat + (1 - c) * (kmat @ kmat)
+
+
+class NerfModel(torch.nn.Module):
+    def __init__(self, cfg: ModelConfig, norm: SceneNorm, n_images: int, background: np.ndarray | None,
+                 res: int | None = None):
+        super().__init__()
+        self.cfg = cfg
+        self.norm = norm
+        self.field = GridField(cfg.field, norm.contracted, res)
+        self.occupancy = OccupancyGrid(self.field.res, self.field.bound)
+        self.fixed_background = None if background is None else torch.as_tensor(background, dtype=torch.float32)
+        self.env = torch.nn.Parameter(torch.zeros(3, 16))
+        self.appearance = torch.nn.Parameter(torch.zeros(n_images, 3, 4))
+        self.pose_delta = torch.nn.Parameter(torch.zeros(n_images, 6))
+
+    # -- pieces
+
+    def background(self, d: torch.Tensor) -> torch.Tensor:
+        if self.fixed_background is not None:
+            return self.fixed_background.expand(len(d), 3)
+        return torch.sigmoid((self.env[None] * sh_basis(d, 3)[:, None, :]).sum(-1))
+
+    def refine_rays(self, o: torch.Tensor, d: torch.Tensor, img: torch.Tensor):
+        delta = self.pose_delta[img]
+        rot = _rotvec_to_matrix(delta[:, :3])
+        return o + delta[:, 3:] / self.norm.half_size, (rot @ d[..., None])[..., 0]
+
+    def apply_appearance(self, rgb: torch.Tensor, img: torch.Tensor) -> torch.Tensor:
+        a = self.appearance[img]
+        return rgb + (a[:, :, :3] @ rgb[..., None])[..., 0] + a[:, :, 3]
+
+    def update_occupancy(self) -> float:
+        voxel = (2.0 if not self.norm.contracted else 4.0) / (self.field.res - 1)
+        return self.occupancy.update(self.field.vertex_density(), voxel * self.cfg.sampler.step_ratio,
+                                     self.cfg.sampler.threshold)
+
+    # -- rendering
+
+    def forward(self, o_world: torch.Tensor, d_world: torch.Tensor, img: torch.Tensor | None = None,
+                jitter: torch.Generator | None = None) -> RenderResult:
+        """Render rays given in world coordinates (unit directions)."""
+        o = self.norm.to_norm(o_world)
+        d = d_world
+        if img is not None and self.cfg.pose_refine:
+            o, d = self.refine_rays(o, d, img)
+            d = d / d.norm(dim=-1, keepdim=True)
+        s = sample_rays(o, d, self.field.grid_coords, self.occupancy, self.field.res, self.cfg.sampler,
+                        self.norm.contracted, jitter, backend=self.field.backend)
+        n = len(o)
+        # a density-only pass finds the samples hidden behind opaque ones; only the rest are
+        # rendered (and get gradients): exact up to the dropped transmittance
+        trans = composite_transmittance(self.field.density_only(s.xg), s.delta, s.ray_id, n)
+        keep = trans > self.cfg.sampler.min_transmittance
+        rid, t, delta = s.ray_id[keep], s.t[keep], s.delta[keep]
+        sigma, colour = self.field.query(s.xg[keep], d[rid])
+        w = composite(sigma, delta, rid, n)
+        rgb = torch.zeros(n, 3).index_add(0, rid, w[:, None] * colour)
+        acc = torch.zeros(n).index_add(0, rid, w)
+        depth = torch.zeros(n).index_add(0, rid, w * t) * self.norm.half_size
+        rgb = rgb + (1 - acc)[:, None] * self.background(d)
+        if img is not None and self.cfg.appearance:
+            rgb = self.apply_appearance(rgb, img)
+        return RenderResult(rgb, depth, acc, len(rid))

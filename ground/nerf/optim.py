@@ -1,0 +1,106 @@
+"""Adam for the grid table that only ever touches the rows a step's gradient reached.
+
+``embedding_bag(..., sparse=True)`` gives an uncoalesced sparse gradient: row indices with
+duplicates. Instead of sorting them (what ``torch.optim.SparseAdam`` does to coalesce), the
+values are summed into a persistent dense buffer and the touched rows found with a flag array;
+moments, the update and the buffer's reset then cost only as much as the touched rows.
+Bias correction is global (per step), as in plain Adam.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+__all__ = ["RowAdam", "GridAdam"]
+
+
+class RowAdam:
+    """Adam over the rows a sparse gradient touched; moments of a row live side by side."""
+
+    def __init__(self, param: torch.nn.Parameter, lr: float, betas=(0.9, 0.99), eps: float = 1e-15):
+        self.lr = lr
+        self.b1, self.b2 = betas
+        self.eps = eps
+        self.reset(param)
+
+    def reset(self, param: torch.nn.Parameter) -> None:
+        """Start over on a (possibly resized) parameter."""
+        self.param = param
+        n, c = param.shape
+        self.c = c
+        self.state = torch.zeros(n, 2 * c)  # [m | v]
+        self.buf = torch.zeros(n, c)
+        self.flag = torch.zeros(n, dtype=torch.bool)
+        self.t = 0
+
+    @torch.no_grad()
+    def step(self) -> int:
+        g = self.param.grad
+        if g is None:
+            return 0
+        self.param.grad = None
+        if g.is_sparse:
+            idx, vals = g._indices()[0], g._values()
+            self.buf.index_add_(0, idx, vals)
+            self.flag[idx] = True
+            rows = self.flag.nonzero().squeeze(1)
+            self.flag[rows] = False
+            grad = self.buf[rows]
+            self.buf[rows] = 0
+        else:
+            rows = (g != 0).any(1).nonzero().squeeze(1)
+            grad = g[rows]
+        self.t += 1
+        st = self.state[rows]
+        m, v = st[:, : self.c], st[:, self.c :]
+        m.mul_(self.b1).add_(grad, alpha=1 - self.b1)
+        v.mul_(self.b2).addcmul_(grad, grad, value=1 - self.b2)
+        self.state[rows] = st
+        c1 = 1 - self.b1**self.t
+        c2 = 1 - self.b2**self.t
+        self.param.data.index_add_(0, rows, (m / c1) / ((v / c2).sqrt() + self.eps), alpha=-self.lr)
+        return len(rows)
+
+
+class GridAdam:
+    """Adam for a :class:`.field.GridField`'s two tables, whichever backend filled the grads."""
+
+    def __init__(self, field, lr_density: float, lr_colour: float, betas=(0.9, 0.99), eps: float = 1e-15):
+        self.field = field
+        self.lr_density, self.lr_colour = lr_density, lr_colour
+        self.betas, self.eps = betas, eps
+        self.reset()
+
+    def reset(self) -> None:
+        f = self.field
+        if f.backend == "numba":
+            n = f.res**3
+            self.m_d, self.v_d = np.zeros((n, 1), np.float32), np.zeros((n, 1), np.float32)
+            nc = f.colour.shape[1]
+            self.m_c, self.v_c = np.zeros((n, nc), np.float32), np.zeros((n, nc), np.float32)
+            self.t = 0
+        else:
+            self.rows_d = RowAdam(f.density, self.lr_density, self.betas, self.eps)
+            self.rows_c = RowAdam(f.colour, self.lr_colour, self.betas, self.eps)
+
+    @torch.no_grad()
+    def step(self) -> None:
+        f = self.field
+        if f.backend != "numba":
+            self.rows_d.lr, self.rows_c.lr = self.lr_density, self.lr_colour
+            self.rows_d.step()
+            self.rows_c.step()
+            return
+        from . import _kernels
+
+        sink = f.grad_sink
+        if sink is None:
+            return
+        self.t += 1
+        b1, b2 = self.betas
+        c1, c2 = 1 - b1**self.t, 1 - b2**self.t
+        _kernels.adam_rows(f.density.data.numpy(), sink.density, self.m_d, self.v_d, sink.flag,
+                           self.lr_density, b1, b2, self.eps, c1, c2, False)
+        _kernels.adam_rows(f.colour.data.numpy(), sink.colour, self.m_c, self.v_c, sink.flag,
+                           self.lr_colour, b1, b2, self.eps, c1, c2, True)

@@ -1,0 +1,118 @@
+"""Where along each ray to evaluate the field: uniform steps, empty space skipped.
+
+Inside the unit cube of normalised coordinates the step is ``step_ratio`` of a voxel; for an
+unbounded scene ``n_outer`` more samples follow the ray out to ``far``, evenly spaced in the
+contracted coordinate (t = t_exit / (1 - s)). Samples that land in cells the occupancy grid
+marks empty are dropped, so a ray costs only what its occupied stretch costs.
+
+The occupancy grid has a cell between every 8 neighbouring vertices of the field; a cell is
+occupied when the largest density at its corners would make a step's opacity exceed
+``threshold``, and never when it is carved (known empty, see :func:`carve`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+__all__ = ["SamplerConfig", "Samples", "OccupancyGrid", "sample_rays", "ray_box"]
+
+
+@dataclass(frozen=True)
+class SamplerConfig:
+    step_ratio: float = 1.0
+    """step length in voxels of the current grid"""
+    n_outer: int = 48
+    """samples beyond the unit cube (unbounded scenes)"""
+    far: float = 200.0
+    """how far rays go, in normalised units (unbounded scenes)"""
+    near: float = 0.02
+    """closest sample to the camera, normalised units"""
+    threshold: float = 1e-4
+    """opacity per step above which a cell counts as occupied"""
+    min_transmittance: float = 1e-4
+    """samples behind this little transmittance are skipped (found by a density-only pass)"""
+
+
+@dataclass
+class Samples:
+    ray_id: torch.Tensor  #: (S,) long, non-decreasing
+    t: torch.Tensor  #: (S,) distance along the (normalised) ray
+    delta: torch.Tensor  #: (S,) segment length
+    xg: torch.Tensor  #: (S, 3) grid-space position
+
+
+def ray_box(o: torch.Tensor, d: torch.Tensor, bound: float = 1.0):
+    """Entry and exit distances of rays through the cube [-bound, bound]^3 (exit < entry: miss)."""
+    inv = 1.0 / torch.where(d.abs() < 1e-9, torch.full_like(d, 1e-9), d)
+    t1 = (-bound - o) * inv
+    t2 = (bound - o) * inv
+    return torch.minimum(t1, t2).amax(-1), torch.maximum(t1, t2).amin(-1)
+
+
+class OccupancyGrid:
+    def __init__(self, res: int, bound: float):
+        self.res = res  # vertices per axis; cells = res - 1
+        self.bound = bound
+        self.occ = torch.ones((res - 1,) * 3, dtype=torch.bool)
+        self.carved = None  # optional (res-1)^3 bool: known empty
+
+    def cell_index(self, xg: torch.Tensor) -> torch.Tensor:
+        u = ((xg + self.bound) * ((self.res - 1) / (2 * self.bound))).floor().long().clamp(0, self.res - 2)
+        return (u[:, 0] * (self.res - 1) + u[:, 1]) * (self.res - 1) + u[:, 2]
+
+    def lookup(self, xg: torch.Tensor) -> torch.Tensor:
+        return self.occ.view(-1)[self.cell_index(xg)]
+
+    @torch.no_grad()
+    def update(self, vertex_density: torch.Tensor, step: float, threshold: float) -> float:
+        """Recompute from the field's vertex densities; returns the occupied fraction."""
+        alpha = 1 - torch.exp(-vertex_density * step)
+        cell = F.max_pool3d(alpha[None, None], kernel_size=2, stride=1)[0, 0]
+        occ = cell > threshold
+        if self.carved is not None:
+            occ &= ~self.carved
+        self.occ = occ
+        return float(occ.float().mean())
+
+
+@torch.no_grad()
+def sample_rays(o: torch.Tensor, d: torch.Tensor, grid_coords, occ: OccupancyGrid, res: int,
+                cfg: SamplerConfig, contracted: bool, jitter: torch.Generator | None,
+                backend: str = "torch") -> Samples:
+    """Samples for normalised rays (o, d) (R, 3); ``grid_coords`` maps points to grid space."""
+    n = len(o)
+    voxel = 2.0 / (res - 1) if not contracted else 4.0 / (res - 1)
+    step = voxel * cfg.step_ratio
+    t0, t1 = ray_box(o, d, 1.0)
+    t0 = t0.clamp(min=cfg.near)
+    u = torch.rand(n, generator=jitter) if jitter is not None else torch.full((n,), 0.5)
+    if backend == "numba":
+        from . import _kernels
+
+        out = _kernels.march(o.contiguous().numpy(), d.contiguous().numpy(), t0.numpy(), t1.numpy(), u.numpy(),
+                             step, occ.occ.view(-1).numpy(), occ.res - 1, occ.bound, contracted, cfg.n_outer,
+                             cfg.far, cfg.near)
+        return Samples(*(torch.from_numpy(a) for a in out))
+    counts = ((t1 - t0) / step).ceil().clamp(min=0).long()
+    rid = torch.repeat_interleave(torch.arange(n), counts)
+    first = torch.cumsum(counts, 0) - counts
+    k = torch.arange(len(rid)) - first[rid]
+    t = t0[rid] + (k + u[rid]) * step
+    inside = t < t1[rid]
+    rid, t = rid[inside], t[inside]
+    delta = torch.full_like(t, step)
+    if contracted and cfg.n_outer > 0:
+        t_exit = torch.where(t1 > t0, t1, torch.full_like(t1, cfg.near)).clamp(min=cfg.near)[:, None]
+        s = (torch.arange(cfg.n_outer + 1, dtype=torch.float32) / cfg.n_outer)[None] * (1 - t_exit / cfg.far)
+        edges = t_exit / (1 - s)
+        rid = torch.cat([rid, torch.arange(n).repeat_interleave(cfg.n_outer)])
+        t = torch.cat([t, (0.5 * (edges[:, 1:] + edges[:, :-1])).reshape(-1)])
+        delta = torch.cat([delta, (edges[:, 1:] - edges[:, :-1]).reshape(-1)])
+        order = torch.argsort(rid, stable=True)
+        rid, t, delta = rid[order], t[order], delta[order]
+    xg = grid_coords(o[rid] + d[rid] * t[:, None])
+    keep = occ.lookup(xg)
+    return Samples(rid[keep], t[keep], delta[keep], xg[keep])

@@ -1,0 +1,328 @@
+"""Training: rays from a dataset, a time or step budget, progressive grids, checkpoints.
+
+A run folder holds ``config.json`` (plain JSON: the model and training settings, the scene
+normalisation, where the run is) and ``checkpoint.pt`` (a flat dict of tensors, loaded with
+``weights_only=True``: no pickled classes). ``train`` resumes from a run folder that has them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .carve import carve_vertices, carved_cells
+from .data import NerfDataset
+from .field import FieldConfig
+from .model import ModelConfig, NerfModel, SceneNorm
+from .optim import GridAdam
+from .rays import image_rays
+from .sampler import SamplerConfig
+
+__all__ = ["TrainConfig", "Trainer", "scene_norm_for", "save_run", "load_run", "resume"]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    model: ModelConfig = ModelConfig()
+    rays_per_step: int = 4096
+    lr_grid: float = 3.0
+    """learning rate of the density grid"""
+    lr_colour: float = 1.0
+    """learning rate of the SH colour grid"""
+    lr_final_ratio: float = 0.1
+    """the grid learning rate decays exponentially to this fraction over the budget"""
+    lr_small: float = 0.01
+    """learning rate of the environment map and appearance terms"""
+    lr_pose: float = 5e-4
+    occupancy_every: int = 16
+    carve: bool = True
+    """carve empty space where views see the declared background (only if one is declared)"""
+    carve_min_views: int = 2
+    appearance_reg: float = 1e-2
+    seed: int = 0
+    device: str = "cpu"
+
+
+def scene_norm_for(ds: NerfDataset) -> SceneNorm:
+    """Where the scene is: the declared box, else the point the cameras look at.
+
+    Bounded (no contraction) exactly when the dataset declares its background: then nothing
+    but the object is there. Otherwise the box is the region of interest and everything
+    beyond it is contracted.
+    """
+    contracted = ds.background is None
+    c2w = ds.cam2world[ds.train_idx]
+    if ds.scene_box is not None:
+        lo, hi = ds.scene_box
+        return SceneNorm(tuple(float(x) for x in (lo + hi) / 2), float((hi - lo).max() / 2 * 1.05), contracted)
+    # least-squares point closest to every optical axis
+    origins, axes = c2w[:, :3, 3], c2w[:, :3, 2]
+    a = np.zeros((3, 3))
+    b = np.zeros(3)
+    for o, d in zip(origins, axes):
+        p = np.eye(3) - np.outer(d, d)
+        a += p
+        b += p @ o
+    center = np.linalg.lstsq(a, b, rcond=None)[0]
+    dist = float(np.median(np.linalg.norm(origins - center, axis=1)))
+    k = ds.intrinsics[0]
+    half_fov = math.atan(0.5 * max(k.width / k.fx, k.height / k.fy))
+    return SceneNorm(tuple(float(x) for x in center), dist * math.sin(half_fov) * 1.1, contracted)
+
+
+class Trainer:
+    """Owns the model, its optimisers and the training rays of one dataset."""
+
+    def __init__(self, ds: NerfDataset, cfg: TrainConfig = TrainConfig(), norm: SceneNorm | None = None,
+                 log=None):
+        self.ds = ds
+        self.cfg = cfg
+        self.log = log or (lambda msg: print(msg, file=sys.stderr))
+        torch.manual_seed(cfg.seed)
+        self.gen = torch.Generator().manual_seed(cfg.seed)
+        self.norm = norm or scene_norm_for(ds)
+        mcfg = cfg.model
+        if ds.fmt == "blender" and mcfg.appearance:
+            mcfg = dataclasses.replace(mcfg, appearance=False)  # synthetic: no exposure changes
+        self.model = NerfModel(mcfg, self.norm, len(ds.train_idx), ds.background)
+        self.step = 0
+        self.elapsed_s = 0.0
+        self.level = 0
+        self._rays()
+        self._make_optim()
+        self.carved_vertices = None
+        if cfg.carve and ds.background is not None:
+            self._carve()
+
+    def _rays(self) -> None:
+        os_, ds_, rgbs, ids = [], [], [], []
+        for j, i in enumerate(self.ds.train_idx):
+            o, d = image_rays(self.ds.cam2world[i], self.ds.intrinsics[i])
+            os_.append(o)
+            ds_.append(d)
+            rgbs.append(self.ds.images[i].reshape(-1, 3))
+            ids.append(np.full(len(o), j, np.int64))
+        self.rays_o = torch.from_numpy(np.concatenate(os_))
+        self.rays_d = torch.from_numpy(np.concatenate(ds_))
+        self.rays_rgb = torch.from_numpy(np.concatenate(rgbs).astype(np.float32))
+        self.rays_img = torch.from_numpy(np.concatenate(ids))
+
+    def _make_optim(self) -> None:
+        m = self.model
+        self.opt_grid = GridAdam(m.field, self.cfg.lr_grid, self.cfg.lr_colour)
+        self.opt_small = torch.optim.Adam([m.env, m.appearance], lr=self.cfg.lr_small)
+        self.opt_pose = torch.optim.Adam([m.pose_delta], lr=self.cfg.lr_pose)
+
+    def _carve(self, previous: torch.Tensor | None = None) -> None:
+        """Carve at the field's resolution; with the coarser ``previous`` carving, only the
+        vertices near what it left uncarved are tested again."""
+        t0 = time.perf_counter()
+        f = self.model.field
+        pts = self.norm.to_world(f.vertex_positions())  # bounded: grid space = normalised space
+        tr = self.ds.train_idx
+        todo = torch.ones(len(pts), dtype=torch.bool)
+        if previous is not None:
+            keep = torch.nn.functional.max_pool3d((~previous).float()[None, None], 3, stride=1, padding=1)
+            keep = torch.nn.functional.interpolate(keep, size=(f.res,) * 3, mode="nearest")[0, 0]
+            todo = keep.view(-1) > 0.5
+        carved = torch.ones(len(pts), dtype=torch.bool)
+        carved[todo] = carve_vertices(self.ds.images[tr], self.ds.cam2world[tr], [self.ds.intrinsics[i] for i in tr],
+                                      self.ds.background, pts[todo], self.cfg.carve_min_views)
+        self.carved_vertices = carved.view(f.res, f.res, f.res)
+        self.model.occupancy.carved = carved_cells(self.carved_vertices)
+        self.model.update_occupancy()
+        self.log(f"carved {float(self.carved_vertices.float().mean()):.1%} of the grid in {time.perf_counter() - t0:.1f} s")
+
+    def upsample(self, res: int) -> None:
+        m = self.model
+        m.field.upsample(res)
+        occ = m.occupancy
+        m.occupancy = type(occ)(res, m.field.bound)
+        self._make_optim()
+        if self.carved_vertices is not None:
+            self._carve(self.carved_vertices)
+        m.update_occupancy()
+
+    def train_step(self, frac: float) -> tuple[float, int]:
+        m = self.model
+        m.train()
+        idx = torch.randint(0, len(self.rays_o), (self.cfg.rays_per_step,), generator=self.gen)
+        img = self.rays_img[idx]
+        out = m(self.rays_o[idx], self.rays_d[idx], img, jitter=self.gen)
+        loss = torch.mean((out.rgb - self.rays_rgb[idx]) ** 2)
+        total = loss
+        if m.cfg.appearance:
+            total = total + self.cfg.appearance_reg * (m.appearance[img] ** 2).mean()
+        self.opt_small.zero_grad(set_to_none=True)
+        self.opt_pose.zero_grad(set_to_none=True)
+        total.backward()
+        decay = self.cfg.lr_final_ratio ** min(max(frac, 0.0), 1.0)
+        self.opt_grid.lr_density = self.cfg.lr_grid * decay
+        self.opt_grid.lr_colour = self.cfg.lr_colour * decay
+        self.opt_grid.step()
+        self.opt_small.step()
+        if m.cfg.pose_refine:
+            self.opt_pose.step()
+        self.step += 1
+        if self.step >= 2 * self.cfg.occupancy_every and self.step % self.cfg.occupancy_every == 0:
+            m.update_occupancy()
+        return float(loss.detach()), out.n_samples
+
+    def fit(self, seconds: float | None = None, steps: int | None = None, progress: bool = True,
+            checkpoint_dir: Path | None = None, checkpoint_every_s: float = 60.0) -> dict:
+        """Train until the time or step budget is used (counting what a resumed run used)."""
+        if seconds is None and steps is None:
+            raise ValueError("give a time budget (seconds) or a step budget (steps)")
+        sched = self.model.cfg.field.res_schedule
+        ups = self.model.cfg.field.upsample_at
+        t_start = time.perf_counter() - self.elapsed_s
+        last_ckpt = time.perf_counter()
+        bar = _Progress(progress)
+        ema = None
+        while True:
+            now = time.perf_counter()
+            self.elapsed_s = now - t_start
+            frac = max(self.elapsed_s / seconds if seconds else 0.0, self.step / steps if steps else 0.0)
+            if frac >= 1.0:
+                break
+            while self.level < len(ups) and self.level + 1 < len(sched) and frac >= ups[self.level]:
+                self.level += 1
+                self.upsample(sched[self.level])
+            loss, n_samples = self.train_step(frac)
+            ema = loss if ema is None else 0.9 * ema + 0.1 * loss
+            if bar.due():
+                rps = self.cfg.rays_per_step * self.step / max(self.elapsed_s, 1e-9)
+                bar.show(f"step {self.step} {self.elapsed_s:5.0f}s loss {ema:.5f} psnr {-10 * math.log10(max(ema, 1e-10)):5.2f} "
+                         f"rays/s {rps:7.0f} samples/ray {n_samples / self.cfg.rays_per_step:5.1f} res {self.model.field.res}")
+            if checkpoint_dir is not None and time.perf_counter() - last_ckpt > checkpoint_every_s:
+                save_run(checkpoint_dir, self)
+                last_ckpt = time.perf_counter()
+        bar.done()
+        if checkpoint_dir is not None:
+            save_run(checkpoint_dir, self)
+        return {"steps": self.step, "train_s": round(self.elapsed_s, 2), "res": self.model.field.res}
+
+
+class _Progress:
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+        self.last = 0.0
+
+    def due(self) -> bool:
+        return self.enabled and time.perf_counter() - self.last > 1.0
+
+    def show(self, text: str) -> None:
+        self.last = time.perf_counter()
+        print(f"\r{text}", end="", file=sys.stderr, flush=True)
+
+    def done(self) -> None:
+        if self.enabled:
+            print(file=sys.stderr)
+
+
+# ----------------------------------------------------------------------------- run folders
+
+
+def _cfg_to_json(cfg: TrainConfig) -> dict:
+    return dataclasses.asdict(cfg)
+
+
+def _cfg_from_json(d: dict) -> TrainConfig:
+    m = d["model"]
+    f = FieldConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in m["field"].items()})
+    model = ModelConfig(field=f, sampler=SamplerConfig(**m["sampler"]),
+                        **{k: v for k, v in m.items() if k not in ("field", "sampler")})
+    return TrainConfig(model=model, **{k: v for k, v in d.items() if k != "model"})
+
+
+def save_run(run: Path, tr: Trainer) -> None:
+    run = Path(run)
+    run.mkdir(parents=True, exist_ok=True)
+    m = tr.model
+    state = {
+        "density": m.field.density.detach(),
+        "colour": m.field.colour.detach(),
+        "env": m.env.detach(),
+        "appearance": m.appearance.detach(),
+        "pose_delta": m.pose_delta.detach(),
+        "occupancy": m.occupancy.occ,
+    }
+    if m.occupancy.carved is not None:
+        state["carved_cells"] = m.occupancy.carved
+    if tr.carved_vertices is not None:
+        state["carved_vertices"] = tr.carved_vertices
+    tmp = run / ".checkpoint.pt.tmp"
+    torch.save(state, tmp)
+    os.replace(tmp, run / "checkpoint.pt")
+    body = {
+        "format": "flynerf-grid-nerf/1",
+        "train": _cfg_to_json(tr.cfg),
+        "norm": tr.norm.to_dict(),
+        "res": m.field.res,
+        "level": tr.level,
+        "step": tr.step,
+        "elapsed_s": tr.elapsed_s,
+        "n_images": len(tr.ds.train_idx),
+        "background": None if tr.ds.background is None else [float(x) for x in tr.ds.background],
+        "appearance": m.cfg.appearance,
+        "dataset": str(tr.ds.root),
+        "load": tr.ds.load_args,
+    }
+    tmp = run / ".config.json.tmp"
+    tmp.write_text(json.dumps(body, indent=1))
+    os.replace(tmp, run / "config.json")
+
+
+def load_run(run: Path) -> tuple[NerfModel, dict]:
+    """The trained model of a run folder (for rendering and export) and its config."""
+    run = Path(run)
+    if not (run / "config.json").is_file() or not (run / "checkpoint.pt").is_file():
+        raise FileNotFoundError(f"{run} is not a training run (no config.json / checkpoint.pt)")
+    body = json.loads((run / "config.json").read_text())
+    if body.get("format") != "flynerf-grid-nerf/1":
+        raise ValueError(f"{run}/config.json: unknown format {body.get('format')!r}")
+    cfg = _cfg_from_json(body["train"])
+    mcfg = dataclasses.replace(cfg.model, appearance=body["appearance"])
+    state = torch.load(run / "checkpoint.pt", weights_only=True)
+    bg = None if body["background"] is None else np.asarray(body["background"], np.float32)
+    model = NerfModel(mcfg, SceneNorm.from_dict(body["norm"]), body["n_images"], bg, res=body["res"])
+    with torch.no_grad():
+        model.field.density.data = state["density"].clone()
+        model.field.colour.data = state["colour"].clone()
+        model.env.data = state["env"]
+        model.appearance.data = state["appearance"]
+        model.pose_delta.data = state["pose_delta"]
+    model.occupancy.occ = state["occupancy"]
+    model.occupancy.carved = state.get("carved_cells")
+    return model, body
+
+
+def resume(run: Path, ds: NerfDataset, log=None) -> Trainer:
+    """A trainer that continues the run in ``run`` on ``ds`` (the same dataset)."""
+    body = json.loads((Path(run) / "config.json").read_text())
+    cfg = _cfg_from_json(body["train"])
+    if body["n_images"] != len(ds.train_idx):
+        raise ValueError(f"{run} was trained on {body['n_images']} images, this dataset has {len(ds.train_idx)}")
+    tr = Trainer(ds, cfg, SceneNorm.from_dict(body["norm"]), log=log)
+    model, _ = load_run(run)
+    tr.model.field.upsample(body["res"]) if tr.model.field.res != body["res"] else None
+    with torch.no_grad():
+        tr.model.field.density.data = model.field.density.data
+        tr.model.field.colour.data = model.field.colour.data
+        tr.model.env.data, tr.model.appearance.data = model.env.data, model.appearance.data
+        tr.model.pose_delta.data = model.pose_delta.data
+    tr.model.occupancy = model.occupancy
+    state = torch.load(Path(run) / "checkpoint.pt", weights_only=True)
+    tr.carved_vertices = state.get("carved_vertices")
+    tr.level, tr.step, tr.elapsed_s = body["level"], body["step"], body["elapsed_s"]
+    tr._make_optim()
+    return tr

@@ -1,0 +1,113 @@
+"""The fast paths agree with slow, obvious references."""
+
+import numpy as np
+import torch
+
+from flynerf.ground.nerf import _kernels
+from flynerf.ground.nerf.field import FieldConfig, GridField
+from flynerf.ground.nerf.grid import trilinear, trilinear_reference
+from flynerf.ground.nerf.optim import GridAdam
+from flynerf.ground.nerf.sampler import OccupancyGrid, SamplerConfig, sample_rays
+from flynerf.ground.nerf.volume import composite, composite_reference
+
+
+def test_embedding_bag_trilinear_matches_grid_sample():
+    g = torch.Generator().manual_seed(0)
+    for res, bound in ((9, 1.0), (17, 2.0)):
+        grid = torch.randn(5, res, res, res, generator=g)
+        table = grid.permute(1, 2, 3, 0).reshape(-1, 5).contiguous()
+        x = (torch.rand(2000, 3, generator=g) * 2 - 1) * bound
+        assert torch.allclose(trilinear(table, x, res, bound), trilinear_reference(grid, x, bound), atol=1e-5)
+
+
+def _fields(backend_a="numba", backend_b="torch"):
+    torch.manual_seed(1)
+    a = GridField(FieldConfig(res_schedule=(12,), backend=backend_a, sh_degree=1), contracted=True)
+    b = GridField(FieldConfig(res_schedule=(12,), backend=backend_b, sh_degree=1), contracted=True)
+    with torch.no_grad():
+        a.density.normal_()
+        a.colour.normal_()
+        b.density.copy_(a.density)
+        b.colour.copy_(a.colour)
+    return a, b
+
+
+def test_numba_lookup_and_gradient_match_torch():
+    a, b = _fields()
+    x = torch.rand(500, 3) * 4 - 2
+    d = torch.nn.functional.normalize(torch.randn(500, 3), dim=-1)
+    a.train()
+    b.train()
+    sa, ca = a.query(x, d)
+    sb, cb = b.query(x, d)
+    assert torch.allclose(sa, sb, atol=1e-5) and torch.allclose(ca, cb, atol=1e-5)
+    assert torch.allclose(a.density_only(x), sb, atol=1e-5)
+    w = torch.randn(500, 4)
+    (sa * w[:, 0] + (ca * w[:, 1:]).sum(1)).sum().backward()
+    (sb * w[:, 0] + (cb * w[:, 1:]).sum(1)).sum().backward()
+    gd = b.density.grad.to_dense().numpy()
+    gc = b.colour.grad.to_dense().numpy()
+    assert np.allclose(a.grad_sink.density, gd, atol=1e-4)
+    assert np.allclose(a.grad_sink.colour, gc, atol=1e-4)
+    assert np.array_equal(a.grad_sink.flag, (np.abs(gd).sum(1) + np.abs(gc).sum(1)) > 0)
+
+
+def test_grid_adam_backends_agree():
+    a, b = _fields()
+    oa, ob = GridAdam(a, 0.3, 0.1), GridAdam(b, 0.3, 0.1)
+    for step in range(3):
+        x = torch.rand(300, 3) * 4 - 2
+        d = torch.nn.functional.normalize(torch.randn(300, 3), dim=-1)
+        for f, o in ((a, oa), (b, ob)):
+            s, c = f.query(x, d)
+            (s.sum() + c.sum()).backward()
+            o.step()
+    assert torch.allclose(a.density, b.density, atol=1e-4)
+    assert torch.allclose(a.colour, b.colour, atol=1e-4)
+
+
+def test_march_matches_torch_sampler():
+    torch.manual_seed(2)
+    occ = OccupancyGrid(20, 2.0)
+    occ.occ = torch.rand(19, 19, 19) > 0.6
+    o = torch.rand(64, 3) * 1.6 - 0.8
+    d = torch.nn.functional.normalize(torch.randn(64, 3), dim=-1)
+    cfg = SamplerConfig(n_outer=8)
+    f = GridField(FieldConfig(res_schedule=(20,)), contracted=True)
+    gen_a, gen_b = torch.Generator().manual_seed(5), torch.Generator().manual_seed(5)
+    s_torch = sample_rays(o, d, f.grid_coords, occ, 20, cfg, True, gen_a, backend="torch")
+    s_numba = sample_rays(o, d, f.grid_coords, occ, 20, cfg, True, gen_b, backend="numba")
+    # float64 (numba) and float32 (torch) arithmetic may put a point on the other side of a
+    # cell boundary: the sample sets agree ray by ray except for such rare points
+    assert abs(len(s_torch.t) - len(s_numba.t)) <= 0.02 * len(s_torch.t)
+    same = 0
+    for r in range(64):
+        a, b = s_torch.ray_id == r, s_numba.ray_id == r
+        if a.sum() == b.sum():
+            same += 1
+            assert torch.allclose(s_torch.t[a], s_numba.t[b], rtol=1e-4)
+            assert torch.allclose(s_torch.delta[a], s_numba.delta[b], rtol=1e-4)
+            assert torch.allclose(s_torch.xg[a], s_numba.xg[b], atol=1e-4)
+    assert same >= 60
+
+
+def test_ragged_composite_matches_dense_reference():
+    g = torch.Generator().manual_seed(3)
+    sigma = torch.rand(6, 50, generator=g) * 5
+    delta = torch.rand(6, 50, generator=g) * 0.1
+    ref = composite_reference(sigma, delta)
+    rid = torch.arange(6).repeat_interleave(50)
+    w = composite(sigma.reshape(-1), delta.reshape(-1), rid, 6).view(6, 50)
+    assert torch.allclose(w, ref, atol=1e-5)
+
+
+def test_adam_kernel_formula():
+    p = np.zeros((3, 2), np.float32)
+    buf = np.array([[1, -2], [0, 0], [0.5, 0.5]], np.float32)
+    m, v = np.zeros_like(p), np.zeros_like(p)
+    flag = np.array([True, False, True])
+    n = _kernels.adam_rows(p, buf, m, v, flag, 0.1, 0.9, 0.99, 1e-15, 0.1, 0.01, True)
+    # first Adam step moves every touched coordinate by lr against the gradient's sign
+    assert n == 2
+    assert np.allclose(p, [[-0.1, 0.1], [0, 0], [-0.1, -0.1]], atol=1e-5)
+    assert not flag.any() and not buf.any()

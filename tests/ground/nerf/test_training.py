@@ -1,0 +1,89 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from flynerf.ground.metrics import psnr
+from flynerf.ground.nerf.data import load_dataset
+from flynerf.ground.nerf.evaluate import evaluate
+from flynerf.ground.nerf.export import mesh, point_cloud, write_mesh, write_point_cloud
+from flynerf.ground.nerf.field import FieldConfig
+from flynerf.ground.nerf.model import ModelConfig
+from flynerf.ground.nerf.render import render_view
+from flynerf.ground.nerf.trainer import TrainConfig, Trainer, load_run, resume, save_run
+
+CFG = TrainConfig(rays_per_step=2048, model=ModelConfig(field=FieldConfig(res_schedule=(24, 48), upsample_at=(0.4,))))
+
+
+@pytest.fixture(scope="module")
+def trained(tiny_blender):
+    torch.set_num_threads(2)
+    ds = load_dataset(tiny_blender)
+    tr = Trainer(ds, CFG, log=lambda m: None)
+    tr.fit(steps=300, progress=False)
+    return ds, tr
+
+
+def test_trains_well_above_a_trivial_baseline(trained):
+    ds, tr = trained
+    views, _ = evaluate(tr.model, ds)
+    baseline = np.mean([psnr(np.broadcast_to(ds.images[ds.train_idx].mean((0, 1, 2)), ds.images[i].shape), ds.images[i])
+                        for i in ds.test_idx])
+    ours = np.mean([v.psnr for v in views])
+    assert ours > baseline + 8, (ours, baseline)
+
+
+def test_renders_training_views_back(trained):
+    # a flipped axis or a wrong pixel convention would not reproduce the views it trained on
+    ds, tr = trained
+    i = ds.train_idx[0]
+    v = render_view(tr.model, ds.cam2world[i], ds.intrinsics[i])
+    assert psnr(v.rgb, ds.images[i]) > 24
+    # the object is in front of the camera at about the distance the cameras sit at (4 m)
+    centre = v.depth[20, 20]
+    assert v.acc[20, 20] > 0.9 and 2.5 < centre < 4.5
+
+
+def test_checkpoint_round_trip_and_resume(trained, tmp_path):
+    ds, tr = trained
+    save_run(tmp_path / "run", tr)
+    body = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert body["step"] == 300 and body["res"] == 48
+    model, _ = load_run(tmp_path / "run")
+    i = ds.test_idx[0]
+    a = render_view(tr.model, ds.cam2world[i], ds.intrinsics[i])
+    b = render_view(model, ds.cam2world[i], ds.intrinsics[i])
+    assert np.allclose(a.rgb, b.rgb, atol=1e-6)
+    tr2 = resume(tmp_path / "run", ds, log=lambda m: None)
+    assert tr2.step == 300
+    tr2.fit(steps=320, progress=False)
+    assert tr2.step == 320
+
+
+def test_exports_parse_and_lie_on_the_object(trained, tmp_path):
+    from plyfile import PlyData
+
+    ds, tr = trained
+    pts, cols = point_cloud(tr.model, ds, views=8)
+    write_point_cloud(tmp_path / "pc.ply", pts, cols)
+    v, f, c = mesh(tr.model)
+    write_mesh(tmp_path / "mesh.ply", v, f, c)
+    pc = PlyData.read(str(tmp_path / "pc.ply"))
+    assert pc["vertex"].count == len(pts) > 500
+    m = PlyData.read(str(tmp_path / "mesh.ply"))
+    assert m["face"].count == len(f) > 100
+    # the totem lies within about [-1, 1] x [-1, 1] x [-1.1, 1.1]
+    inside = np.all(np.abs(pts) < np.array([1.25, 1.25, 1.35]), axis=1)
+    assert inside.mean() > 0.95
+    assert np.all(np.abs(v) < 1.6)
+
+
+def test_bad_dataset_is_explained(tmp_path):
+    from flynerf.ground.nerf.data import DatasetError
+
+    with pytest.raises(DatasetError, match="no transforms.json"):
+        load_dataset(tmp_path)
+    (tmp_path / "transforms.json").write_text(json.dumps({"frames": [{"file_path": "x.png", "transform_matrix": np.eye(4).tolist()}]}))
+    with pytest.raises(DatasetError, match="does not exist"):
+        load_dataset(tmp_path)
