@@ -42,8 +42,11 @@ def _outer(te, m, n_outer, far):
 
 
 @njit(cache=True, parallel=True)
-def march(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, near):
-    """Occupied samples along each ray: (ray_id, t, delta, xg) flat, grouped by ray."""
+def march(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, near, inv_ext):
+    """Occupied samples along each ray: (ray_id, t, delta, xg) flat, grouped by ray.
+
+    Points are normalised ``o + t d``; grid coordinates are them times ``inv_ext`` per axis,
+    contracted when ``contracted``."""
     n = o.shape[0]
     counts = np.zeros(n, np.int64)
     for r in prange(n):
@@ -54,17 +57,20 @@ def march(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, ne
                 t = t0[r] + (k + u[r]) * step
                 if t >= t1[r]:
                     break
-                x, y, z = o[r, 0] + d[r, 0] * t, o[r, 1] + d[r, 1] * t, o[r, 2] + d[r, 2] * t
+                x = (o[r, 0] + d[r, 0] * t) * inv_ext[0]
+                y = (o[r, 1] + d[r, 1] * t) * inv_ext[1]
+                z = (o[r, 2] + d[r, 2] * t) * inv_ext[2]
                 if contracted:
                     x, y, z = _contract(x, y, z)
                 if _occupied(x, y, z, occ, cells, bound):
                     c += 1
                 k += 1
         if contracted:
-            te = max(t1[r] if t1[r] > t0[r] else near, near)
+            te = max(t1[r] if t1[r] > t0[r] else np.sqrt(o[r, 0] ** 2 + o[r, 1] ** 2 + o[r, 2] ** 2), near)
             for m in range(n_outer):
                 t, _ = _outer(te, m, n_outer, far)
-                x, y, z = _contract(o[r, 0] + d[r, 0] * t, o[r, 1] + d[r, 1] * t, o[r, 2] + d[r, 2] * t)
+                x, y, z = _contract((o[r, 0] + d[r, 0] * t) * inv_ext[0], (o[r, 1] + d[r, 1] * t) * inv_ext[1],
+                                    (o[r, 2] + d[r, 2] * t) * inv_ext[2])
                 if _occupied(x, y, z, occ, cells, bound):
                     c += 1
         counts[r] = c
@@ -84,7 +90,9 @@ def march(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, ne
                 t = t0[r] + (k + u[r]) * step
                 if t >= t1[r]:
                     break
-                x, y, z = o[r, 0] + d[r, 0] * t, o[r, 1] + d[r, 1] * t, o[r, 2] + d[r, 2] * t
+                x = (o[r, 0] + d[r, 0] * t) * inv_ext[0]
+                y = (o[r, 1] + d[r, 1] * t) * inv_ext[1]
+                z = (o[r, 2] + d[r, 2] * t) * inv_ext[2]
                 if contracted:
                     x, y, z = _contract(x, y, z)
                 if _occupied(x, y, z, occ, cells, bound):
@@ -95,10 +103,11 @@ def march(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, ne
                     p += 1
                 k += 1
         if contracted:
-            te = max(t1[r] if t1[r] > t0[r] else near, near)
+            te = max(t1[r] if t1[r] > t0[r] else np.sqrt(o[r, 0] ** 2 + o[r, 1] ** 2 + o[r, 2] ** 2), near)
             for m in range(n_outer):
                 t, seg = _outer(te, m, n_outer, far)
-                x, y, z = _contract(o[r, 0] + d[r, 0] * t, o[r, 1] + d[r, 1] * t, o[r, 2] + d[r, 2] * t)
+                x, y, z = _contract((o[r, 0] + d[r, 0] * t) * inv_ext[0], (o[r, 1] + d[r, 1] * t) * inv_ext[1],
+                                    (o[r, 2] + d[r, 2] * t) * inv_ext[2])
                 if _occupied(x, y, z, occ, cells, bound):
                     rid[p] = r
                     ts[p] = t
@@ -178,20 +187,43 @@ def grid_backward(xg, res, bound, g_d, g_c, buf_d, buf_c, flag):
 
 
 @njit(cache=True, parallel=True)
-def adam_rows(param, buf, m, v, flag, lr, b1, b2, eps, c1, c2, clear_flag):
-    """Adam on the flagged rows of ``param``; clears their buffer (and the flag if asked)."""
+def adam_rows(param, buf, m, v, flag, lr, b1, b2, eps, c1, c2, clear_flag, res, tv):
+    """Adam on the flagged rows of ``param``; clears their buffer (and the flag if asked).
+
+    ``tv`` > 0 then takes a plain gradient step of size ``tv`` on ``1/2 sum (p_r - p_nb)^2`` over
+    each touched row's six grid neighbours: a diffusion step (stable for tv < 1/6), the grid
+    engine's smoothness prior. It is kept out of Adam, whose step size ignores a gradient's scale."""
     nc = param.shape[1]
     n_rows = 0
+    rr = res * res
     for r in prange(param.shape[0]):
         if flag[r]:
             n_rows += 1
+            ix, iy, iz = r // rr, (r // res) % res, r % res
             for c in range(nc):
                 g = buf[r, c]
+                smooth = 0.0
+                if tv > 0:
+                    p0 = param[r, c]
+                    acc = 0.0
+                    if ix > 0:
+                        acc += p0 - param[r - rr, c]
+                    if ix < res - 1:
+                        acc += p0 - param[r + rr, c]
+                    if iy > 0:
+                        acc += p0 - param[r - res, c]
+                    if iy < res - 1:
+                        acc += p0 - param[r + res, c]
+                    if iz > 0:
+                        acc += p0 - param[r - 1, c]
+                    if iz < res - 1:
+                        acc += p0 - param[r + 1, c]
+                    smooth = tv * acc
                 mm = b1 * m[r, c] + (1 - b1) * g
                 vv = b2 * v[r, c] + (1 - b2) * g * g
                 m[r, c] = mm
                 v[r, c] = vv
-                param[r, c] -= lr * (mm / c1) / (np.sqrt(vv / c2) + eps)
+                param[r, c] -= lr * (mm / c1) / (np.sqrt(vv / c2) + eps) + smooth
                 buf[r, c] = 0.0
             if clear_flag:
                 flag[r] = False

@@ -42,7 +42,7 @@ def point_cloud(model: NerfModel, ds: NerfDataset, max_points: int = 200_000, mi
         cols.append(v.rgb.reshape(-1, 3)[ok])
     p = np.concatenate(pts) if pts else np.zeros((0, 3), np.float32)
     c = np.concatenate(cols) if cols else np.zeros((0, 3), np.float32)
-    pn = model.norm.to_norm(torch.from_numpy(p)).numpy()
+    pn = model.norm.to_norm(torch.from_numpy(p)).numpy() / np.asarray(model.norm.extent)
     inside = np.all(np.abs(pn) <= 1.0, axis=1)
     p, c = p[inside], c[inside]
     if len(p) > max_points:
@@ -73,7 +73,7 @@ def mesh(model: NerfModel, level_alpha: float = 0.5) -> tuple[np.ndarray, np.nda
     rows, w = f.corners(xg)
     raw = torch.nn.functional.embedding_bag(rows, f.colour.detach(), per_sample_weights=w, mode="sum")
     rgb = torch.sigmoid(raw.view(-1, 3, f.n_sh)[:, :, 0] * C0).numpy()
-    world = model.norm.to_world(xg).numpy()  # grid space = normalised space inside the unit cube
+    world = model.norm.to_world(model.norm.grid_to_norm(xg)).numpy()
     return world.astype(np.float32), faces.astype(np.int32), (rgb * 255 + 0.5).astype(np.uint8)
 
 

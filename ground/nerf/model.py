@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .field import FieldConfig, GridField
-from .sampler import OccupancyGrid, SamplerConfig, sample_rays
+from .field import FieldConfig, GridField, contract
+from .sampler import OccupancyGrid, SamplerConfig, sample_rays, step_size
 from .sh import sh_basis
 from .volume import composite, composite_transmittance
 
@@ -29,11 +29,18 @@ __all__ = ["SceneNorm", "ModelConfig", "NerfModel", "RenderResult"]
 
 @dataclass(frozen=True)
 class SceneNorm:
-    """World -> normalised coordinates: x_n = (x - center) / half_size."""
+    """World -> normalised -> grid coordinates.
+
+    ``x_n = (x - center) / half_size``; the region of interest is the box |x_n| <= extent
+    (extent <= 1 per axis: a flat drone scene gets a flat box, so cameras above it are outside
+    it and the air between them and the scene holds no samples); grid coordinates are
+    ``x_n / extent``, contracted beyond the unit cube when the scene is unbounded.
+    """
 
     center: tuple[float, float, float]
     half_size: float
     contracted: bool
+    extent: tuple[float, float, float] = (1.0, 1.0, 1.0)
 
     def to_norm(self, o: torch.Tensor) -> torch.Tensor:
         return (o - torch.tensor(self.center, dtype=o.dtype)) / self.half_size
@@ -41,12 +48,22 @@ class SceneNorm:
     def to_world(self, x: torch.Tensor) -> torch.Tensor:
         return x * self.half_size + torch.tensor(self.center, dtype=x.dtype)
 
+    def norm_to_grid(self, x_n: torch.Tensor) -> torch.Tensor:
+        x = x_n / torch.tensor(self.extent, dtype=x_n.dtype)
+        return contract(x) if self.contracted else x
+
+    def grid_to_norm(self, xg: torch.Tensor) -> torch.Tensor:
+        """Inverse of ``norm_to_grid`` inside the unit cube of grid space."""
+        return xg * torch.tensor(self.extent, dtype=xg.dtype)
+
     def to_dict(self) -> dict:
-        return {"center": list(self.center), "half_size": self.half_size, "contracted": self.contracted}
+        return {"center": list(self.center), "half_size": self.half_size, "contracted": self.contracted,
+                "extent": list(self.extent)}
 
     @classmethod
     def from_dict(cls, d: dict) -> "SceneNorm":
-        return cls(tuple(d["center"]), float(d["half_size"]), bool(d["contracted"]))
+        return cls(tuple(d["center"]), float(d["half_size"]), bool(d["contracted"]),
+                   tuple(d.get("extent", (1.0, 1.0, 1.0))))
 
 
 @dataclass(frozen=True)
@@ -107,10 +124,12 @@ class NerfModel(torch.nn.Module):
         a = self.appearance[img]
         return rgb + (a[:, :, :3] @ rgb[..., None])[..., 0] + a[:, :, 3]
 
+    def step_size(self) -> float:
+        """Sample spacing in normalised units: ``step_ratio`` of the finest voxel side."""
+        return step_size(self.norm, self.field.res, self.cfg.sampler)
+
     def update_occupancy(self) -> float:
-        voxel = (2.0 if not self.norm.contracted else 4.0) / (self.field.res - 1)
-        return self.occupancy.update(self.field.vertex_density(), voxel * self.cfg.sampler.step_ratio,
-                                     self.cfg.sampler.threshold)
+        return self.occupancy.update(self.field.vertex_density(), self.step_size(), self.cfg.sampler.threshold)
 
     # -- rendering
 
@@ -122,8 +141,8 @@ class NerfModel(torch.nn.Module):
         if img is not None and self.cfg.pose_refine:
             o, d = self.refine_rays(o, d, img)
             d = d / d.norm(dim=-1, keepdim=True)
-        s = sample_rays(o, d, self.field.grid_coords, self.occupancy, self.field.res, self.cfg.sampler,
-                        self.norm.contracted, jitter, backend=self.field.backend)
+        s = sample_rays(o, d, self.norm, self.occupancy, self.field.res, self.cfg.sampler, jitter,
+                        backend=self.field.backend)
         n = len(o)
         # a density-only pass finds the samples hidden behind opaque ones; only the rest are
         # rendered (and get gradients): exact up to the dropped transmittance

@@ -66,9 +66,11 @@ class RowAdam:
 class GridAdam:
     """Adam for a :class:`.field.GridField`'s two tables, whichever backend filled the grads."""
 
-    def __init__(self, field, lr_density: float, lr_colour: float, betas=(0.9, 0.99), eps: float = 1e-15):
+    def __init__(self, field, lr_density: float, lr_colour: float, betas=(0.9, 0.99), eps: float = 1e-15,
+                 tv_density: float = 0.0, tv_colour: float = 0.0):
         self.field = field
         self.lr_density, self.lr_colour = lr_density, lr_colour
+        self.tv_density, self.tv_colour = tv_density, tv_colour
         self.betas, self.eps = betas, eps
         self.reset()
 
@@ -88,6 +90,9 @@ class GridAdam:
     def step(self) -> None:
         f = self.field
         if f.backend != "numba":
+            if self.tv_density or self.tv_colour:
+                _tv_into_grad(f.density, f.res, self.tv_density)
+                _tv_into_grad(f.colour, f.res, self.tv_colour)
             self.rows_d.lr, self.rows_c.lr = self.lr_density, self.lr_colour
             self.rows_d.step()
             self.rows_c.step()
@@ -101,6 +106,25 @@ class GridAdam:
         b1, b2 = self.betas
         c1, c2 = 1 - b1**self.t, 1 - b2**self.t
         _kernels.adam_rows(f.density.data.numpy(), sink.density, self.m_d, self.v_d, sink.flag,
-                           self.lr_density, b1, b2, self.eps, c1, c2, False)
+                           self.lr_density, b1, b2, self.eps, c1, c2, False, f.res, self.tv_density)
         _kernels.adam_rows(f.colour.data.numpy(), sink.colour, self.m_c, self.v_c, sink.flag,
-                           self.lr_colour, b1, b2, self.eps, c1, c2, True)
+                           self.lr_colour, b1, b2, self.eps, c1, c2, True, f.res, self.tv_colour)
+
+
+def _tv_into_grad(param: torch.nn.Parameter, res: int, weight: float) -> None:
+    """A total-variation diffusion step at the rows a sparse gradient touched (torch backend)."""
+    g = param.grad
+    if g is None or weight <= 0:
+        return
+    g = g.coalesce()
+    rows = g.indices()[0]
+    p = param.detach()
+    ix, iy, iz = rows // (res * res), (rows // res) % res, rows % res
+    acc = torch.zeros(len(rows), p.shape[1])
+    for coord, stride in ((ix, res * res), (iy, res), (iz, 1)):
+        for sign in (-1, 1):
+            ok = (coord + sign >= 0) & (coord + sign < res)
+            nb = torch.where(ok, rows + sign * stride, rows)
+            acc += (p[rows] - p[nb]) * ok[:, None]
+    with torch.no_grad():
+        param.data[rows] -= weight * acc  # a diffusion step, outside Adam (see _kernels.adam_rows)

@@ -14,18 +14,19 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
-__all__ = ["SamplerConfig", "Samples", "OccupancyGrid", "sample_rays", "ray_box"]
+__all__ = ["SamplerConfig", "Samples", "OccupancyGrid", "sample_rays", "ray_box", "step_size"]
 
 
 @dataclass(frozen=True)
 class SamplerConfig:
-    step_ratio: float = 1.0
-    """step length in voxels of the current grid"""
+    step_ratio: float = 2.0
+    """step length in voxels (of the finest axis) of the current grid"""
     n_outer: int = 48
-    """samples beyond the unit cube (unbounded scenes)"""
+    """samples beyond the box of interest (unbounded scenes), evenly spaced in 1 / distance"""
     far: float = 200.0
     """how far rays go, in normalised units (unbounded scenes)"""
     near: float = 0.02
@@ -44,11 +45,12 @@ class Samples:
     xg: torch.Tensor  #: (S, 3) grid-space position
 
 
-def ray_box(o: torch.Tensor, d: torch.Tensor, bound: float = 1.0):
-    """Entry and exit distances of rays through the cube [-bound, bound]^3 (exit < entry: miss)."""
+def ray_box(o: torch.Tensor, d: torch.Tensor, half) -> tuple[torch.Tensor, torch.Tensor]:
+    """Entry and exit distances of rays through the box [-half, half] (exit < entry: miss)."""
+    half = torch.as_tensor(half, dtype=o.dtype)
     inv = 1.0 / torch.where(d.abs() < 1e-9, torch.full_like(d, 1e-9), d)
-    t1 = (-bound - o) * inv
-    t2 = (bound - o) * inv
+    t1 = (-half - o) * inv
+    t2 = (half - o) * inv
     return torch.minimum(t1, t2).amax(-1), torch.maximum(t1, t2).amin(-1)
 
 
@@ -78,23 +80,29 @@ class OccupancyGrid:
         return float(occ.float().mean())
 
 
+def step_size(norm, res: int, cfg: SamplerConfig) -> float:
+    """``step_ratio`` of the finest voxel side, in normalised units."""
+    cells_per_unit = (res - 1) / (4.0 if norm.contracted else 2.0)
+    return cfg.step_ratio * min(norm.extent) / cells_per_unit
+
+
 @torch.no_grad()
-def sample_rays(o: torch.Tensor, d: torch.Tensor, grid_coords, occ: OccupancyGrid, res: int,
-                cfg: SamplerConfig, contracted: bool, jitter: torch.Generator | None,
-                backend: str = "torch") -> Samples:
-    """Samples for normalised rays (o, d) (R, 3); ``grid_coords`` maps points to grid space."""
+def sample_rays(o: torch.Tensor, d: torch.Tensor, norm, occ: OccupancyGrid, res: int,
+                cfg: SamplerConfig, jitter: torch.Generator | None, backend: str = "torch") -> Samples:
+    """Samples for normalised rays (o, d) (R, 3); ``norm`` (a SceneNorm) maps to grid space."""
     n = len(o)
-    voxel = 2.0 / (res - 1) if not contracted else 4.0 / (res - 1)
-    step = voxel * cfg.step_ratio
-    t0, t1 = ray_box(o, d, 1.0)
+    contracted = norm.contracted
+    step = step_size(norm, res, cfg)
+    t0, t1 = ray_box(o, d, norm.extent)
     t0 = t0.clamp(min=cfg.near)
     u = torch.rand(n, generator=jitter) if jitter is not None else torch.full((n,), 0.5)
     if backend == "numba":
         from . import _kernels
 
+        ext = np.asarray(norm.extent, np.float64)
         out = _kernels.march(o.contiguous().numpy(), d.contiguous().numpy(), t0.numpy(), t1.numpy(), u.numpy(),
                              step, occ.occ.view(-1).numpy(), occ.res - 1, occ.bound, contracted, cfg.n_outer,
-                             cfg.far, cfg.near)
+                             cfg.far, cfg.near, 1.0 / ext)
         return Samples(*(torch.from_numpy(a) for a in out))
     counts = ((t1 - t0) / step).ceil().clamp(min=0).long()
     rid = torch.repeat_interleave(torch.arange(n), counts)
@@ -105,7 +113,9 @@ def sample_rays(o: torch.Tensor, d: torch.Tensor, grid_coords, occ: OccupancyGri
     rid, t = rid[inside], t[inside]
     delta = torch.full_like(t, step)
     if contracted and cfg.n_outer > 0:
-        t_exit = torch.where(t1 > t0, t1, torch.full_like(t1, cfg.near)).clamp(min=cfg.near)[:, None]
+        # rays that miss the box start their outer samples at the camera's own distance from
+        # the centre (starting at ``near`` would spend most of them right at the lens)
+        t_exit = torch.where(t1 > t0, t1, o.norm(dim=-1)).clamp(min=cfg.near)[:, None]
         s = (torch.arange(cfg.n_outer + 1, dtype=torch.float32) / cfg.n_outer)[None] * (1 - t_exit / cfg.far)
         edges = t_exit / (1 - s)
         rid = torch.cat([rid, torch.arange(n).repeat_interleave(cfg.n_outer)])
@@ -113,6 +123,6 @@ def sample_rays(o: torch.Tensor, d: torch.Tensor, grid_coords, occ: OccupancyGri
         delta = torch.cat([delta, (edges[:, 1:] - edges[:, :-1]).reshape(-1)])
         order = torch.argsort(rid, stable=True)
         rid, t, delta = rid[order], t[order], delta[order]
-    xg = grid_coords(o[rid] + d[rid] * t[:, None])
+    xg = norm.norm_to_grid(o[rid] + d[rid] * t[:, None])
     keep = occ.lookup(xg)
     return Samples(rid[keep], t[keep], delta[keep], xg[keep])

@@ -27,7 +27,7 @@ from .optim import GridAdam
 from .rays import image_rays
 from .sampler import SamplerConfig
 
-__all__ = ["TrainConfig", "Trainer", "scene_norm_for", "save_run", "load_run", "resume"]
+__all__ = ["TrainConfig", "Trainer", "apply_preset", "scene_norm_for", "save_run", "load_run", "resume"]
 
 
 @dataclass(frozen=True)
@@ -40,6 +40,10 @@ class TrainConfig:
     """learning rate of the SH colour grid"""
     lr_final_ratio: float = 0.1
     """the grid learning rate decays exponentially to this fraction over the budget"""
+    tv_density: float = 0.02
+    """total-variation diffusion step on the touched density vertices (0 = off, < 1/6)"""
+    tv_colour: float = 0.005
+    """total-variation diffusion step on the touched colour vertices"""
     lr_small: float = 0.01
     """learning rate of the environment map and appearance terms"""
     lr_pose: float = 5e-4
@@ -50,6 +54,29 @@ class TrainConfig:
     appearance_reg: float = 1e-2
     seed: int = 0
     device: str = "cpu"
+    preset: str = "auto"
+    """'auto': the object preset for datasets that declare a background, else 'scene';
+    'object' / 'scene' force one; 'none' uses these fields as they are"""
+
+
+def apply_preset(cfg: TrainConfig, ds: NerfDataset) -> TrainConfig:
+    """Settings by kind of capture, chosen on measurements (2-core CPU, 180 s):
+
+    * **object** (declared background, carved): 1-voxel steps and no TV — the carving already
+      removes the ambiguity (totem, Blender format: 30.1 dB vs 25.2 dB with the scene preset);
+    * **scene** (unknown background, contracted, few views): 2-voxel steps and TV diffusion
+      against floaters (courtyard, 60 views at 128x96: 25.2 dB vs 15.5 dB without them).
+    """
+    kind = cfg.preset
+    if kind == "none":
+        return cfg
+    if kind == "auto":
+        kind = "object" if ds.background is not None else "scene"
+    if kind not in ("object", "scene"):
+        raise ValueError(f"preset must be auto, object, scene or none, got {cfg.preset!r}")
+    step, tv_d, tv_c = (1.0, 0.0, 0.0) if kind == "object" else (2.0, 0.02, 0.005)
+    model = dataclasses.replace(cfg.model, sampler=dataclasses.replace(cfg.model.sampler, step_ratio=step))
+    return dataclasses.replace(cfg, model=model, tv_density=tv_d, tv_colour=tv_c, preset="none")
 
 
 def scene_norm_for(ds: NerfDataset) -> SceneNorm:
@@ -63,7 +90,10 @@ def scene_norm_for(ds: NerfDataset) -> SceneNorm:
     c2w = ds.cam2world[ds.train_idx]
     if ds.scene_box is not None:
         lo, hi = ds.scene_box
-        return SceneNorm(tuple(float(x) for x in (lo + hi) / 2), float((hi - lo).max() / 2 * 1.05), contracted)
+        half = (hi - lo) / 2 + 0.05 * float((hi - lo).max())
+        scale = float(half.max())
+        return SceneNorm(tuple(float(x) for x in (lo + hi) / 2), scale, contracted,
+                         tuple(float(x) for x in half / scale))
     # least-squares point closest to every optical axis
     origins, axes = c2w[:, :3, 3], c2w[:, :3, 2]
     a = np.zeros((3, 3))
@@ -85,6 +115,7 @@ class Trainer:
     def __init__(self, ds: NerfDataset, cfg: TrainConfig = TrainConfig(), norm: SceneNorm | None = None,
                  log=None):
         self.ds = ds
+        cfg = apply_preset(cfg, ds)
         self.cfg = cfg
         self.log = log or (lambda msg: print(msg, file=sys.stderr))
         torch.manual_seed(cfg.seed)
@@ -118,7 +149,8 @@ class Trainer:
 
     def _make_optim(self) -> None:
         m = self.model
-        self.opt_grid = GridAdam(m.field, self.cfg.lr_grid, self.cfg.lr_colour)
+        self.opt_grid = GridAdam(m.field, self.cfg.lr_grid, self.cfg.lr_colour,
+                                 tv_density=self.cfg.tv_density, tv_colour=self.cfg.tv_colour)
         self.opt_small = torch.optim.Adam([m.env, m.appearance], lr=self.cfg.lr_small)
         self.opt_pose = torch.optim.Adam([m.pose_delta], lr=self.cfg.lr_pose)
 
@@ -127,7 +159,7 @@ class Trainer:
         vertices near what it left uncarved are tested again."""
         t0 = time.perf_counter()
         f = self.model.field
-        pts = self.norm.to_world(f.vertex_positions())  # bounded: grid space = normalised space
+        pts = self.norm.to_world(self.norm.grid_to_norm(f.vertex_positions()))  # bounded: no contraction
         tr = self.ds.train_idx
         todo = torch.ones(len(pts), dtype=torch.bool)
         if previous is not None:

@@ -6,6 +6,7 @@ import torch
 from flynerf.ground.nerf import _kernels
 from flynerf.ground.nerf.field import FieldConfig, GridField
 from flynerf.ground.nerf.grid import trilinear, trilinear_reference
+from flynerf.ground.nerf.model import SceneNorm
 from flynerf.ground.nerf.optim import GridAdam
 from flynerf.ground.nerf.sampler import OccupancyGrid, SamplerConfig, sample_rays
 from flynerf.ground.nerf.volume import composite, composite_reference
@@ -73,10 +74,10 @@ def test_march_matches_torch_sampler():
     o = torch.rand(64, 3) * 1.6 - 0.8
     d = torch.nn.functional.normalize(torch.randn(64, 3), dim=-1)
     cfg = SamplerConfig(n_outer=8)
-    f = GridField(FieldConfig(res_schedule=(20,)), contracted=True)
+    norm = SceneNorm((0.0, 0.0, 0.0), 1.0, True, (1.0, 1.0, 0.5))
     gen_a, gen_b = torch.Generator().manual_seed(5), torch.Generator().manual_seed(5)
-    s_torch = sample_rays(o, d, f.grid_coords, occ, 20, cfg, True, gen_a, backend="torch")
-    s_numba = sample_rays(o, d, f.grid_coords, occ, 20, cfg, True, gen_b, backend="numba")
+    s_torch = sample_rays(o, d, norm, occ, 20, cfg, gen_a, backend="torch")
+    s_numba = sample_rays(o, d, norm, occ, 20, cfg, gen_b, backend="numba")
     # float64 (numba) and float32 (torch) arithmetic may put a point on the other side of a
     # cell boundary: the sample sets agree ray by ray except for such rare points
     assert abs(len(s_torch.t) - len(s_numba.t)) <= 0.02 * len(s_torch.t)
@@ -85,7 +86,7 @@ def test_march_matches_torch_sampler():
         a, b = s_torch.ray_id == r, s_numba.ray_id == r
         if a.sum() == b.sum():
             same += 1
-            assert torch.allclose(s_torch.t[a], s_numba.t[b], rtol=1e-4)
+            assert torch.allclose(s_torch.t[a], s_numba.t[b], rtol=1e-3)  # t ~ 100: float32 in torch
             assert torch.allclose(s_torch.delta[a], s_numba.delta[b], rtol=1e-4)
             assert torch.allclose(s_torch.xg[a], s_numba.xg[b], atol=1e-4)
     assert same >= 60
@@ -106,7 +107,7 @@ def test_adam_kernel_formula():
     buf = np.array([[1, -2], [0, 0], [0.5, 0.5]], np.float32)
     m, v = np.zeros_like(p), np.zeros_like(p)
     flag = np.array([True, False, True])
-    n = _kernels.adam_rows(p, buf, m, v, flag, 0.1, 0.9, 0.99, 1e-15, 0.1, 0.01, True)
+    n = _kernels.adam_rows(p, buf, m, v, flag, 0.1, 0.9, 0.99, 1e-15, 0.1, 0.01, True, 3, 0.0)
     # first Adam step moves every touched coordinate by lr against the gradient's sign
     assert n == 2
     assert np.allclose(p, [[-0.1, 0.1], [0, 0], [-0.1, -0.1]], atol=1e-5)
