@@ -101,3 +101,23 @@ def test_dataset_command(tmp_path):
     c2w = np.array(f["transform_matrix"])
     to_target = np.array(body["look_at"]) - c2w[:3, 3]
     assert np.dot(-c2w[:3, 2], to_target / np.linalg.norm(to_target)) > 0.999
+
+
+def test_camera_realism():
+    from flynerf.sim.camera import CameraRealism, SimCamera, d435i_intrinsics
+
+    scene = get_scene("pillars")
+    c2w = g.look_at_cam2world([12, -10, 6], scene.look_at)
+    intr = d435i_intrinsics(30)  # 64x36
+    assert (intr.width, intr.height) == (64, 36)
+    clean, _, _ = SimCamera(scene, intr).capture(c2w)
+    # no realism: the frame is the renderer's image at that pose
+    assert np.abs(clean.astype(float) / 255 - render(scene, c2w, intr).rgb).max() <= 0.5 / 255 + 1e-6
+    noisy_a, _, _ = SimCamera(scene, intr, realism=CameraRealism(noise_std=0.05, seed=1)).capture(c2w)
+    noisy_b, _, _ = SimCamera(scene, intr, realism=CameraRealism(noise_std=0.05, seed=1)).capture(c2w)
+    assert np.array_equal(noisy_a, noisy_b) and np.abs(noisy_a.astype(int) - clean).mean() > 2
+    dark, _, _ = SimCamera(scene, intr, realism=CameraRealism(gain=0.3)).capture(c2w)
+    assert dark.mean() < 0.4 * clean.mean()
+    blurred, _, _ = SimCamera(scene, intr, realism=CameraRealism(exposure_s=0.1)).capture(c2w, velocity_mps=[8, 0, 0])
+    gx = lambda im: np.abs(np.diff(im.astype(float), axis=1)).mean()
+    assert gx(blurred) < gx(clean)  # horizontal motion smears horizontal detail
