@@ -27,6 +27,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="blender: RGBA object views on a sphere (object scenes such as 'totem')")
     d.add_argument("--size", type=int, default=100, help="image side (blender format)")
     d.add_argument("--n-test", type=int, default=200, help="test views (blender format)")
+    v = sub.add_parser("vehicle", help="run a simulated PX4-like vehicle for MAVSDK (udpin on PORT)")
+    v.add_argument("--port", type=int, default=14540, help="the UDP port MAVSDK listens on (udpin://127.0.0.1:PORT)")
+    v.add_argument("--host", default="127.0.0.1")
+    v.add_argument("--sysid", type=int, default=1)
+    v.add_argument("--seconds", type=float, default=0.0, help="stop after S seconds (0 = until SIGTERM)")
     r = sub.add_parser("picture", help="render one overview picture of a scene to a PNG")
     r.add_argument("scene")
     r.add_argument("--out", type=Path, required=True)
@@ -61,6 +66,19 @@ def main(argv: list[str]) -> int:
         path = render_dataset(scene, poses, a.out, downscale=a.downscale, depth=a.depth,
                               progress=lambda i, n: print(f"\rrendered {i}/{n}", end="", file=sys.stderr))
         print(f"\n{path}")
+        return 0
+    if a.cmd == "vehicle":
+        import signal
+        import threading
+
+        from .vehicle import SimVehicle, VehicleConfig
+
+        stop = threading.Event()
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        signal.signal(signal.SIGINT, lambda *_: stop.set())
+        with SimVehicle(a.port, VehicleConfig(sysid=a.sysid), a.host):
+            print(f"sim vehicle {a.sysid} sending to udp {a.host}:{a.port}", flush=True)
+            stop.wait(a.seconds or None)
         return 0
     if a.cmd == "picture":
         import numpy as np

@@ -1,0 +1,5 @@
+"""A simulated PX4-like vehicle that the real MAVSDK flies over MAVLink on loopback UDP."""
+
+from .vehicle import PX4_MODES, SimVehicle, VehicleConfig
+
+__all__ = ["PX4_MODES", "SimVehicle", "VehicleConfig"]

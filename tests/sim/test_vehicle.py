@@ -1,0 +1,103 @@
+"""The real MAVSDK (v4, native) flying the simulated vehicle over loopback UDP."""
+
+import asyncio
+import math
+import socket
+
+import pytest
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, PositionNedYaw
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+from flynerf.sim.vehicle import SimVehicle, VehicleConfig
+from flynerf.sim.vehicle.geodesy import ned_to_global
+
+
+def udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+async def until(agen, pred, timeout_s: float, what: str):
+    async def scan():
+        async for x in agen:
+            if pred(x):
+                return x
+
+    try:
+        return await asyncio.wait_for(scan(), timeout_s)
+    except asyncio.TimeoutError:
+        raise AssertionError(f"timed out waiting for {what}") from None
+
+
+def fly(body, cfg: VehicleConfig = VehicleConfig(), timeout_s: float = 60.0):
+    """Run ``body(vehicle, action, telemetry, offboard)`` against a fresh vehicle."""
+
+    async def main():
+        port = udp_port()
+        async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as m:
+            await m.add_any_connection(f"udpin://127.0.0.1:{port}")
+            with SimVehicle(port, cfg) as v:
+                system = await m.first_autopilot(timeout_s=10.0)
+                assert system is not None, "MAVSDK did not discover the vehicle"
+                tel = TelemetryAsync(system)
+                await until(tel.subscribe_health_all_ok(), bool, 10, "health")
+                await body(v, ActionAsync(system), tel, OffboardAsync(system))
+
+    asyncio.run(asyncio.wait_for(main(), timeout_s))
+
+
+def test_arm_takeoff_goto_land():
+    async def body(v, act, tel, off):
+        await act.set_takeoff_altitude(4.0)
+        await act.arm()
+        await act.takeoff()
+        await until(tel.subscribe_position(), lambda p: p.relative_altitude_m > 3.9, 20, "takeoff altitude")
+        c = v.cfg
+        lat, lon, alt = ned_to_global(6.0, -3.0, -5.0, c.home_lat_deg, c.home_lon_deg, c.home_alt_m)
+        await act.goto_location(lat, lon, alt, 90.0)
+        pv = await until(tel.subscribe_position_velocity_ned(),
+                         lambda p: math.dist((p.position.north_m, p.position.east_m, p.position.down_m), (6, -3, -5)) < 0.2,
+                         20, "the goto point")
+        assert abs(pv.position.down_m + 5) < 0.2
+        await act.land()
+        await until(tel.subscribe_armed(), lambda a: not a, 30, "landing and disarm")
+        pos, _ = v.true_pose_ned()
+        assert abs(pos[2]) < 1e-6
+
+    fly(body)
+
+
+def test_offboard_needs_a_setpoint_then_flies_it():
+    async def body(v, act, tel, off):
+        await act.arm()
+        await act.takeoff()
+        await until(tel.subscribe_in_air(), bool, 10, "in air")
+        with pytest.raises(OffboardError):
+            await off.start()  # no setpoint yet: refused, as PX4 does
+        await off.set_position_ned(PositionNedYaw(2.0, 1.0, -3.0, 45.0))
+        await off.start()
+        await until(tel.subscribe_position_velocity_ned(),
+                    lambda p: math.dist((p.position.north_m, p.position.east_m, p.position.down_m), (2, 1, -3)) < 0.15,
+                    20, "the offboard setpoint")
+        await off.stop()
+        await act.land()
+
+    fly(body)
+
+
+def test_refusals_are_clear_errors():
+    async def body(v, act, tel, off):
+        with pytest.raises(ActionError):
+            await act.takeoff()  # disarmed
+
+    fly(body)
+    outside = VehicleConfig(geofence_ned_min=(1.0, 1.0, -10.0), geofence_ned_max=(5.0, 5.0, 1.0))
+
+    async def arm_outside(v, act, tel, off):
+        with pytest.raises(ActionError):
+            await act.arm()
+
+    fly(arm_outside, outside)
