@@ -1,0 +1,83 @@
+"""The onboard flight layer against the simulated vehicle, through the real MAVSDK."""
+
+import asyncio
+import socket
+
+import numpy as np
+import pytest
+
+from flynerf.onboard.flight import Flight, FlightConfig, FlightError
+from flynerf.shared.geometry import world_from_ned
+from flynerf.shared.survey import rectangle_survey
+from flynerf.sim.vehicle import SimVehicle, VehicleConfig
+
+
+def udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def run(body, vcfg=VehicleConfig(), fcfg_kw=None, timeout_s=120):
+    async def main():
+        port = udp_port()
+        cfg = FlightConfig(address=f"udpin://127.0.0.1:{port}", **(fcfg_kw or {}))
+        with SimVehicle(port, vcfg) as v:
+            async with Flight(cfg) as f:
+                await body(v, f)
+
+    asyncio.run(asyncio.wait_for(main(), timeout_s))
+
+
+def test_survey_rectangle_waypoints_reached():
+    poses = rectangle_survey((-3, -2), (3, 2), 4.0, (0, 0, 0), margin_m=1.0, n_poses=8)
+    reached = []
+
+    async def body(v, f):
+        await f.takeoff(4.0)
+
+        async def at(i, pose):
+            true_ned, yaw = v.true_pose_ned()
+            reached.append((world_from_ned(true_ned), np.degrees(yaw)))
+
+        errors = await f.fly_poses(poses, at, speed_mps=3.0)
+        assert max(errors) <= 0.3
+        await f.land()
+
+    run(body)
+    assert len(reached) == len(poses)
+    for (pos, yaw), pose in zip(reached, poses):
+        assert np.linalg.norm(pos - pose.position_m) <= 0.3  # the vehicle's true position
+        assert abs((yaw - pose.yaw_deg + 180) % 360 - 180) <= 6
+
+
+def test_vehicle_gone_silent_aborts_with_a_clear_error():
+    async def body(v, f):
+        await f.takeoff(3.0)
+        v.silent.set()
+        with pytest.raises(FlightError, match="lost link"):
+            await f.fly_poses(rectangle_survey((-3, -3), (3, 3), 3.0, (0, 0, 0), n_poses=4))
+
+    run(body, fcfg_kw={"link_timeout_s": 1.0})
+
+
+def test_refused_takeoff_is_a_clear_error():
+    fence = VehicleConfig(geofence_ned_min=(1.0, 1.0, -10.0), geofence_ned_max=(5.0, 5.0, 1.0))
+
+    async def body(v, f):
+        with pytest.raises(FlightError, match="arm: refused by the autopilot"):
+            await f.takeoff(3.0)
+
+    run(body, fence)
+
+
+def test_low_battery_ends_the_flight():
+    async def body(v, f):
+        await f.takeoff(2.0)
+        v.s.battery = 0.15
+        with pytest.raises(FlightError, match="battery"):
+            await f.fly_poses(rectangle_survey((-3, -3), (3, 3), 2.0, (0, 0, 0), n_poses=4))
+        await asyncio.sleep(0.5)
+        assert v.s.mode in ("RTL", "LAND")
+
+    run(body)
