@@ -10,17 +10,9 @@ import threading
 import time
 from pathlib import Path
 
+from flynerf.shared.cliargs import image_size
+
 __all__ = ["main"]
-
-
-def _parse_size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(x) for x in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"size must look like 1920x1080, got {text!r}") from None
-    if not (16 <= w <= 8192 and 16 <= h <= 8192):
-        raise argparse.ArgumentTypeError(f"size {w}x{h} is out of range")
-    return w, h
 
 
 def _parse_seqs(text: str) -> frozenset[int]:
@@ -42,7 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quota-mb", type=float, default=None, help="capture store disk quota")
     s.add_argument("--source", default="synthetic", help="'synthetic' or 'replay:PATH' (a transforms.json dataset)")
     s.add_argument("--frames", type=int, default=100, help="frames to capture (synthetic source)")
-    s.add_argument("--size", type=_parse_size, default=(640, 360), help="synthetic image size WxH")
+    s.add_argument("--size", type=image_size, default=(640, 360), help="synthetic image size WxH")
     s.add_argument("--rate", type=float, default=10.0, help="capture rate in Hz (0 = as fast as possible)")
     s.add_argument("--jpeg-quality", type=int, default=90)
     s.add_argument("--skip", type=_parse_seqs, default=frozenset(), help="seqs to store but not publish (tests)")

@@ -21,14 +21,11 @@ import tempfile
 import time
 from pathlib import Path
 
+from flynerf.shared.cliargs import image_size
+
 import numpy as np
 
 __all__ = ["main"]
-
-
-def _size(text: str) -> tuple[int, int]:
-    w, h = (int(x) for x in text.lower().split("x"))
-    return w, h
 
 
 def _zsettings(port: int, listen: bool):
@@ -199,7 +196,7 @@ def bench(a) -> dict:
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="flynerf bench stream", description=__doc__.split("\n\n")[0])
     p.add_argument("--frames", type=int, default=300)
-    p.add_argument("--size", type=_size, default=(1920, 1080))
+    p.add_argument("--size", type=image_size, default=(1920, 1080))
     p.add_argument("--rate", type=float, default=0.0, help="capture rate in Hz (0 = as fast as the drone can)")
     p.add_argument("--timeout", type=float, default=120.0)
     p.add_argument("--json", action="store_true", help="print only the JSON line")

@@ -7,15 +7,9 @@ import json
 import sys
 from pathlib import Path
 
+from flynerf.shared.cliargs import image_size
+
 __all__ = ["main"]
-
-
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(x) for x in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"size must look like 128x96, got {text!r}") from None
-    return w, h
 
 
 def add_data_args(p: argparse.ArgumentParser) -> None:
@@ -25,7 +19,7 @@ def add_data_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--holdout-every", type=int, default=8, help="hold out every N-th view (not Blender)")
     p.add_argument("--max-test", type=int, default=None, help="evaluate on at most this many held-out views")
     p.add_argument("--views", type=int, default=60, help="views of a sim scene dataset")
-    p.add_argument("--size", type=_size, default=(128, 96), help="image size of a sim scene dataset")
+    p.add_argument("--size", type=image_size, default=(128, 96), help="image size of a sim scene dataset")
 
 
 def load_data(a):
@@ -98,7 +92,7 @@ def cmd_render(argv) -> int:
     p.add_argument("--poses", type=Path, required=True,
                    help="a transforms.json (poses and intrinsics) or a JSON list of {position_m, yaw_deg, pitch_deg}")
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--size", type=_size, default=(320, 180), help="image size for a pose list")
+    p.add_argument("--size", type=image_size, default=(320, 180), help="image size for a pose list")
     p.add_argument("--fov-deg", type=float, default=69.4, help="horizontal field of view for a pose list")
     a = p.parse_args(argv)
     _setup("cpu")
