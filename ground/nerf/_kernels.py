@@ -228,3 +228,121 @@ def adam_rows(param, buf, m, v, flag, lr, b1, b2, eps, c1, c2, clear_flag, res, 
             if clear_flag:
                 flag[r] = False
     return n_rows
+
+
+@njit(cache=True, inline="always")
+def _density_at(x, y, z, res, bound, dens):
+    ix, fx = _cell(x, res, bound)
+    iy, fy = _cell(y, res, bound)
+    iz, fz = _cell(z, res, bound)
+    acc = 0.0
+    for a in range(2):
+        wa = fx if a else 1.0 - fx
+        for b in range(2):
+            wb = fy if b else 1.0 - fy
+            for e in range(2):
+                acc += wa * wb * (fz if e else 1.0 - fz) * dens[((ix + a) * res + iy + b) * res + iz + e, 0]
+    return acc
+
+
+@njit(cache=True, inline="always")
+def _shade_sample(x, y, z, res, bound, col, basis_r, n_sh, out):
+    ix, fx = _cell(x, res, bound)
+    iy, fy = _cell(y, res, bound)
+    iz, fz = _cell(z, res, bound)
+    for c in range(3):
+        out[c] = 0.0
+    for a in range(2):
+        wa = fx if a else 1.0 - fx
+        for b in range(2):
+            wb = fy if b else 1.0 - fy
+            for e in range(2):
+                w = wa * wb * (fz if e else 1.0 - fz)
+                row = ((ix + a) * res + iy + b) * res + iz + e
+                for c in range(3):
+                    s = 0.0
+                    for k in range(n_sh):
+                        s += col[row, c * n_sh + k] * basis_r[k]
+                    out[c] += w * s
+    for c in range(3):
+        out[c] = 1.0 / (1.0 + np.exp(-out[c]))
+
+
+@njit(cache=True, inline="always")
+def _softplus(v):
+    return v + np.log1p(np.exp(-v)) if v > 0 else np.log1p(np.exp(v))
+
+
+@njit(cache=True, parallel=True)
+def render_rays(o, d, t0, t1, step, occ, cells, bound, contracted, n_outer, far, near, inv_ext,
+                res, dens, col, basis, n_sh, shift, min_trans, out_rgb, out_depth, out_acc,
+                coarse, coarse_cells, block):
+    """Inference: march, shade and composite each ray in one pass, stopping once the ray is
+    opaque (transmittance < ``min_trans``). Same samples and formulas as training; inside the
+    box of interest, runs of samples in empty ``block``^3-cell blocks (``coarse``) are jumped."""
+    n = o.shape[0]
+    cell_g = 2.0 * bound / cells
+    block_g = cell_g * block
+    for r in prange(n):
+        trans = 1.0
+        rgb = np.zeros(3)
+        tmp = np.zeros(3)
+        depth = 0.0
+        n_inner = 0
+        if t1[r] > t0[r]:
+            n_inner = int(np.ceil((t1[r] - t0[r]) / step))
+        te = max(t1[r] if t1[r] > t0[r] else np.sqrt(o[r, 0] ** 2 + o[r, 1] ** 2 + o[r, 2] ** 2), near)
+        total = n_inner + (n_outer if contracted else 0)
+        dgx, dgy, dgz = d[r, 0] * inv_ext[0], d[r, 1] * inv_ext[1], d[r, 2] * inv_ext[2]
+        k = -1
+        while k + 1 < total:
+            k += 1
+            if k < n_inner:
+                t = t0[r] + (k + 0.5) * step
+                if t >= t1[r]:
+                    k = n_inner - 1
+                    continue
+                seg = step
+                gx = (o[r, 0] + d[r, 0] * t) * inv_ext[0]
+                gy = (o[r, 1] + d[r, 1] * t) * inv_ext[1]
+                gz = (o[r, 2] + d[r, 2] * t) * inv_ext[2]
+                bi = min(max(int(np.floor((gx + bound) / block_g)), 0), coarse_cells - 1)
+                bj = min(max(int(np.floor((gy + bound) / block_g)), 0), coarse_cells - 1)
+                bk = min(max(int(np.floor((gz + bound) / block_g)), 0), coarse_cells - 1)
+                if not coarse[(bi * coarse_cells + bj) * coarse_cells + bk]:
+                    # jump to where the ray leaves this empty block
+                    t_out = 1e30
+                    for g, dg in ((gx, dgx), (gy, dgy), (gz, dgz)):
+                        if abs(dg) > 1e-12:
+                            i = np.floor((g + bound) / block_g)
+                            face = (i + (1.0 if dg > 0 else 0.0)) * block_g - bound
+                            t_out = min(t_out, (face - g) / dg)
+                    k_next = int(np.floor((t + t_out - t0[r]) / step - 0.5))
+                    if k_next > k:
+                        k = k_next
+                    continue
+            else:
+                t, seg = _outer(te, k - n_inner, n_outer, far)
+            x = (o[r, 0] + d[r, 0] * t) * inv_ext[0]
+            y = (o[r, 1] + d[r, 1] * t) * inv_ext[1]
+            z = (o[r, 2] + d[r, 2] * t) * inv_ext[2]
+            if contracted:
+                x, y, z = _contract(x, y, z)
+            if not _occupied(x, y, z, occ, cells, bound):
+                continue
+            sigma = _softplus(_density_at(x, y, z, res, bound, dens) + shift)
+            alpha = 1.0 - np.exp(-sigma * seg)
+            if alpha <= 0.0:
+                continue
+            w = trans * alpha
+            _shade_sample(x, y, z, res, bound, col, basis[r], n_sh, tmp)
+            for c in range(3):
+                rgb[c] += w * tmp[c]
+            depth += w * t
+            trans *= 1.0 - alpha
+            if trans < min_trans:
+                break
+        for c in range(3):
+            out_rgb[r, c] = rgb[c]
+        out_depth[r] = depth
+        out_acc[r] = 1.0 - trans

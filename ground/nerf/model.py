@@ -133,6 +133,40 @@ class NerfModel(torch.nn.Module):
 
     # -- rendering
 
+    def _coarse_occupancy(self, block: int = 8):
+        """Occupancy of ``block``^3-cell blocks (cached per occupancy grid)."""
+        occ = self.occupancy.occ
+        key = (id(occ), occ.shape)
+        if getattr(self, "_coarse_key", None) != key:
+            c = torch.nn.functional.max_pool3d(occ.float()[None, None], block, stride=block, ceil_mode=True)[0, 0] > 0
+            self._coarse = (c.contiguous().view(-1).numpy(), int(c.shape[0]), block)
+            self._coarse_key = key
+        return self._coarse
+
+    @torch.no_grad()
+    def render_fast(self, o_world: torch.Tensor, d_world: torch.Tensor) -> RenderResult:
+        """Inference on the numba backend: one fused pass per ray with early termination
+        (the same samples and formulas as :meth:`forward` without per-image terms)."""
+        from . import _kernels
+        from .sampler import ray_box
+
+        o = self.norm.to_norm(o_world).contiguous()
+        d = d_world.contiguous()
+        f, occ, sc = self.field, self.occupancy, self.cfg.sampler
+        t0, t1 = ray_box(o, d, self.norm.extent)
+        t0 = t0.clamp(min=sc.near)
+        n = len(o)
+        rgb, depth, acc = np.zeros((n, 3), np.float32), np.zeros(n, np.float32), np.zeros(n, np.float32)
+        basis = sh_basis(d, f.cfg.sh_degree).contiguous().numpy()
+        _kernels.render_rays(o.numpy(), d.numpy(), t0.numpy(), t1.numpy(), self.step_size(), occ.occ.view(-1).numpy(),
+                             occ.res - 1, occ.bound, self.norm.contracted, sc.n_outer, sc.far, sc.near,
+                             1.0 / np.asarray(self.norm.extent, np.float64), f.res, f.density.detach().numpy(),
+                             f.colour.detach().numpy(), basis, f.n_sh, f.cfg.density_shift, sc.min_transmittance,
+                             rgb, depth, acc, *self._coarse_occupancy())
+        rgb_t, acc_t = torch.from_numpy(rgb), torch.from_numpy(acc)
+        rgb_t = rgb_t + (1 - acc_t)[:, None] * self.background(d)
+        return RenderResult(rgb_t, torch.from_numpy(depth) * self.norm.half_size, acc_t, -1)
+
     def forward(self, o_world: torch.Tensor, d_world: torch.Tensor, img: torch.Tensor | None = None,
                 jitter: torch.Generator | None = None) -> RenderResult:
         """Render rays given in world coordinates (unit directions)."""

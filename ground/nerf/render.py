@@ -29,8 +29,9 @@ def render_view(model: NerfModel, cam2world: np.ndarray, intr: Intrinsics, chunk
     o, d = image_rays(cam2world, intr)
     o, d = torch.from_numpy(o), torch.from_numpy(d)
     rgb, depth, acc = [], [], []
+    fast = model.field.backend == "numba"
     for s in range(0, len(o), chunk):
-        r = model(o[s : s + chunk], d[s : s + chunk])
+        r = model.render_fast(o[s : s + chunk], d[s : s + chunk]) if fast else model(o[s : s + chunk], d[s : s + chunk])
         rgb.append(r.rgb)
         depth.append(r.depth)
         acc.append(r.acc)

@@ -87,3 +87,18 @@ def test_bad_dataset_is_explained(tmp_path):
     (tmp_path / "transforms.json").write_text(json.dumps({"frames": [{"file_path": "x.png", "transform_matrix": np.eye(4).tolist()}]}))
     with pytest.raises(DatasetError, match="does not exist"):
         load_dataset(tmp_path)
+
+
+def test_fused_render_matches_the_training_path(trained):
+    from flynerf.ground.nerf.rays import image_rays
+
+    ds, tr = trained
+    i = ds.test_idx[1]
+    o, d = (torch.from_numpy(a) for a in image_rays(ds.cam2world[i], ds.intrinsics[i]))
+    tr.model.eval()
+    with torch.no_grad():
+        slow = tr.model(o, d)
+        fast = tr.model.render_fast(o, d)
+    assert torch.allclose(slow.rgb, fast.rgb, atol=1e-4)
+    assert torch.allclose(slow.acc, fast.acc, atol=1e-4)
+    assert torch.allclose(slow.depth, fast.depth, atol=1e-3)
