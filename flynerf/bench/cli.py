@@ -8,6 +8,7 @@ import sys
 BENCHES = {
     "stream": "flynerf.bench.stream",
     "nerf": "flynerf.bench.nerf",
+    "survey": "flynerf.bench.survey",
 }
 
 

@@ -1,0 +1,93 @@
+"""The onboard agent: flies capture poses and turns what the camera sees there into frames.
+
+States (published as :class:`Status` through the streamer): ``idle`` -> ``survey`` (or
+``capturing`` for a plan) -> ``landing`` -> ``done``; a failure goes to ``aborted`` with the
+reason. At each reached pose the camera is triggered; the frame is tagged with the pose the
+agent *measured* (its pose source interpolated at the capture time, composed with the camera
+mount at the pose's gimbal pitch), stored, then published.
+
+The camera is any callable ``capture(mount) -> (rgb, t_capture_s)``: a real camera ignores the
+mount (the gimbal is set by the flight controller); in simulation it renders the world at the
+vehicle's *true* pose, so pose noise shows up as it would on a real drone.
+
+Not here yet: the long-running service (waiting for plans on the plan key, watchdog,
+restart recovery) — see issue 4/8.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from flynerf.shared.messages import CapturePose, Intrinsics
+
+from .camera.base import CapturedImage
+from .flight import Flight, FlightError
+from .pose import CameraMount, PoseBuffer, PoseError
+from .stream import FrameStreamer
+
+__all__ = ["Agent", "CaptureReport"]
+
+log = logging.getLogger(__name__)
+
+CameraFn = Callable[[CameraMount], tuple[np.ndarray, float]]
+
+
+@dataclass
+class CaptureReport:
+    waypoints: int = 0
+    reached: int = 0
+    frames: int = 0
+    position_errors_m: list = field(default_factory=list)
+    error: str = ""
+
+
+class Agent:
+    def __init__(self, flight: Flight, poses: PoseBuffer, camera: CameraFn, intrinsics: Intrinsics,
+                 streamer: FrameStreamer, mount_offset_m=(0.0, 0.0, 0.0), pose_source_name: str = "telemetry"):
+        self.flight = flight
+        self.poses = poses
+        self.camera = camera
+        self.intrinsics = intrinsics
+        self.streamer = streamer
+        self.mount_offset_m = tuple(mount_offset_m)
+        self.pose_source_name = pose_source_name
+
+    def _state(self, state: str, message: str = "") -> None:
+        self.streamer.state, self.streamer.message = state, message
+        self.streamer.publish_status()
+
+    async def capture_here(self, pitch_deg: float) -> None:
+        mount = CameraMount(self.mount_offset_m, pitch_deg)
+        rgb, t = self.camera(mount)
+        c2w = self.poses.camera_at(t, mount)
+        self.streamer.capture(CapturedImage(t, self.intrinsics, rgb=rgb), cam2world=c2w,
+                              pose_source=self.pose_source_name)
+
+    async def fly_and_capture(self, poses: list[CapturePose], alt_m: float, state: str = "survey",
+                              speed_mps: float | None = None) -> CaptureReport:
+        """Take off, fly ``poses`` capturing at each, land. Errors abort (return home) and are
+        reported, never raised past here: the frames already stored stay stored."""
+        rep = CaptureReport(waypoints=len(poses))
+
+        async def at(i, pose):
+            rep.reached += 1
+            await self.capture_here(pose.pitch_deg)
+            rep.frames += 1
+
+        try:
+            self._state("takeoff")
+            await self.flight.takeoff(alt_m)
+            self._state(state)
+            rep.position_errors_m = await self.flight.fly_poses(poses, at, speed_mps)
+            self._state("landing")
+            await self.flight.land()
+            self._state("done")
+        except (FlightError, PoseError) as e:
+            rep.error = str(e)
+            log.error("flight aborted: %s", e)
+            self._state("aborted", str(e))
+        return rep
