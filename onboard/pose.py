@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import asyncio
 import bisect
+import logging
 import threading
 import time
 from dataclasses import dataclass
@@ -24,7 +25,8 @@ import numpy as np
 
 from flynerf.shared import geometry
 
-__all__ = ["PoseError", "PoseBuffer", "CameraMount", "body2world_from_ned_quat", "TelemetryPoseSource"]
+__all__ = ["PoseError", "PoseBuffer", "CameraMount", "body2world_from_ned_quat", "TelemetryPoseSource",
+           "MocapPoseSource", "ned_attitude_from_body2world"]
 
 _FRD2FLU = np.diag([1.0, -1.0, -1.0])
 
@@ -145,3 +147,52 @@ class TelemetryPoseSource:
             t = time.time() - self.latency_s
             self.buffer.add(t, geometry.world_from_ned([p.north_m, p.east_m, p.down_m]),
                             body2world_from_ned_quat(self._q))
+
+
+def ned_attitude_from_body2world(body2world: np.ndarray) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) in radians of an FRD body in NED, from a FLU body-to-world rotation."""
+    r = geometry.NED2WORLD @ np.asarray(body2world, dtype=float)[:3, :3] @ _FRD2FLU  # NED <- FRD
+    yaw = float(np.arctan2(r[1, 0], r[0, 0]))
+    pitch = float(-np.arcsin(np.clip(r[2, 0], -1.0, 1.0)))
+    roll = float(np.arctan2(r[2, 1], r[2, 2]))
+    return roll, pitch, yaw
+
+
+class MocapPoseSource:
+    """Vehicle poses from a motion-capture system (the paper's Vicon), for indoor flight.
+
+    ``on_pose(t_capture_s, position_m, body2world)`` is what a mocap client calls for every
+    tracked frame, already stamped with the capture time (the DataStream SDK gives latency):
+    poses are given in the mocap frame and turned into the world frame by ``mocap2world``.
+    With ``forward`` (a MAVSDK ``MocapAsync``), each pose is also sent to the autopilot as a
+    VISION_POSITION_ESTIMATE, as an indoor PX4 needs for its own estimator.
+    """
+
+    def __init__(self, buffer: PoseBuffer | None = None, mocap2world: np.ndarray | None = None,
+                 forward=None, loop: asyncio.AbstractEventLoop | None = None):
+        self.buffer = buffer or PoseBuffer()
+        self.mocap2world = np.eye(4) if mocap2world is None else np.asarray(mocap2world, dtype=float)
+        self.forward = forward
+        self.loop = loop
+        self.forwarded = 0
+
+    def on_pose(self, t_capture_s: float, position_m, body2world_mocap: np.ndarray) -> None:
+        t = self.mocap2world
+        pos = t[:3, :3] @ np.asarray(position_m, dtype=float) + t[:3, 3]
+        rot = t[:3, :3] @ np.asarray(body2world_mocap, dtype=float)[:3, :3]
+        self.buffer.add(t_capture_s, pos, rot)
+        if self.forward is not None and self.loop is not None:
+            self.loop.call_soon_threadsafe(lambda: asyncio.ensure_future(self._send(t_capture_s, pos, rot)))
+
+    async def _send(self, t_s: float, pos: np.ndarray, rot: np.ndarray) -> None:
+        from mavsdk.asyncio.plugins.mocap import AngleBody, Covariance, PositionBody, VisionPositionEstimate
+
+        n, e, d = geometry.ned_from_world(pos)
+        roll, pitch, yaw = ned_attitude_from_body2world(rot)
+        msg = VisionPositionEstimate(int(t_s * 1e6), PositionBody(float(n), float(e), float(d)),
+                                     AngleBody(roll, pitch, yaw), Covariance([float("nan")]))
+        try:
+            await self.forward.set_vision_position_estimate(msg)
+            self.forwarded += 1
+        except Exception as e:  # fire and forget, as MAVLink mocap is; count what went out
+            logging.getLogger(__name__).warning("mocap forward failed: %s", e)

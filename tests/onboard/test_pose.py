@@ -65,3 +65,41 @@ def test_telemetry_pose_matches_the_vehicle():
                 await f.land()
 
     asyncio.run(asyncio.wait_for(main(), 90))
+
+
+def test_mocap_poses_reach_the_buffer_and_the_autopilot():
+    import time
+
+    from flynerf.onboard.flight import Flight, FlightConfig
+    from flynerf.onboard.pose import MocapPoseSource
+    from flynerf.sim.mocap import SimMocap
+    from flynerf.sim.vehicle import SimVehicle
+    from mavsdk.asyncio.plugins.mocap import MocapAsync
+
+    from ..onboard.test_flight import udp_port
+
+    # the mocap room's frame: turned 90 degrees and offset from the world frame
+    world2mocap = np.eye(4)
+    world2mocap[:3, :3] = [[0, 1, 0], [-1, 0, 0], [0, 0, 1]]
+    world2mocap[:3, 3] = [5.0, -2.0, 0.0]
+
+    async def main():
+        port = udp_port()
+        with SimVehicle(port) as v:
+            async with Flight(FlightConfig(address=f"udpin://127.0.0.1:{port}")) as f:
+                src = MocapPoseSource(mocap2world=np.linalg.inv(world2mocap), forward=MocapAsync(f.system),
+                                      loop=asyncio.get_running_loop())
+                with SimMocap(v, src.on_pose, latency_s=0.02, world2mocap=world2mocap):
+                    await f.takeoff(2.0)
+                    await f.goto([1.5, -1.0, 2.0], 30.0)
+                    await asyncio.sleep(0.5)
+                    pose = src.buffer.at(time.time() - 0.1)
+                    ned, yaw = v.true_pose_ned()
+                    assert np.linalg.norm(pose[:3, 3] - g.world_from_ned(ned)) < 0.05
+                    assert np.allclose(pose[:3, 0], [math.sin(yaw), math.cos(yaw), 0], atol=0.02)
+                    assert src.forwarded > 10 and v.mocap is not None
+                    _, est = v.mocap  # what the autopilot received, in NED
+                    assert np.linalg.norm(est[:3] - ned) < 0.1 and abs(est[3] - yaw) < 0.05
+                await f.land()
+
+    asyncio.run(asyncio.wait_for(main(), 90))
