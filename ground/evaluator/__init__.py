@@ -1,0 +1,9 @@
+"""The image evaluation module: the paper's CNN, its ONNX export and onnxruntime scoring."""
+
+from .labels import LabelRule, label
+from .model import EvaluatorCNN, EvaluatorConfig, count_params
+from .onnx_io import Scorer, export_onnx
+from .preprocess import Preprocess, check_batch
+
+__all__ = ["LabelRule", "label", "EvaluatorCNN", "EvaluatorConfig", "count_params", "Scorer", "export_onnx",
+           "Preprocess", "check_batch"]

@@ -1,0 +1,70 @@
+"""ONNX export (one self-contained file, dynamic batch, preprocessing in its metadata) and
+scoring with onnxruntime only.
+
+The export uses torch's TorchScript-based exporter (``dynamo=False``): it writes weights inside
+the file and needs no onnxscript; torch marks it deprecated, so moving to the torch.export-based
+exporter (with ``external_data=False``) is the way forward once onnxscript is a dependency."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .preprocess import Preprocess
+
+__all__ = ["export_onnx", "Scorer", "METADATA_KEY"]
+
+METADATA_KEY = "flynerf.preprocess"
+
+
+def export_onnx(model, prep: Preprocess, path: Path, check: bool = True, atol: float = 1e-4) -> Path:
+    """Write ``model`` to ``path``; with ``check``, torch and onnxruntime must agree to ``atol``."""
+    import onnx
+    import torch
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    model = model.eval()
+    h, w = prep.size
+    dummy = torch.zeros(2, 3, h, w)
+    torch.onnx.export(model, (dummy,), str(path), input_names=["image"], output_names=["prob"],
+                      dynamic_axes={"image": {0: "batch"}, "prob": {0: "batch"}}, dynamo=False)
+    m = onnx.load(str(path))
+    entry = m.metadata_props.add()
+    entry.key, entry.value = METADATA_KEY, prep.to_json()
+    onnx.save(m, str(path))
+    if check:
+        x = torch.from_numpy(np.random.default_rng(0).normal(size=(5, 3, h, w)).astype(np.float32))
+        with torch.no_grad():
+            ref = model(x).numpy()
+        got = Scorer(path).session.run(None, {"image": x.numpy()})[0]
+        err = float(np.abs(ref - got).max())
+        if err > atol:
+            raise RuntimeError(f"ONNX export disagrees with torch by {err:.2e} (> {atol})")
+    return path
+
+
+class Scorer:
+    """Scores batches of renders with an exported evaluator (onnxruntime, CPU)."""
+
+    def __init__(self, path: str | Path, threads: int | None = None):
+        import onnxruntime as ort
+
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"evaluator model {path} does not exist")
+        opts = ort.SessionOptions()
+        if threads:
+            opts.intra_op_num_threads = threads
+        self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        meta = self.session.get_modelmeta().custom_metadata_map
+        if METADATA_KEY not in meta:
+            raise ValueError(f"{path} has no {METADATA_KEY!r} metadata: not a FlyNeRF evaluator")
+        self.prep = Preprocess.from_json(meta[METADATA_KEY])
+
+    def score(self, images, batch_size: int = 64) -> np.ndarray:
+        """Probabilities (N,) that each image (N, H, W, 3; uint8 or float in [0, 1]) is high quality."""
+        x = self.prep(images)
+        out = [self.session.run(None, {"image": x[i : i + batch_size]})[0] for i in range(0, len(x), batch_size)]
+        return np.concatenate(out).reshape(-1)

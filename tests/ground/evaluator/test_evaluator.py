@@ -1,0 +1,70 @@
+import numpy as np
+import pytest
+import torch
+
+from flynerf.ground.evaluator import EvaluatorCNN, EvaluatorConfig, LabelRule, Preprocess, Scorer, count_params, export_onnx, label
+from flynerf.ground.evaluator.train import train_evaluator
+
+SMALL = EvaluatorConfig(input_hw=(32, 32), fc=(32, 16))
+
+
+def test_label_rule_follows_the_paper():
+    # low only when both are below: Table I's 17.0 dB / 0.73 render was scored high
+    assert label(17.0, 0.73) == 1
+    assert label(25.0, 0.5) == 1
+    assert label(19.9, 0.69) == 0
+    assert label(20.0, 0.5) == 1 and label(10.0, 0.7) == 1  # thresholds are strict
+    assert LabelRule(psnr_db=25.0, ssim=0.8)(24.0, 0.75) == 0
+
+
+def test_paper_size_and_default():
+    assert abs(count_params(EvaluatorCNN(EvaluatorConfig.paper())) - 16.3e6) < 0.2e6
+    out = EvaluatorCNN()(torch.zeros(2, 3, 128, 128))
+    assert out.shape == (2,) and torch.all((out > 0) & (out < 1))
+
+
+def test_export_parity_and_dynamic_batch(tmp_path):
+    torch.manual_seed(0)
+    m = EvaluatorCNN(SMALL)
+    prep = Preprocess(size=(32, 32))
+    path = export_onnx(m, prep, tmp_path / "ev.onnx")  # raises if torch and onnxruntime disagree > 1e-4
+    s = Scorer(path)
+    assert s.prep == prep  # preprocessing travelled with the model
+    imgs = np.random.default_rng(1).integers(0, 255, (7, 40, 50, 3), dtype=np.uint8)
+    with torch.no_grad():
+        ref = m(torch.from_numpy(prep(imgs))).numpy()
+    for bs in (1, 3, 64):
+        assert np.allclose(s.score(imgs, batch_size=bs), ref, atol=1e-4)
+
+
+@pytest.mark.parametrize("bad, why", [
+    (np.zeros((0, 32, 32, 3), np.uint8), "empty"),
+    (np.zeros((32, 32, 3), np.uint8), "add a batch axis"),
+    (np.zeros((2, 32, 32, 4), np.uint8), "shape"),
+    (np.zeros((2, 32, 32, 3), np.int32), "uint8 or float"),
+    (np.full((2, 32, 32, 3), np.nan, np.float32), "NaN"),
+    (np.full((2, 32, 32, 3), 7.0, np.float32), r"\[0, 1\]"),
+])
+def test_scoring_rejects_bad_input(tmp_path, bad, why):
+    s = Scorer(export_onnx(EvaluatorCNN(SMALL), Preprocess(size=(32, 32)), tmp_path / "ev.onnx"))
+    with pytest.raises(ValueError, match=why):
+        s.score(bad)
+
+
+def test_tiny_training_learns_a_separable_split():
+    # sharp textures (1) against the same textures blurred (0): a render's detail is what the CNN must see
+    from scipy.ndimage import gaussian_filter
+
+    rng = np.random.default_rng(0)
+    sharp = rng.random((60, 32, 32, 3)).astype(np.float32)
+    blurred = np.stack([gaussian_filter(im, sigma=(2, 2, 0)) for im in rng.random((60, 32, 32, 3)).astype(np.float32)])
+    x = np.concatenate([sharp, blurred])
+    y = np.array([1] * 60 + [0] * 60)
+    model, losses = train_evaluator(x, y, SMALL, epochs=8, seed=0)
+    assert losses[-1] < losses[0]
+    test_sharp = rng.random((20, 32, 32, 3)).astype(np.float32)
+    test_blur = np.stack([gaussian_filter(im, sigma=(2, 2, 0)) for im in rng.random((20, 32, 32, 3)).astype(np.float32)])
+    with torch.no_grad():
+        p = model(torch.from_numpy(Preprocess(size=(32, 32))(np.concatenate([test_sharp, test_blur])))).numpy()
+    acc = ((p > 0.5) == np.array([1] * 20 + [0] * 20)).mean()
+    assert acc >= 0.9, acc
