@@ -40,13 +40,18 @@ class Preprocess:
     std: tuple[float, float, float] = (0.25, 0.25, 0.25)
 
     def __call__(self, images) -> np.ndarray:
-        """Validated batch -> float32 NCHW, resized (area-averaging) and normalised."""
-        from skimage.transform import resize
+        """Validated batch -> float32 NCHW, resized and normalised.
+
+        Resizing is Pillow's antialiased bilinear filter on 8-bit images (float renders are
+        rounded to 8 bits first, as a saved render would be)."""
+        from PIL import Image
 
         a = check_batch(images)
         h, w = self.size
         if a.shape[1:3] != (h, w):
-            a = np.stack([resize(im, (h, w), order=1, anti_aliasing=True, preserve_range=True) for im in a])
+            u8 = (np.clip(a, 0, 1) * 255 + 0.5).astype(np.uint8)
+            a = np.stack([np.asarray(Image.fromarray(im).resize((w, h), Image.Resampling.BILINEAR)) for im in u8])
+            a = a.astype(np.float32) / 255.0
         a = (a - np.asarray(self.mean, np.float32)) / np.asarray(self.std, np.float32)
         return np.ascontiguousarray(a.transpose(0, 3, 1, 2), dtype=np.float32)
 
