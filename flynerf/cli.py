@@ -14,6 +14,7 @@ COMMANDS = {
     "train": ("flynerf.ground.nerf.cli", "train a NeRF on a dataset or sim scene"),
     "render": ("flynerf.ground.nerf.cli", "render a trained NeRF at given poses"),
     "export": ("flynerf.ground.nerf.cli", "export a trained NeRF's point cloud and mesh (PLY)"),
+    "evaluator": ("flynerf.ground.evaluator.cli", "the render-quality CNN: dataset, train, export, score"),
     "bench": ("flynerf.bench.cli", "benchmarks that print JSON lines (stream, ...)"),
     "demo": ("flynerf.demo", "the loopback demo: a simulated drone streams to a ground station"),
 }

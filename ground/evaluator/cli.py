@@ -1,0 +1,159 @@
+"""``flynerf evaluator dataset | train | export | score``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["main"]
+
+
+def _load_images(root: Path, rows: list[dict]) -> np.ndarray:
+    from PIL import Image
+
+    return np.stack([np.asarray(Image.open(root / r["path"]).convert("RGB")) for r in rows])
+
+
+def metrics(p: np.ndarray, y: np.ndarray, psnrs: np.ndarray) -> dict:
+    """Accuracy, ROC AUC (Mann-Whitney), confusion matrix, a 5-bin reliability table, and the
+    Spearman correlation of the score with PSNR."""
+    from scipy.stats import rankdata, spearmanr
+
+    pred = (p >= 0.5).astype(int)
+    pos, neg = y == 1, y == 0
+    auc = float("nan")
+    if pos.any() and neg.any():
+        r = rankdata(p)
+        auc = float((r[pos].sum() - pos.sum() * (pos.sum() + 1) / 2) / (pos.sum() * neg.sum()))
+    bins = np.linspace(0, 1, 6)
+    rel = []
+    for lo, hi in zip(bins[:-1], bins[1:]):
+        m = (p >= lo) & ((p < hi) | (hi == 1.0))
+        if m.any():
+            rel.append({"bin": [round(lo, 1), round(hi, 1)], "n": int(m.sum()), "mean_score": round(float(p[m].mean()), 3),
+                        "frac_high": round(float(y[m].mean()), 3)})
+    return {"accuracy": round(float((pred == y).mean()), 4), "roc_auc": round(auc, 4),
+            "confusion": {"tn": int(((pred == 0) & neg).sum()), "fp": int(((pred == 1) & neg).sum()),
+                          "fn": int(((pred == 0) & pos).sum()), "tp": int(((pred == 1) & pos).sum())},
+            "reliability": rel, "spearman_psnr": round(float(spearmanr(p, psnrs).statistic), 4), "n": int(len(y))}
+
+
+def cmd_dataset(argv) -> int:
+    from flynerf.sim.world import SPLITS
+
+    from .dataset import generate, plan_variants
+
+    p = argparse.ArgumentParser(prog="flynerf evaluator dataset", description="renders of varied NeRFs, labelled")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--scenes", nargs="+", default=SPLITS["train"], help="training scenes only")
+    p.add_argument("--nerfs", type=int, default=32)
+    p.add_argument("--views-per-nerf", type=int, default=64)
+    p.add_argument("--max-steps", type=int, default=1500)
+    p.add_argument("--size", default="128x96")
+    p.add_argument("--seed", type=int, default=0)
+    a = p.parse_args(argv)
+    w, h = (int(x) for x in a.size.split("x"))
+    variants = plan_variants(a.scenes, a.nerfs, a.seed, a.max_steps)
+    print(generate(a.out, variants, a.views_per_nerf, (w, h), progress=lambda m: print(m, file=sys.stderr, flush=True)))
+    return 0
+
+
+def cmd_train(argv) -> int:
+    import torch
+
+    from .dataset import balanced, load_rows
+    from .model import EvaluatorConfig, count_params
+    from .preprocess import Preprocess
+    from .train import train_evaluator
+
+    p = argparse.ArgumentParser(prog="flynerf evaluator train", description="train the CNN, split by scene")
+    p.add_argument("data", type=Path)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--test-scenes", nargs="+", default=None, help="held-out scenes (default: the last one)")
+    p.add_argument("--epochs", type=int, default=20)
+    p.add_argument("--seed", type=int, default=0)
+    a = p.parse_args(argv)
+    rows = load_rows(a.data)
+    if not rows:
+        raise SystemExit(f"flynerf evaluator train: no rows in {a.data}/rows")
+    scenes = sorted({r["scene"] for r in rows})
+    test = set(a.test_scenes or scenes[-1:])
+    if not test < set(scenes):
+        raise SystemExit(f"--test-scenes must be some, not all, of {scenes}")
+    train_rows = balanced([r for r in rows if r["scene"] not in test], a.seed)
+    test_rows = [r for r in rows if r["scene"] in test]
+    if not train_rows:
+        raise SystemExit("no balanced training data (one class is missing)")
+    cfg = EvaluatorConfig()
+    prep = Preprocess(size=cfg.input_hw)
+    model, losses = train_evaluator(_load_images(a.data, train_rows), [r["label"] for r in train_rows], cfg, prep,
+                                    epochs=a.epochs, seed=a.seed, log=lambda m: print(m, file=sys.stderr))
+    with torch.no_grad():
+        x = torch.from_numpy(prep(_load_images(a.data, test_rows)))
+        score = torch.cat([model(x[i : i + 64]) for i in range(0, len(x), 64)]).numpy()
+    report = metrics(score, np.array([r["label"] for r in test_rows]), np.array([r["psnr"] for r in test_rows]))
+    report.update(test_scenes=sorted(test), n_train=len(train_rows), params=count_params(model), losses=losses)
+    a.out.mkdir(parents=True, exist_ok=True)
+    torch.save(model.state_dict(), a.out / "model.pt")
+    (a.out / "config.json").write_text(json.dumps({"model": {"input_hw": cfg.input_hw, "channels": cfg.channels,
+                                                             "fc": cfg.fc, "dropout": cfg.dropout},
+                                                   "preprocess": json.loads(prep.to_json()), "report": report}, indent=1))
+    print(json.dumps({k: v for k, v in report.items() if k != "losses"}))
+    return 0
+
+
+def cmd_export(argv) -> int:
+    import torch
+
+    from .model import EvaluatorCNN, EvaluatorConfig
+    from .onnx_io import export_onnx
+    from .preprocess import Preprocess
+
+    p = argparse.ArgumentParser(prog="flynerf evaluator export", description="export a trained evaluator to ONNX")
+    p.add_argument("model", type=Path)
+    p.add_argument("--out", type=Path, required=True)
+    a = p.parse_args(argv)
+    body = json.loads((a.model / "config.json").read_text())
+    m = body["model"]
+    model = EvaluatorCNN(EvaluatorConfig(tuple(m["input_hw"]), tuple(m["channels"]), tuple(m["fc"]), m["dropout"]))
+    model.load_state_dict(torch.load(a.model / "model.pt", weights_only=True))
+    print(export_onnx(model, Preprocess.from_json(json.dumps(body["preprocess"])), a.out))
+    return 0
+
+
+def cmd_score(argv) -> int:
+    from PIL import Image
+
+    from .onnx_io import Scorer
+
+    p = argparse.ArgumentParser(prog="flynerf evaluator score", description="score images with an ONNX evaluator")
+    p.add_argument("images", nargs="+", type=Path)
+    p.add_argument("--model", type=Path, required=True)
+    p.add_argument("--json", action="store_true")
+    a = p.parse_args(argv)
+    imgs = []
+    for path in a.images:
+        try:
+            imgs.append(np.asarray(Image.open(path).convert("RGB")))
+        except OSError as e:
+            raise SystemExit(f"flynerf evaluator score: cannot read {path}: {e}") from None
+    if len({im.shape for im in imgs}) != 1:
+        raise SystemExit("flynerf evaluator score: images must share one size")
+    probs = Scorer(a.model).score(np.stack(imgs))
+    out = [{"image": str(p_), "probability": round(float(s), 5)} for p_, s in zip(a.images, probs)]
+    print(json.dumps(out) if a.json else "\n".join(f"{o['probability']:.3f}  {o['image']}" for o in out))
+    return 0
+
+
+COMMANDS = {"dataset": cmd_dataset, "train": cmd_train, "export": cmd_export, "score": cmd_score}
+
+
+def main(argv: list[str]) -> int:
+    if not argv or argv[0] not in COMMANDS:
+        print("usage: flynerf evaluator {dataset,train,export,score} ...", file=sys.stderr)
+        return 2
+    return COMMANDS[argv[0]](argv[1:])

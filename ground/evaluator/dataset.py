@@ -1,0 +1,171 @@
+"""The evaluator's training data: renders of deliberately varied NeRFs, with ground truth.
+
+Over the *training* scenes of ``sim/world`` only (test scenes are refused), NeRFs of varied
+quality are trained — few to many views, short to long training, pose noise, dark or noisy
+inputs — and rendered from poses on a sphere band around the scene that have ground truth.
+Every render is compared with the truth (PSNR, SSIM) and labelled with the paper's rule.
+
+Layout: ``OUT/renders/<nerf>_<k>.png``, ``OUT/rows/<nerf>.jsonl`` (one row per render: scene,
+scene seed, NeRF settings, pose, PSNR, SSIM, label, path) and ``OUT/manifest.csv`` rebuilt from
+the rows. A NeRF counts as done once its rows file exists (written atomically after its
+renders), so a run stopped anywhere continues where it was. ``balanced.csv`` lists a 50/50
+subset of the classes, as the paper trained on.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .labels import LabelRule
+
+__all__ = ["NerfVariant", "plan_variants", "generate", "load_rows", "balanced"]
+
+
+@dataclass(frozen=True)
+class NerfVariant:
+    scene: str
+    scene_seed: int
+    n_views: int
+    train_steps: int
+    pose_noise_m: float = 0.0
+    gain: float = 1.0
+    noise_std: float = 0.0
+    seed: int = 0
+
+    @property
+    def name(self) -> str:
+        return (f"{self.scene}-s{self.scene_seed}-v{self.n_views}-t{self.train_steps}-p{self.pose_noise_m:g}"
+                f"-g{self.gain:g}-n{self.noise_std:g}-r{self.seed}")
+
+
+def plan_variants(scenes: list[str], n_nerfs: int, seed: int = 0, max_steps: int = 1500) -> list[NerfVariant]:
+    """A seeded spread of NeRF settings over ``scenes`` (training scenes only)."""
+    from flynerf.sim.world import check_split
+
+    check_split(scenes, "train", "the evaluator's data")
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n_nerfs):
+        out.append(NerfVariant(
+            scene=scenes[i % len(scenes)],
+            scene_seed=int(rng.integers(0, 1000)),
+            n_views=int(rng.choice([6, 10, 16, 24, 40, 60])),
+            train_steps=int(rng.choice([max_steps // 20, max_steps // 8, max_steps // 3, max_steps])),
+            pose_noise_m=float(rng.choice([0.0, 0.0, 0.05, 0.2])),
+            gain=float(rng.choice([1.0, 1.0, 1.0, 0.45])),
+            noise_std=float(rng.choice([0.0, 0.0, 0.04])),
+            seed=i,
+        ))
+    return out
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp.")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def _one(v: NerfVariant, out: Path, eval_views: int, size: tuple[int, int], rule: LabelRule) -> list[dict]:
+    import math
+
+    from PIL import Image
+
+    from flynerf.ground.metrics import psnr, ssim
+    from flynerf.ground.nerf.data import load_dataset
+    from flynerf.ground.nerf.render import render_view
+    from flynerf.ground.nerf.trainer import TrainConfig, Trainer
+    from flynerf.shared import geometry
+    from flynerf.shared.messages import CapturePose, Intrinsics
+    from flynerf.sim.camera import CameraRealism
+    from flynerf.sim.dataset import eval_sphere_poses, render_dataset
+    from flynerf.sim.world import get_scene, render
+
+    scene = get_scene(v.scene, v.scene_seed)
+    w, h = size
+    f = 0.5 * w / math.tan(math.radians(69.4) / 2)
+    intr = Intrinsics(w, h, f, f, w / 2, h / 2)
+    rng = np.random.default_rng(v.seed)
+    train_poses = eval_sphere_poses(scene, v.n_views, seed=1000 + v.seed)
+    with tempfile.TemporaryDirectory(prefix="flynerf-evds-") as tmp:
+        realism = CameraRealism(gain=v.gain, noise_std=v.noise_std, seed=v.seed)
+        render_dataset(scene, train_poses, Path(tmp), intr, realism=realism)
+        if v.pose_noise_m > 0:  # the NeRF is told slightly wrong poses, as from a noisy drone
+            body = json.loads((Path(tmp) / "transforms.json").read_text())
+            for fr in body["frames"]:
+                fr["transform_matrix"][0][3] += float(rng.normal(0, v.pose_noise_m))
+                fr["transform_matrix"][1][3] += float(rng.normal(0, v.pose_noise_m))
+                fr["transform_matrix"][2][3] += float(rng.normal(0, v.pose_noise_m))
+            (Path(tmp) / "transforms.json").write_text(json.dumps(body))
+        ds = load_dataset(tmp, holdout_every=0)
+        tr = Trainer(ds, TrainConfig(seed=v.seed), log=lambda m: None)
+        tr.fit(steps=v.train_steps, progress=False)
+    rows = []
+    for k, pose in enumerate(eval_sphere_poses(scene, eval_views, seed=v.seed + 7)):
+        c2w = geometry.cam2world_from_yaw_pitch(pose.position_m, pose.yaw_deg, pose.pitch_deg)
+        pred = render_view(tr.model, c2w, intr).rgb
+        gt = render(scene, c2w, intr).rgb
+        p, s = psnr(pred, gt), ssim(pred, gt)
+        rel = f"renders/{v.name}_{k:03d}.png"
+        Image.fromarray((pred * 255 + 0.5).astype(np.uint8)).save(out / rel)
+        rows.append({"path": rel, "scene": v.scene, "nerf": v.name, "settings": dataclasses.asdict(v),
+                     "pose": CapturePose.to_dict(pose), "psnr": round(p, 4), "ssim": round(s, 5),
+                     "label": rule(p, s)})
+    return rows
+
+
+def generate(out: str | Path, variants: list[NerfVariant], eval_views: int = 64, size=(128, 96),
+             rule: LabelRule = LabelRule(), progress=print) -> Path:
+    """Train, render and label every variant not done yet; returns the manifest path."""
+    out = Path(out)
+    (out / "renders").mkdir(parents=True, exist_ok=True)
+    (out / "rows").mkdir(exist_ok=True)
+    t0 = time.perf_counter()
+    for i, v in enumerate(variants):
+        path = out / "rows" / f"{v.name}.jsonl"
+        if path.is_file():
+            continue
+        rows = _one(v, out, eval_views, size, rule)
+        _atomic_text(path, "".join(json.dumps(r) + "\n" for r in rows))
+        lows = sum(r["label"] == 0 for r in rows)
+        progress(f"[{i + 1}/{len(variants)}] {v.name}: {len(rows)} renders, {lows} low, "
+                 f"mean PSNR {np.mean([r['psnr'] for r in rows]):.1f} dB ({time.perf_counter() - t0:.0f} s)")
+    rows = load_rows(out)
+    with open(out / "manifest.csv", "w", newline="") as f:
+        wr = csv.writer(f)
+        wr.writerow(["path", "scene", "nerf", "psnr", "ssim", "label"])
+        for r in rows:
+            wr.writerow([r["path"], r["scene"], r["nerf"], r["psnr"], r["ssim"], r["label"]])
+    bal = balanced(rows)
+    with open(out / "balanced.csv", "w", newline="") as f:
+        wr = csv.writer(f)
+        wr.writerow(["path", "label"])
+        for r in bal:
+            wr.writerow([r["path"], r["label"]])
+    return out / "manifest.csv"
+
+
+def load_rows(out: str | Path) -> list[dict]:
+    rows = []
+    for p in sorted((Path(out) / "rows").glob("*.jsonl")):
+        rows += [json.loads(line) for line in p.read_text().splitlines() if line.strip()]
+    return rows
+
+
+def balanced(rows: list[dict], seed: int = 0) -> list[dict]:
+    """Equal numbers of low and high renders (the larger class subsampled, seeded)."""
+    rng = np.random.default_rng(seed)
+    low = [r for r in rows if r["label"] == 0]
+    high = [r for r in rows if r["label"] == 1]
+    n = min(len(low), len(high))
+    pick = lambda xs: [xs[i] for i in sorted(rng.choice(len(xs), n, replace=False))] if n else []
+    return pick(low) + pick(high)

@@ -1,0 +1,59 @@
+import json
+
+import numpy as np
+import pytest
+
+from flynerf.ground.evaluator.dataset import NerfVariant, balanced, generate, load_rows, plan_variants
+
+
+def test_variants_only_from_training_scenes():
+    with pytest.raises(ValueError, match="only use train scenes"):
+        plan_variants(["arch_plaza", "courtyard"], 4)
+    vs = plan_variants(["arch_plaza", "rubble"], 6, seed=1)
+    assert vs == plan_variants(["arch_plaza", "rubble"], 6, seed=1)  # seeded
+    assert {v.scene for v in vs} == {"arch_plaza", "rubble"}
+    assert len({v.name for v in vs}) == 6
+
+
+def test_generate_labels_and_resumes(tmp_path):
+    vs = [NerfVariant("rubble", 1, 6, 10, seed=0), NerfVariant("rubble", 1, 12, 60, seed=1)]
+    lines = []
+    generate(tmp_path, vs[:1], eval_views=3, size=(48, 36), progress=lines.append)
+    first = (tmp_path / "rows" / f"{vs[0].name}.jsonl").read_text()
+    generate(tmp_path, vs, eval_views=3, size=(48, 36), progress=lines.append)  # continues: only the 2nd runs
+    assert (tmp_path / "rows" / f"{vs[0].name}.jsonl").read_text() == first
+    assert len(lines) == 2
+    rows = load_rows(tmp_path)
+    assert len(rows) == 6
+    for r in rows:
+        assert (tmp_path / r["path"]).is_file()
+        assert r["label"] == (0 if (r["ssim"] < 0.7 and r["psnr"] < 20) else 1)
+        assert set(r["pose"]) == {"position_m", "yaw_deg", "pitch_deg"}
+    assert (tmp_path / "manifest.csv").read_text().count("\n") == 7
+    b = balanced(rows)
+    assert sum(r["label"] for r in b) * 2 == len(b)
+
+
+def test_cli_train_export_score(tmp_path):
+    """dataset -> train (scene split) -> export -> score, through the commands."""
+    import subprocess
+    import sys
+
+    data = tmp_path / "data"
+    vs = [NerfVariant("rubble", 1, 6, 5, seed=0), NerfVariant("rubble", 1, 20, 80, seed=1),
+          NerfVariant("village", 2, 6, 5, seed=2), NerfVariant("village", 2, 20, 80, seed=3)]
+    generate(data, vs, eval_views=3, size=(48, 36), progress=lambda m: None)
+    run = lambda *a: subprocess.run([sys.executable, "-m", "flynerf", "evaluator", *a], capture_output=True,
+                                    text=True, timeout=300)
+    r = run("train", str(data), "--out", str(tmp_path / "m"), "--epochs", "2", "--test-scenes", "village")
+    # seeded: the 5-step NeRFs give low-quality renders, the 80-step ones high, on both scenes
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout.strip().splitlines()[-1])
+    assert rep["test_scenes"] == ["village"] and rep["n"] == 6 and 0 <= rep["accuracy"] <= 1
+    r = run("export", str(tmp_path / "m"), "--out", str(tmp_path / "ev.onnx"))
+    assert r.returncode == 0, r.stderr
+    imgs = sorted((data / "renders").glob("*.png"))[:3]
+    r = run("score", *map(str, imgs), "--model", str(tmp_path / "ev.onnx"), "--json")
+    assert r.returncode == 0, r.stderr
+    scores = json.loads(r.stdout)
+    assert len(scores) == 3 and all(0 <= s["probability"] <= 1 for s in scores)
