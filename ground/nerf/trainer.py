@@ -346,7 +346,8 @@ def resume(run: Path, ds: NerfDataset, log=None) -> Trainer:
         raise ValueError(f"{run} was trained on {body['n_images']} images, this dataset has {len(ds.train_idx)}")
     tr = Trainer(ds, cfg, SceneNorm.from_dict(body["norm"]), log=log)
     model, _ = load_run(run)
-    tr.model.field.upsample(body["res"]) if tr.model.field.res != body["res"] else None
+    if tr.model.field.res != body["res"]:
+        tr.model.field.upsample(body["res"])
     with torch.no_grad():
         tr.model.field.density.data = model.field.density.data
         tr.model.field.colour.data = model.field.colour.data

@@ -164,7 +164,8 @@ class SimVehicle:
                 s.mode, s.target = "HOLD", s.pos.copy()  # PX4's offboard failsafe
             elif self.offboard_setpoint is not None:
                 s.target, s.target_yaw = self.offboard_setpoint[:3].copy(), self.offboard_setpoint[3]
-        if s.mode == "LAND" or s.mode == "RTL" and s.target is not None and np.linalg.norm(s.pos[:2] - s.target[:2]) < 0.3:
+        home_reached = s.mode == "RTL" and s.target is not None and np.linalg.norm(s.pos[:2] - s.target[:2]) < 0.3
+        if s.mode == "LAND" or home_reached:
             if s.mode == "RTL":
                 s.mode = "LAND"
             s.target = np.array([s.pos[0], s.pos[1], 0.0])
