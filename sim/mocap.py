@@ -9,8 +9,6 @@ import time
 
 import numpy as np
 
-from flynerf.shared import geometry
-
 __all__ = ["SimMocap"]
 
 
@@ -31,12 +29,10 @@ class SimMocap:
     def _run(self) -> None:
         pending = []
         while not self._stop.wait(1.0 / self.rate_hz):
-            ned, yaw = self.vehicle.true_pose_ned()
+            body = self.vehicle.true_body2world()
             t = time.time()
-            pos = geometry.world_from_ned(ned) + self._rng.normal(0, self.noise_m, 3) * (self.noise_m > 0)
-            # the sim vehicle flies level: FLU body yawed by the compass heading
-            c, s = np.cos(yaw), np.sin(yaw)
-            rot = np.array([[s, -c, 0.0], [c, s, 0.0], [0.0, 0.0, 1.0]])
+            pos = body[:3, 3] + self._rng.normal(0, self.noise_m, 3) * (self.noise_m > 0)
+            rot = body[:3, :3]
             m = self.world2mocap
             pending.append((t, m[:3, :3] @ pos + m[:3, 3], m[:3, :3] @ rot))
             while pending and time.time() - pending[0][0] >= self.latency_s:

@@ -33,7 +33,7 @@ async def run(a, work: Path) -> dict:
     from flynerf.ground.metrics import psnr
     from flynerf.onboard.agent import Agent
     from flynerf.onboard.flight import Flight, FlightConfig
-    from flynerf.onboard.pose import TelemetryPoseSource, body2world_from_ned_quat
+    from flynerf.onboard.pose import TelemetryPoseSource
     from flynerf.onboard.store import CaptureStore
     from flynerf.onboard.stream import FrameStreamer
     from flynerf.shared.codec import decode_jpeg
@@ -58,11 +58,7 @@ async def run(a, work: Path) -> dict:
     t0 = time.perf_counter()
     with SimVehicle(port, vcfg) as v:
         def camera(mount):
-            ned, yaw = v.true_pose_ned()  # the sim vehicle flies level: attitude is its yaw
-            body = np.eye(4)
-            body[:3, :3] = body2world_from_ned_quat([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
-            body[:3, 3] = world_from_ned(ned)
-            rgb, _, t = cam.capture(body @ mount.cam2body())
+            rgb, _, t = cam.capture(v.true_body2world() @ mount.cam2body())
             return rgb, t
 
         fcfg = FlightConfig(address=f"udpin://127.0.0.1:{port}", speed_mps=a.speed, waypoint_timeout_s=120)

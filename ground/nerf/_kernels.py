@@ -125,6 +125,21 @@ def _cell(v, res, bound):
     return i, u - i
 
 
+@njit(cache=True, inline="always")
+def _density_at(x, y, z, res, bound, dens):
+    ix, fx = _cell(x, res, bound)
+    iy, fy = _cell(y, res, bound)
+    iz, fz = _cell(z, res, bound)
+    acc = 0.0
+    for a in range(2):
+        wa = fx if a else 1.0 - fx
+        for b in range(2):
+            wb = fy if b else 1.0 - fy
+            for e in range(2):
+                acc += wa * wb * (fz if e else 1.0 - fz) * dens[((ix + a) * res + iy + b) * res + iz + e, 0]
+    return acc
+
+
 @njit(cache=True, parallel=True)
 def grid_forward(xg, res, bound, dens, col, out_d, out_c):
     """Trilinear density (P,) and colour (P, C) at grid points xg (P, 3)."""
@@ -152,17 +167,7 @@ def grid_forward(xg, res, bound, dens, col, out_d, out_c):
 @njit(cache=True, parallel=True)
 def grid_density(xg, res, bound, dens, out_d):
     for p in prange(xg.shape[0]):
-        ix, fx = _cell(xg[p, 0], res, bound)
-        iy, fy = _cell(xg[p, 1], res, bound)
-        iz, fz = _cell(xg[p, 2], res, bound)
-        acc = 0.0
-        for a in range(2):
-            wa = fx if a else 1.0 - fx
-            for b in range(2):
-                wb = fy if b else 1.0 - fy
-                for e in range(2):
-                    acc += wa * wb * (fz if e else 1.0 - fz) * dens[((ix + a) * res + iy + b) * res + iz + e, 0]
-        out_d[p] = acc
+        out_d[p] = _density_at(xg[p, 0], xg[p, 1], xg[p, 2], res, bound, dens)
 
 
 @njit(cache=True)
@@ -228,21 +233,6 @@ def adam_rows(param, buf, m, v, flag, lr, b1, b2, eps, c1, c2, clear_flag, res, 
             if clear_flag:
                 flag[r] = False
     return n_rows
-
-
-@njit(cache=True, inline="always")
-def _density_at(x, y, z, res, bound, dens):
-    ix, fx = _cell(x, res, bound)
-    iy, fy = _cell(y, res, bound)
-    iz, fz = _cell(z, res, bound)
-    acc = 0.0
-    for a in range(2):
-        wa = fx if a else 1.0 - fx
-        for b in range(2):
-            wb = fy if b else 1.0 - fy
-            for e in range(2):
-                acc += wa * wb * (fz if e else 1.0 - fz) * dens[((ix + a) * res + iy + b) * res + iz + e, 0]
-    return acc
 
 
 @njit(cache=True, inline="always")

@@ -128,6 +128,18 @@ class SimVehicle:
         with self._lock:
             return self.s.pos.copy(), self.s.yaw
 
+    def true_body2world(self) -> np.ndarray:
+        """The true body (FLU) pose in the world frame (ENU, origin at home), 4x4. The vehicle
+        flies level, so its attitude is its heading."""
+        from flynerf.shared import geometry
+
+        ned, yaw = self.true_pose_ned()
+        c, s = math.cos(yaw), math.sin(yaw)
+        t = np.eye(4)
+        t[:3, :3] = [[s, -c, 0.0], [c, s, 0.0], [0.0, 0.0, 1.0]]  # columns: forward, left, up
+        t[:3, 3] = geometry.world_from_ned(ned)
+        return t
+
     # -- main loop
 
     def _run(self) -> None:

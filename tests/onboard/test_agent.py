@@ -7,11 +7,10 @@ import numpy as np
 from flynerf.ground.metrics import psnr
 from flynerf.onboard.agent import Agent
 from flynerf.onboard.flight import Flight, FlightConfig
-from flynerf.onboard.pose import TelemetryPoseSource, body2world_from_ned_quat
+from flynerf.onboard.pose import TelemetryPoseSource
 from flynerf.onboard.store import CaptureStore
 from flynerf.onboard.stream import FrameStreamer
 from flynerf.shared.codec import decode_jpeg
-from flynerf.shared.geometry import world_from_ned
 from flynerf.shared.messages import Frame, decode
 from flynerf.shared.survey import rectangle_survey
 from flynerf.sim.camera import SimCamera, d435i_intrinsics
@@ -32,11 +31,7 @@ def fly(tmp_path, poses, silence_after=None):
         cam = SimCamera(SCENE, INTR)
         with SimVehicle(port) as v:
             def camera(mount):
-                ned, yaw = v.true_pose_ned()
-                body = np.eye(4)
-                body[:3, :3] = body2world_from_ned_quat([np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)])
-                body[:3, 3] = world_from_ned(ned)
-                rgb, _, t = cam.capture(body @ mount.cam2body())
+                rgb, _, t = cam.capture(v.true_body2world() @ mount.cam2body())
                 if silence_after is not None and store.count() + 1 >= silence_after:
                     v.silent.set()
                 return rgb, t
