@@ -41,6 +41,55 @@ def _outer(te, m, n_outer, far):
     return 0.5 * (e0 + e1), e1 - e0
 
 
+@njit(cache=True, inline="always")
+def _grid_point(o, d, r, t, inv_ext, contracted):
+    """Grid coordinates of the normalised point ``o[r] + t d[r]``."""
+    x = (o[r, 0] + d[r, 0] * t) * inv_ext[0]
+    y = (o[r, 1] + d[r, 1] * t) * inv_ext[1]
+    z = (o[r, 2] + d[r, 2] * t) * inv_ext[2]
+    if contracted:
+        return _contract(x, y, z)
+    return x, y, z
+
+
+@njit(cache=True, inline="always")
+def _outer_start(o, r, t0, t1, near):
+    """Where a ray's outer samples begin: its box exit, or for a ray that misses the box the
+    camera's own distance from the centre."""
+    return max(t1[r] if t1[r] > t0[r] else np.sqrt(o[r, 0] ** 2 + o[r, 1] ** 2 + o[r, 2] ** 2), near)
+
+
+@njit(cache=True)
+def _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, near, inv_ext,
+               p, rid, ts, deltas, xg, write):
+    """Visit ray ``r``'s occupied samples, writing them from index ``p`` when ``write``;
+    returns the index after the last one (so a first pass counts, a second fills)."""
+    if t1[r] > t0[r]:
+        k = 0
+        while True:
+            t = t0[r] + (k + u[r]) * step
+            if t >= t1[r]:
+                break
+            x, y, z = _grid_point(o, d, r, t, inv_ext, contracted)
+            if _occupied(x, y, z, occ, cells, bound):
+                if write:
+                    rid[p], ts[p], deltas[p] = r, t, step
+                    xg[p, 0], xg[p, 1], xg[p, 2] = x, y, z
+                p += 1
+            k += 1
+    if contracted:
+        te = _outer_start(o, r, t0, t1, near)
+        for m in range(n_outer):
+            t, seg = _outer(te, m, n_outer, far)
+            x, y, z = _grid_point(o, d, r, t, inv_ext, True)
+            if _occupied(x, y, z, occ, cells, bound):
+                if write:
+                    rid[p], ts[p], deltas[p] = r, t, seg
+                    xg[p, 0], xg[p, 1], xg[p, 2] = x, y, z
+                p += 1
+    return p
+
+
 @njit(cache=True, parallel=True)
 def march(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, near, inv_ext):
     """Occupied samples along each ray: (ray_id, t, delta, xg) flat, grouped by ray.
@@ -49,31 +98,10 @@ def march(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, ne
     contracted when ``contracted``."""
     n = o.shape[0]
     counts = np.zeros(n, np.int64)
+    no_i, no_f, no_x = np.empty(0, np.int64), np.empty(0, np.float32), np.empty((0, 3), np.float32)
     for r in prange(n):
-        c = 0
-        if t1[r] > t0[r]:
-            k = 0
-            while True:
-                t = t0[r] + (k + u[r]) * step
-                if t >= t1[r]:
-                    break
-                x = (o[r, 0] + d[r, 0] * t) * inv_ext[0]
-                y = (o[r, 1] + d[r, 1] * t) * inv_ext[1]
-                z = (o[r, 2] + d[r, 2] * t) * inv_ext[2]
-                if contracted:
-                    x, y, z = _contract(x, y, z)
-                if _occupied(x, y, z, occ, cells, bound):
-                    c += 1
-                k += 1
-        if contracted:
-            te = max(t1[r] if t1[r] > t0[r] else np.sqrt(o[r, 0] ** 2 + o[r, 1] ** 2 + o[r, 2] ** 2), near)
-            for m in range(n_outer):
-                t, _ = _outer(te, m, n_outer, far)
-                x, y, z = _contract((o[r, 0] + d[r, 0] * t) * inv_ext[0], (o[r, 1] + d[r, 1] * t) * inv_ext[1],
-                                    (o[r, 2] + d[r, 2] * t) * inv_ext[2])
-                if _occupied(x, y, z, occ, cells, bound):
-                    c += 1
-        counts[r] = c
+        counts[r] = _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, near,
+                               inv_ext, 0, no_i, no_f, no_f, no_x, False)
     offsets = np.zeros(n + 1, np.int64)
     for r in range(n):
         offsets[r + 1] = offsets[r] + counts[r]
@@ -83,37 +111,8 @@ def march(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, ne
     deltas = np.empty(total, np.float32)
     xg = np.empty((total, 3), np.float32)
     for r in prange(n):
-        p = offsets[r]
-        if t1[r] > t0[r]:
-            k = 0
-            while True:
-                t = t0[r] + (k + u[r]) * step
-                if t >= t1[r]:
-                    break
-                x = (o[r, 0] + d[r, 0] * t) * inv_ext[0]
-                y = (o[r, 1] + d[r, 1] * t) * inv_ext[1]
-                z = (o[r, 2] + d[r, 2] * t) * inv_ext[2]
-                if contracted:
-                    x, y, z = _contract(x, y, z)
-                if _occupied(x, y, z, occ, cells, bound):
-                    rid[p] = r
-                    ts[p] = t
-                    deltas[p] = step
-                    xg[p, 0], xg[p, 1], xg[p, 2] = x, y, z
-                    p += 1
-                k += 1
-        if contracted:
-            te = max(t1[r] if t1[r] > t0[r] else np.sqrt(o[r, 0] ** 2 + o[r, 1] ** 2 + o[r, 2] ** 2), near)
-            for m in range(n_outer):
-                t, seg = _outer(te, m, n_outer, far)
-                x, y, z = _contract((o[r, 0] + d[r, 0] * t) * inv_ext[0], (o[r, 1] + d[r, 1] * t) * inv_ext[1],
-                                    (o[r, 2] + d[r, 2] * t) * inv_ext[2])
-                if _occupied(x, y, z, occ, cells, bound):
-                    rid[p] = r
-                    ts[p] = t
-                    deltas[p] = seg
-                    xg[p, 0], xg[p, 1], xg[p, 2] = x, y, z
-                    p += 1
+        _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, near, inv_ext,
+                   offsets[r], rid, ts, deltas, xg, True)
     return rid, ts, deltas, xg
 
 
@@ -281,7 +280,7 @@ def render_rays(o, d, t0, t1, step, occ, cells, bound, contracted, n_outer, far,
         n_inner = 0
         if t1[r] > t0[r]:
             n_inner = int(np.ceil((t1[r] - t0[r]) / step))
-        te = max(t1[r] if t1[r] > t0[r] else np.sqrt(o[r, 0] ** 2 + o[r, 1] ** 2 + o[r, 2] ** 2), near)
+        te = _outer_start(o, r, t0, t1, near)
         total = n_inner + (n_outer if contracted else 0)
         dgx, dgy, dgz = d[r, 0] * inv_ext[0], d[r, 1] * inv_ext[1], d[r, 2] * inv_ext[2]
         k = -1
@@ -293,9 +292,7 @@ def render_rays(o, d, t0, t1, step, occ, cells, bound, contracted, n_outer, far,
                     k = n_inner - 1
                     continue
                 seg = step
-                gx = (o[r, 0] + d[r, 0] * t) * inv_ext[0]
-                gy = (o[r, 1] + d[r, 1] * t) * inv_ext[1]
-                gz = (o[r, 2] + d[r, 2] * t) * inv_ext[2]
+                gx, gy, gz = _grid_point(o, d, r, t, inv_ext, False)  # inside the box: no contraction
                 bi = min(max(int(np.floor((gx + bound) / block_g)), 0), coarse_cells - 1)
                 bj = min(max(int(np.floor((gy + bound) / block_g)), 0), coarse_cells - 1)
                 bk = min(max(int(np.floor((gz + bound) / block_g)), 0), coarse_cells - 1)
@@ -313,11 +310,7 @@ def render_rays(o, d, t0, t1, step, occ, cells, bound, contracted, n_outer, far,
                     continue
             else:
                 t, seg = _outer(te, k - n_inner, n_outer, far)
-            x = (o[r, 0] + d[r, 0] * t) * inv_ext[0]
-            y = (o[r, 1] + d[r, 1] * t) * inv_ext[1]
-            z = (o[r, 2] + d[r, 2] * t) * inv_ext[2]
-            if contracted:
-                x, y, z = _contract(x, y, z)
+            x, y, z = _grid_point(o, d, r, t, inv_ext, contracted)
             if not _occupied(x, y, z, occ, cells, bound):
                 continue
             sigma = _softplus(_density_at(x, y, z, res, bound, dens) + shift)
