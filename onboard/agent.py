@@ -75,8 +75,9 @@ class Agent:
 
         async def at(i, pose):
             rep.reached += 1
-            await self.capture_here(pose.pitch_deg)
-            rep.frames += 1
+            if pose.capture:
+                await self.capture_here(pose.pitch_deg)
+                rep.frames += 1
 
         try:
             self._state("takeoff")

@@ -306,9 +306,11 @@ class CapturePose:
     position_m: tuple[float, float, float]
     yaw_deg: float
     pitch_deg: float = 0.0
+    capture: bool = True  #: False: a transit waypoint (a detour around an obstacle), no image
 
     def to_dict(self) -> dict:
-        return {"position_m": list(self.position_m), "yaw_deg": self.yaw_deg, "pitch_deg": self.pitch_deg}
+        return {"position_m": list(self.position_m), "yaw_deg": self.yaw_deg, "pitch_deg": self.pitch_deg,
+                "capture": self.capture}
 
     @classmethod
     def from_dict(cls, d: Any, i: int) -> "CapturePose":
@@ -319,6 +321,7 @@ class CapturePose:
                 position_m=_vec(d, "position_m", 3),
                 yaw_deg=_num(d, "yaw_deg", lo=-360, hi=360),
                 pitch_deg=_num(d, "pitch_deg", lo=-90, hi=90),
+                capture=_bool(d, "capture") if "capture" in d else True,
             )
         except MessageError as e:
             raise MessageError(f"poses[{i}]: {e}") from None

@@ -28,7 +28,7 @@ os.environ.setdefault("MAVLINK20", "1")  # ODOMETRY and extension fields need MA
 import numpy as np
 from pymavlink import mavutil
 
-from .geodesy import global_to_ned, ned_to_global
+from flynerf.shared.geodesy import global_to_ned, ned_to_global
 
 __all__ = ["VehicleConfig", "SimVehicle", "PX4_MODES"]
 

@@ -11,7 +11,7 @@ from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, Positi
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from flynerf.sim.vehicle import SimVehicle, VehicleConfig
-from flynerf.sim.vehicle.geodesy import ned_to_global
+from flynerf.shared.geodesy import ned_to_global
 
 
 def udp_port() -> int:

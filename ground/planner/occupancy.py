@@ -1,0 +1,93 @@
+"""Obstacles as the NeRF sees them: a voxel map of its density over the flight volume.
+
+The planner knows nothing of the simulator's primitives: a cell is *occupied* when the NeRF's
+density makes a cell-sized step ``alpha`` opaque (``1 - exp(-sigma * step) >= alpha``), and
+the clearance of a point is its distance to the nearest occupied cell (an exact Euclidean
+distance transform). Points outside the map are treated as having no clearance: the map covers
+the whole flight volume, and the geofence is checked beside it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+from scipy import ndimage
+
+__all__ = ["OccupancyMap", "nerf_density_fn"]
+
+DensityFn = Callable[[np.ndarray], np.ndarray]  # world points (N, 3) -> opacity of one cell-step (N,)
+
+
+@dataclass
+class OccupancyMap:
+    lo: np.ndarray  #: world position of cell (0, 0, 0)'s centre
+    cell_m: float
+    occupied: np.ndarray  #: (nx, ny, nz) bool
+    clearance_m: np.ndarray  #: (nx, ny, nz) distance to the nearest occupied cell centre
+
+    @classmethod
+    def from_occupied(cls, lo, cell_m: float, occupied: np.ndarray) -> "OccupancyMap":
+        occupied = np.asarray(occupied, dtype=bool)
+        if occupied.any():
+            dist = ndimage.distance_transform_edt(~occupied) * cell_m
+        else:
+            dist = np.full(occupied.shape, np.inf)
+        return cls(np.asarray(lo, float), float(cell_m), occupied, dist)
+
+    @classmethod
+    def from_density(cls, alpha_fn: DensityFn, lo, hi, cell_m: float = 0.5, alpha: float = 0.5,
+                     samples_per_cell: int = 2) -> "OccupancyMap":
+        """Sample ``alpha_fn`` (opacity of one cell-sized step at each point) on a
+        ``samples_per_cell``^3 lattice inside every cell; a cell is occupied when its largest
+        sample reaches ``alpha``."""
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        if np.any(hi <= lo) or cell_m <= 0:
+            raise ValueError(f"occupancy map needs lo < hi and cell_m > 0, got {lo}, {hi}, {cell_m}")
+        shape = np.maximum(1, np.ceil((hi - lo) / cell_m).astype(int))
+        k = samples_per_cell
+        sub = (np.arange(k) + 0.5) / k * cell_m
+        axes = [lo[i] + np.add.outer(np.arange(shape[i]) * cell_m, sub).ravel() for i in range(3)]
+        pts = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+        a = np.empty(len(pts), np.float32)
+        for s in range(0, len(pts), 1 << 18):
+            a[s : s + (1 << 18)] = alpha_fn(pts[s : s + (1 << 18)])
+        a = a.reshape(shape[0], k, shape[1], k, shape[2], k).max(axis=(1, 3, 5))
+        return cls.from_occupied(lo + 0.5 * cell_m, cell_m, a >= alpha)
+
+    def clearance(self, points) -> np.ndarray:
+        """Clearance (m) at each point (nearest cell); 0 outside the map."""
+        p = np.atleast_2d(np.asarray(points, float))
+        idx = np.round((p - self.lo) / self.cell_m).astype(int)
+        inside = np.all((idx >= 0) & (idx < np.array(self.occupied.shape)), axis=1)
+        out = np.zeros(len(p))
+        i = idx[inside]
+        out[inside] = self.clearance_m[i[:, 0], i[:, 1], i[:, 2]]
+        return out
+
+    def is_free(self, points, margin_m: float) -> np.ndarray:
+        return self.clearance(points) >= margin_m
+
+    def segment_free(self, a, b, margin_m: float) -> bool:
+        """Whether every point of the segment a-b keeps ``margin_m`` of clearance."""
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        n = max(2, int(np.ceil(np.linalg.norm(b - a) / (0.5 * self.cell_m))) + 1)
+        t = np.linspace(0.0, 1.0, n)[:, None]
+        return bool(np.all(self.is_free(a + t * (b - a), margin_m)))
+
+
+def nerf_density_fn(model, cell_m: float) -> DensityFn:
+    """Opacity of one ``cell_m`` step through a trained :class:`NerfModel`'s density at world
+    points (density is per normalised unit, so the step is ``cell_m / half_size``)."""
+    import torch
+
+    step = cell_m / model.norm.half_size
+
+    def fn(points: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            x = model.norm.norm_to_grid(model.norm.to_norm(torch.as_tensor(points, dtype=torch.float32)))
+            sigma = model.field.density_only(x.contiguous())
+        return (1.0 - torch.exp(-sigma * step)).numpy()
+
+    return fn

@@ -1,0 +1,212 @@
+"""From low-quality regions to an ordered, safe, budgeted capture route.
+
+* **Selection**: the budget's poses are shared among the regions in proportion to their size
+  (every region gets one, worst regions first when there are more regions than poses); inside
+  a region, farthest-point sampling from its lowest-probability candidate spreads the views.
+* **Legs**: a leg is flown straight when it stays inside the geofence with ``margin_m`` of the
+  NeRF's free space; otherwise over the top (climb to ``transit_alt_m``, cross, descend) when
+  that is clear, with the transit points sent as non-capturing waypoints; otherwise it is
+  not flyable.
+* **Order**: nearest neighbour from the drone's position, then 2-opt over the open path
+  (``order="2opt"``); ``order="subsequent"`` keeps the candidates' own order (the paper's
+  ordering, kept to compare against).
+* **Budget**: at most ``max_poses`` captures, ``max_path_m`` of path, and the flight time
+  (path / speed + dwell per capture + climb and descent) within ``battery_fraction`` of the
+  flight time left on the battery; over budget, the highest-probability poses are dropped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flynerf.shared.messages import CapturePose
+
+from .occupancy import OccupancyMap
+
+__all__ = ["Budget", "LegChecker", "Route", "select_poses", "plan_route"]
+
+
+@dataclass(frozen=True)
+class Budget:
+    max_poses: int = 16
+    max_path_m: float = 600.0
+    speed_mps: float = 3.0
+    dwell_s: float = 2.0
+    battery_s: float = 900.0  #: flight time left on the battery
+    battery_fraction: float = 0.7
+    climb_mps: float = 2.0
+
+
+@dataclass
+class LegChecker:
+    occupancy: OccupancyMap | None
+    geofence: np.ndarray  #: (2, 3) world lo, hi
+    margin_m: float = 1.5
+    transit_alt_m: float | None = None
+
+    def inside(self, p) -> bool:
+        p = np.asarray(p, float)
+        return bool(np.all(p >= self.geofence[0]) and np.all(p <= self.geofence[1]))
+
+    def straight(self, a, b) -> bool:
+        if not (self.inside(a) and self.inside(b)):
+            return False
+        return self.occupancy is None or self.occupancy.segment_free(a, b, self.margin_m)
+
+    def path(self, a, b) -> list[np.ndarray] | None:
+        """Waypoints after ``a`` up to and including ``b`` of a flyable leg, or None."""
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        if self.straight(a, b):
+            return [b]
+        z = self.transit_alt_m if self.transit_alt_m is not None else self.geofence[1][2] - self.margin_m
+        up, over = np.array([a[0], a[1], z]), np.array([b[0], b[1], z])
+        if self.straight(a, up) and self.straight(up, over) and self.straight(over, b):
+            return [up, over, b]
+        return None
+
+    def cost(self, a, b) -> float:
+        p = self.path(a, b)
+        if p is None:
+            return np.inf
+        pts = [np.asarray(a, float)] + p
+        return float(sum(np.linalg.norm(pts[i + 1] - pts[i]) for i in range(len(pts) - 1)))
+
+
+@dataclass
+class Route:
+    poses: list[CapturePose]  #: the plan, transit waypoints included (capture=False)
+    captures: list[int]  #: candidate indices captured, in flight order
+    path_m: float
+    flight_s: float
+    dropped: dict = field(default_factory=dict)  #: reason -> count
+
+
+def select_poses(probs: np.ndarray, region_of: np.ndarray, positions: np.ndarray, max_poses: int) -> list[int]:
+    """Candidate indices to capture. ``region_of``: region label per candidate (0 = not low)."""
+    regions = [r for r in np.unique(region_of) if r > 0]
+    if not regions or max_poses <= 0:
+        return []
+    members = {r: np.where(region_of == r)[0] for r in regions}
+    # worst first: lowest mean probability
+    regions.sort(key=lambda r: float(np.mean(probs[members[r]])))
+    total = sum(len(m) for m in members.values())
+    share = {r: 0 for r in regions}
+    for r in regions[:max_poses]:
+        share[r] = 1
+    left = max_poses - sum(share.values())
+    while left > 0:
+        # give the next pose to the region with the most members per pose so far
+        r = max(regions, key=lambda r: (len(members[r]) / (share[r] + 1)) if share[r] < len(members[r]) else -1)
+        if share[r] >= len(members[r]):
+            break
+        share[r] += 1
+        left -= 1
+    out = []
+    for r in regions:
+        m = members[r]
+        if not share[r]:
+            continue
+        first = m[np.argmin(probs[m])]
+        chosen = [first]
+        d = np.linalg.norm(positions[m] - positions[first], axis=1)
+        while len(chosen) < share[r]:
+            nxt = m[int(np.argmax(d))]
+            chosen.append(nxt)
+            d = np.minimum(d, np.linalg.norm(positions[m] - positions[nxt], axis=1))
+        out += [int(i) for i in chosen]
+    assert len(out) <= max_poses and total >= len(out)
+    return out
+
+
+def _nearest_neighbour(start, pts, cost) -> list[int]:
+    left, order, cur = list(range(len(pts))), [], start
+    while left:
+        c = [cost(cur, pts[j]) for j in left]
+        k = int(np.argmin(c))
+        if not np.isfinite(c[k]):
+            break  # the rest cannot be reached
+        order.append(left.pop(k))
+        cur = pts[order[-1]]
+    return order
+
+
+def _two_opt(start, pts, order, cost) -> list[int]:
+    nodes = [start] + [pts[i] for i in order]
+    n = len(nodes)
+    c = {}
+
+    def cc(i, j):
+        if (i, j) not in c:
+            c[(i, j)] = c[(j, i)] = cost(nodes[i], nodes[j])
+        return c[(i, j)]
+
+    seq = list(range(n))
+    improved = True
+    while improved:
+        improved = False
+        for i in range(1, n - 1):
+            for j in range(i + 1, n):
+                a, b = seq[i - 1], seq[i]
+                d = seq[j]
+                e = seq[j + 1] if j + 1 < n else None
+                before = cc(a, b) + (cc(d, e) if e is not None else 0.0)
+                after = cc(a, d) + (cc(b, e) if e is not None else 0.0)
+                if after < before - 1e-9:
+                    seq[i : j + 1] = seq[i : j + 1][::-1]
+                    improved = True
+    return [order[k - 1] for k in seq[1:]]
+
+
+def _build(start, poses: list[CapturePose], order: list[int], legs: LegChecker, budget: Budget):
+    out, path, cur = [], 0.0, np.asarray(start, float)
+    for i in order:
+        p = np.asarray(poses[i].position_m, float)
+        wps = legs.path(cur, p)
+        pts = [cur] + wps
+        path += float(sum(np.linalg.norm(pts[k + 1] - pts[k]) for k in range(len(pts) - 1)))
+        for w in wps[:-1]:
+            out.append(CapturePose(tuple(float(x) for x in w), poses[i].yaw_deg, 0.0, capture=False))
+        out.append(poses[i])
+        cur = p
+    climb = 2 * max(0.0, float(np.asarray(poses[order[0]].position_m)[2] if order else 0.0))
+    flight_s = path / budget.speed_mps + budget.dwell_s * len(order) + climb / budget.climb_mps
+    return out, path, flight_s
+
+
+def plan_route(start, poses: list[CapturePose], probs: np.ndarray, legs: LegChecker, budget: Budget = Budget(),
+               order: str = "2opt") -> Route:
+    """Order ``poses`` (the selected candidates, with their probabilities) into a route from
+    ``start`` (the drone's position, at take-off altitude if it is on the ground)."""
+    if order not in ("2opt", "subsequent"):
+        raise ValueError(f"order must be '2opt' or 'subsequent', got {order!r}")
+    pts = [np.asarray(p.position_m, float) for p in poses]
+    start = np.asarray(start, float)
+    dropped = {}
+    keep = [i for i in range(len(poses)) if legs.inside(pts[i])]
+    if len(keep) < len(poses):
+        dropped["outside the geofence"] = len(poses) - len(keep)
+    keep = sorted(keep, key=lambda i: probs[i])[: budget.max_poses]
+    if len(poses) - dropped.get("outside the geofence", 0) > len(keep):
+        dropped["over max_poses"] = len(poses) - dropped.get("outside the geofence", 0) - len(keep)
+    while True:
+        sub = [pts[i] for i in keep]
+        if order == "subsequent":
+            seq, cur = [], start
+            for k in sorted(range(len(keep)), key=lambda k: keep[k]):
+                if np.isfinite(legs.cost(cur, sub[k])):
+                    seq.append(k)
+                    cur = sub[k]
+        else:
+            seq = _nearest_neighbour(start, sub, legs.cost)
+            seq = _two_opt(start, sub, seq, legs.cost) if len(seq) > 2 else seq
+        if len(seq) < len(keep):
+            dropped["no clear leg"] = dropped.get("no clear leg", 0) + len(keep) - len(seq)
+        chosen = [keep[k] for k in seq]
+        plan, path, flight_s = _build(start, poses, chosen, legs, budget)
+        if not chosen or (path <= budget.max_path_m and flight_s <= budget.battery_s * budget.battery_fraction):
+            return Route(plan, chosen, path, flight_s, dropped)
+        worst = max(chosen, key=lambda i: probs[i])  # drop the best-quality pose first
+        keep = [i for i in chosen if i != worst]
+        dropped["over the path/battery budget"] = dropped.get("over the path/battery budget", 0) + 1

@@ -1,0 +1,182 @@
+import json
+
+import numpy as np
+import pytest
+
+from flynerf.ground.planner import (Budget, CandidateConfig, FilterConfig, LegChecker, OccupancyMap, candidate_grid,
+                                    plan_route, qgc_plan, select_poses, spatial_filter)
+from flynerf.shared.geometry import cam2world_from_yaw_pitch
+from flynerf.shared.messages import CapturePose
+
+
+def lattice(value=0.9, shape=(6, 6, 3)):
+    return np.full(shape, value, float)
+
+
+# -- filter
+
+
+def test_smooth_low_region_is_kept():
+    g = lattice()
+    g[0:3, 0:3, :] = 0.3  # a smooth corner of low quality
+    r = spatial_filter(g)
+    assert r.n_regions == 1
+    assert r.low[0:2, 0:2, :].all()
+    assert not r.low[4:, 4:, :].any()
+
+
+def test_single_low_outlier_is_disregarded():
+    g = lattice()
+    g[3, 3, 1] = 0.05  # a render from inside an object
+    r = spatial_filter(g)
+    assert r.outlier[3, 3, 1] and not r.low.any() and r.n_regions == 0
+
+
+def test_high_outlier_inside_a_low_region_does_not_split_it():
+    g = lattice()
+    g[0:4, 0:4, :] = 0.2
+    g[1, 1, 1] = 0.95
+    r = spatial_filter(g)
+    assert r.outlier[1, 1, 1] and not r.low[1, 1, 1]
+    assert r.n_regions == 1 and r.low[2, 2, 1]
+
+
+def test_small_regions_and_missing_candidates():
+    g = lattice()
+    g[3:6, 3:6, :] = 0.5
+    g[0, 0, 0] = np.nan
+    r = spatial_filter(g)
+    k = int(r.low.sum())
+    assert r.n_regions == 1 and k >= 8
+    assert not r.low[0, 0, 0] and np.isnan(r.smoothed[0, 0, 0])
+    assert spatial_filter(g, FilterConfig(min_region=k + 1)).n_regions == 0
+    assert spatial_filter(g, FilterConfig(threshold=0.4)).n_regions == 0
+
+
+def test_filter_rejects_bad_input():
+    with pytest.raises(ValueError, match="3-D"):
+        spatial_filter(np.zeros((3, 3)))
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        spatial_filter(lattice(1.5))
+
+
+# -- occupancy
+
+
+def box_map():
+    occ = np.zeros((20, 20, 10), bool)
+    occ[8:12, 8:12, 0:6] = True  # a 2 m x 2 m x 3 m block in the middle, cells of 0.5 m
+    return OccupancyMap.from_occupied((-5, -5, 0), 0.5, occ)
+
+
+def test_occupancy_clearance_and_segments():
+    m = box_map()
+    centre = m.lo + 0.5 * np.array([9.5, 9.5, 2])
+    assert m.clearance([centre])[0] == 0
+    assert m.clearance([[-4.75, -4.75, 0.0]])[0] > 4
+    assert m.clearance([[100, 0, 0]])[0] == 0  # outside the map: no clearance
+    assert not m.segment_free([-4, 0, 1], [4, 0, 1], 0.5)
+    assert m.segment_free([-4, 0, 4.5], [4, 0, 4.5], 0.5)
+
+
+def test_occupancy_from_density_finds_a_sphere():
+    def alpha(p):
+        return (np.linalg.norm(p - np.array([0, 0, 2.0]), axis=1) < 1.0).astype(np.float32)
+
+    m = OccupancyMap.from_density(alpha, (-4, -4, 0), (4, 4, 4), cell_m=0.5)
+    assert m.occupied.sum() > 10
+    assert m.clearance([[0, 0, 2]])[0] == 0 and m.clearance([[3.5, 3.5, 3.5]])[0] > 1.5
+    with pytest.raises(ValueError):
+        OccupancyMap.from_density(alpha, (0, 0, 0), (0, 1, 1))
+
+
+# -- candidates
+
+
+def test_candidate_grid_faces_look_at_and_avoids_occupancy():
+    m = box_map()
+    cfg = CandidateConfig(lo=(-5, -5, 0), hi=(5, 5, 5), increment_m=1.0, look_at=(0, 0, 1), min_alt_m=1.0,
+                          clearance_m=1.0)
+    c = candidate_grid(cfg, m)
+    assert len(c) > 50 and c.positions[:, 2].min() >= 1.0
+    assert m.is_free(c.positions, 1.0).all()
+    assert c.rejected["inside or near the NeRF's occupancy"] > 0
+    for p, pose in list(zip(c.positions, c.poses))[:20]:
+        fwd = cam2world_from_yaw_pitch(pose.position_m, pose.yaw_deg, pose.pitch_deg)[:3, 2]  # OpenCV +z
+        v = np.array([0, 0, 1]) - p
+        assert np.dot(fwd, v / np.linalg.norm(v)) > 0.999
+    g = c.grid(np.arange(len(c)))
+    assert g.shape == c.shape and np.nansum(~np.isnan(g)) == len(c)
+    with pytest.raises(ValueError, match="empty"):
+        candidate_grid(CandidateConfig(lo=(0, 0, 5), hi=(1, 1, 6), min_alt_m=10), None)
+
+
+# -- selection and route
+
+
+def test_select_poses_shares_the_budget_among_regions():
+    pos = np.array([[i, 0, 2] for i in range(10)] + [[0, 20 + i, 2] for i in range(2)], float)
+    probs = np.array([0.3] * 10 + [0.1, 0.2])
+    region = np.array([1] * 10 + [2] * 2)
+    sel = select_poses(probs, region, pos, 6)
+    assert len(sel) == 6
+    assert 10 in sel  # the worst region's lowest-probability candidate
+    assert sum(1 for i in sel if i < 10) >= 4  # the larger region gets the larger share
+    assert select_poses(probs, np.zeros(12, int), pos, 6) == []
+
+
+def poses_ring(n=12, r=8.0, z=3.0, seed=0):
+    rng = np.random.default_rng(seed)
+    a = rng.permutation(np.linspace(0, 2 * np.pi, n, endpoint=False))
+    return [CapturePose((float(r * np.cos(t)), float(r * np.sin(t)), z), 0.0, -10.0) for t in a]
+
+
+def test_two_opt_beats_subsequent_and_keeps_legs_clear():
+    poses = poses_ring()
+    legs = LegChecker(None, np.array([[-20, -20, 0], [20, 20, 15]], float))
+    probs = np.full(len(poses), 0.3)
+    r2 = plan_route((8, 0, 3), poses, probs, legs, Budget(max_poses=20))
+    rs = plan_route((8, 0, 3), poses, probs, legs, Budget(max_poses=20), order="subsequent")
+    assert len(r2.captures) == len(rs.captures) == len(poses)
+    assert r2.path_m < rs.path_m
+    assert r2.path_m < 2 * np.pi * 8 * 1.15  # about once round the ring
+    with pytest.raises(ValueError):
+        plan_route((0, 0, 3), poses, probs, legs, order="random")
+
+
+def test_blocked_leg_goes_over_the_top_with_transit_waypoints():
+    m = box_map()
+    legs = LegChecker(m, np.array([[-5, -5, 0], [5, 5, 5]], float), margin_m=0.5, transit_alt_m=4.5)
+    poses = [CapturePose((-4.0, 0.0, 1.0), 90.0, 0.0), CapturePose((4.0, 0.0, 1.0), -90.0, 0.0)]
+    r = plan_route((-4, -4, 1), poses, np.array([0.2, 0.3]), legs, Budget(max_poses=5))
+    assert len(r.captures) == 2
+    transit = [p for p in r.poses if not p.capture]
+    assert len(transit) == 2 and all(p.position_m[2] == 4.5 for p in transit)
+    pts = [np.array([-4, -4, 1.0])] + [np.array(p.position_m) for p in r.poses]
+    assert all(legs.straight(pts[i], pts[i + 1]) for i in range(len(pts) - 1))
+
+
+def test_budget_and_geofence_drop_poses():
+    poses = poses_ring(10) + [CapturePose((50.0, 0.0, 3.0), 0.0, 0.0)]
+    legs = LegChecker(None, np.array([[-20, -20, 0], [20, 20, 15]], float))
+    probs = np.linspace(0.1, 0.6, len(poses))
+    r = plan_route((8, 0, 3), poses, probs, legs, Budget(max_poses=4))
+    assert len(r.captures) == 4 and r.dropped["outside the geofence"] == 1
+    assert set(r.captures) == {0, 1, 2, 3}  # the lowest-probability ones
+    r = plan_route((8, 0, 3), poses, probs, legs, Budget(max_poses=10, max_path_m=20))
+    assert r.path_m <= 20 and r.dropped["over the path/battery budget"] > 0
+    r = plan_route((8, 0, 3), poses, probs, legs, Budget(max_poses=10, battery_s=10))
+    assert r.captures == [] and r.dropped["over the path/battery budget"] == 10
+
+
+def test_qgc_plan_structure():
+    poses = [CapturePose((10.0, 0.0, 5.0), 90.0, -20.0), CapturePose((10.0, 0.0, 9.0), 90.0, 0.0, capture=False)]
+    home = (47.0, 8.0, 400.0)
+    plan = qgc_plan(poses, home, 3.0, geofence=[[-16, -16, 0], [16, 16, 14]])
+    json.dumps(plan)
+    cmds = [it["command"] for it in plan["mission"]["items"]]
+    assert cmds == [22, 16, 205, 2000, 16, 20]
+    wp = plan["mission"]["items"][1]["params"]
+    assert wp[4] == pytest.approx(47.0, abs=1e-6)  # 10 m east: same latitude
+    assert wp[5] > 8.0 and wp[6] == pytest.approx(5.0)
+    assert len(plan["geoFence"]["polygons"][0]["polygon"]) == 4
