@@ -41,7 +41,42 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--wait-ground", type=float, default=0.0, help="wait up to S seconds for a ground subscriber")
     s.add_argument("--linger", type=float, default=5.0, help="keep serving the store S seconds after the last frame")
     add_zenoh_args(s)
+
+    g = sub.add_parser("agent", help="the long-running agent: fly a survey, then capture plans from the ground")
+    g.add_argument("--drone", default="drone1", help="drone id")
+    g.add_argument("--store", type=Path, required=True, help="capture store folder (survives restarts)")
+    g.add_argument("--quota-mb", type=float, default=None)
+    g.add_argument("--mavsdk", default="udpin://0.0.0.0:14540", help="MAVSDK connection URL of the autopilot")
+    g.add_argument("--camera", default="sim", help="'sim' (needs --sim-scene and --sim-truth)")
+    g.add_argument("--sim-scene", default=None, help="scene the simulated camera renders")
+    g.add_argument("--sim-truth", default=None, help="HOST:PORT of the sim vehicle's truth channel")
+    g.add_argument("--downscale", type=float, default=12.0, help="sim camera: D435i resolution / this")
+    g.add_argument("--survey", type=Path, default=None, help="poses JSON of the survey flown at start")
+    g.add_argument("--survey-flight", default="survey", help="flight id of the survey")
+    g.add_argument("--survey-speed", type=float, default=3.0)
+    g.add_argument("--station", default="ground1", help="the ground station whose plans are flown")
+    g.add_argument("--plan-key", type=Path, default=None, help="key file: refuse plans not signed with it")
+    g.add_argument("--geofence", type=_floats(6), default=None, help="x0,y0,z0,x1,y1,z1 world box plans must stay in")
+    g.add_argument("--min-alt", type=float, default=1.0)
+    g.add_argument("--max-plan-poses", type=int, default=200)
+    g.add_argument("--max-speed", type=float, default=5.0)
+    g.add_argument("--exit-after-plans", type=int, default=0, help="stop after N flown plans (0 = never)")
+    g.add_argument("--jpeg-quality", type=int, default=90)
+    add_zenoh_args(g)
     return p
+
+
+def _floats(n: int):
+    def parse(text: str) -> tuple[float, ...]:
+        try:
+            v = tuple(float(x) for x in text.split(","))
+        except ValueError:
+            v = ()
+        if len(v) != n:
+            raise argparse.ArgumentTypeError(f"expected {n} comma-separated numbers, got {text!r}")
+        return v
+
+    return parse
 
 
 def _open_source(a):
@@ -94,9 +129,89 @@ def stream(a) -> int:
     return 1 if streamer.state == "store_full" else 0
 
 
+def _sim_camera(a):
+    """The simulated camera: the world renderer at the sim vehicle's true pose."""
+    if not (a.sim_scene and a.sim_truth):
+        raise SystemExit("flynerf onboard agent: --camera sim needs --sim-scene and --sim-truth")
+    from flynerf.sim.camera import SimCamera, d435i_intrinsics
+    from flynerf.sim.truth import TruthClient
+    from flynerf.sim.world import get_scene
+
+    intr = d435i_intrinsics(a.downscale)
+    cam = SimCamera(get_scene(a.sim_scene), intr)
+    truth = TruthClient.parse(a.sim_truth)
+
+    def capture(mount):
+        rgb, _, t = cam.capture(truth.body2world() @ mount.cam2body())
+        return rgb, t
+
+    return capture, intr
+
+
+async def _agent(a, stop_flag: threading.Event) -> int:
+    import asyncio
+
+    from flynerf.shared.signing import load_key
+    from flynerf.shared.survey import load_poses
+    from flynerf.shared.zconfig import open_session, settings_from_args
+
+    from .flight import Flight, FlightConfig, FlightError
+    from .link import DroneLink
+    from .plans import PlanGate, PlanPolicy
+    from .pose import TelemetryPoseSource
+    from .service import AgentService, ServiceConfig
+    from .store import CaptureStore
+    from .stream import FrameStreamer
+
+    if a.camera != "sim":
+        raise SystemExit(f"flynerf onboard agent: unknown --camera {a.camera!r} (this build knows 'sim')")
+    camera, intr = _sim_camera(a)
+    survey = load_poses(a.survey) if a.survey else None
+    policy = PlanPolicy(station_id=a.station, key=load_key(a.plan_key) if a.plan_key else None,
+                        max_poses=a.max_plan_poses, max_speed_mps=a.max_speed, min_alt_m=a.min_alt,
+                        **({"geofence_lo": a.geofence[:3], "geofence_hi": a.geofence[3:]} if a.geofence else {}))
+    quota = None if a.quota_mb is None else int(a.quota_mb * 1e6)
+    store = CaptureStore(a.store, quota_bytes=quota)
+    gate = PlanGate(policy, state_path=Path(a.store) / "plan_state.json")
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    threading.Thread(target=lambda: (stop_flag.wait(), loop.call_soon_threadsafe(stop.set)), daemon=True).start()
+    with open_session(settings_from_args(a)) as session:
+        link = DroneLink(session, a.drone, store)
+        streamer = FrameStreamer(store, link, a.drone, a.survey_flight, a.jpeg_quality)
+        try:
+            async with Flight(FlightConfig(address=a.mavsdk, waypoint_timeout_s=120)) as f:
+                src = await TelemetryPoseSource(f.telemetry, latency_s=0.0).start()
+                svc = AgentService(ServiceConfig(a.drone, a.survey_flight, survey_speed_mps=a.survey_speed,
+                                                 exit_after_plans=a.exit_after_plans),
+                                   f, src.buffer, camera, intr, link, streamer, gate, survey)
+                await svc.run(stop)
+                await src.stop()
+        except FlightError as e:
+            streamer.state, streamer.message = "aborted", str(e)
+            streamer.publish_status()
+            print(f"flynerf onboard agent: {e}", file=sys.stderr)
+        state = streamer.state
+        await asyncio.sleep(0.5)  # let the last status and frames leave
+        streamer.close()
+        link.close()
+    return 1 if state == "aborted" else 0
+
+
+def agent(a) -> int:
+    import asyncio
+
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    return asyncio.run(_agent(a, stop))
+
+
 def main(argv: list[str]) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     a = build_parser().parse_args(argv)
     if a.cmd == "stream":
         return stream(a)
+    if a.cmd == "agent":
+        return agent(a)
     return 2

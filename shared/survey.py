@@ -8,11 +8,33 @@ the paper's first flight.
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 
 from .messages import CapturePose
 
-__all__ = ["facing", "rectangle_survey", "sphere_poses"]
+__all__ = ["facing", "rectangle_survey", "sphere_poses", "load_poses", "save_poses"]
+
+
+def load_poses(path: Path) -> list[CapturePose]:
+    """Poses from JSON: ``[{"position_m": [x, y, z], "yaw_deg": .., "pitch_deg": ..}, ...]``
+    or ``{"poses": [...]}``."""
+    try:
+        body = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path}: cannot read poses ({e})") from None
+    items = body.get("poses") if isinstance(body, dict) else body
+    if not isinstance(items, list) or not items:
+        raise ValueError(f"{path}: expected a non-empty list of poses")
+    return [CapturePose.from_dict(p, i) for i, p in enumerate(items)]
+
+
+def save_poses(path: Path, poses: list[CapturePose]) -> Path:
+    path = Path(path)
+    path.write_text(json.dumps({"poses": [p.to_dict() for p in poses]}, indent=1))
+    return path
 
 
 def facing(position_m, look_at) -> CapturePose:

@@ -32,6 +32,13 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--host", default="127.0.0.1")
     v.add_argument("--sysid", type=int, default=1)
     v.add_argument("--seconds", type=float, default=0.0, help="stop after S seconds (0 = until SIGTERM)")
+    v.add_argument("--scene", default=None, help="take the geofence from this scene's flight volume")
+    v.add_argument("--truth-port", type=int, default=None,
+                   help="answer true-pose requests on this UDP port (for a sim camera in another process)")
+    v.add_argument("--max-speed", type=float, default=5.0)
+    v.add_argument("--battery-s", type=float, default=1200.0, help="flight time on a full battery")
+    v.add_argument("--pose-noise", type=float, default=0.0, help="noise on the reported position (m)")
+    v.add_argument("--seed", type=int, default=0)
     r = sub.add_parser("picture", help="render one overview picture of a scene to a PNG")
     r.add_argument("scene")
     r.add_argument("--out", type=Path, required=True)
@@ -71,13 +78,21 @@ def main(argv: list[str]) -> int:
         import signal
         import threading
 
-        from .vehicle import SimVehicle, VehicleConfig
+        from .vehicle import SimVehicle, VehicleConfig, config_for_volume
 
         stop = threading.Event()
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         signal.signal(signal.SIGINT, lambda *_: stop.set())
-        with SimVehicle(a.port, VehicleConfig(sysid=a.sysid), a.host):
-            print(f"sim vehicle {a.sysid} sending to udp {a.host}:{a.port}", flush=True)
+        kw = dict(sysid=a.sysid, max_speed_mps=a.max_speed, battery_s=a.battery_s, pose_noise_m=a.pose_noise,
+                  seed=a.seed)
+        if a.scene:
+            lo, hi = get_scene(a.scene).flight_volume_array()
+            cfg = config_for_volume(lo, hi, **kw)
+        else:
+            cfg = VehicleConfig(**kw)
+        with SimVehicle(a.port, cfg, a.host) as v:
+            truth = f", truth on udp {a.host}:{v.serve_truth(a.truth_port, a.host)}" if a.truth_port is not None else ""
+            print(f"sim vehicle {a.sysid} sending to udp {a.host}:{a.port}{truth}", flush=True)
             stop.wait(a.seconds or None)
         return 0
     if a.cmd == "picture":

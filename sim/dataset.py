@@ -11,12 +11,12 @@ from flynerf.shared import geometry
 from flynerf.shared.codec import encode_depth_png
 from flynerf.shared.messages import CapturePose, Intrinsics
 from flynerf.shared.nsformat import FrameEntry, transforms_body
-from flynerf.shared.survey import rectangle_survey, sphere_poses
+from flynerf.shared.survey import load_poses, rectangle_survey, sphere_poses
 
 from .camera import CameraRealism, SimCamera
 from .world import Scene, get_scene
 
-__all__ = ["survey_poses", "eval_sphere_poses", "load_poses", "poses_for", "render_dataset"]
+__all__ = ["survey_poses", "eval_sphere_poses", "poses_for", "render_dataset"]
 
 
 def survey_poses(scene: Scene, n: int = 40, alt_m: float | None = None, margin_m: float = 4.0) -> list[CapturePose]:
@@ -31,16 +31,6 @@ def eval_sphere_poses(scene: Scene, n: int = 40, seed: int = 0) -> list[CaptureP
     lo, hi = scene.bounds_array()
     radius = 0.5 * float(np.linalg.norm(hi[:2] - lo[:2])) + 3.0
     return sphere_poses(scene.look_at, radius, n, 15.0, 65.0, seed=seed)
-
-
-def load_poses(path: Path) -> list[CapturePose]:
-    """Poses from JSON: ``[{"position_m": [x, y, z], "yaw_deg": .., "pitch_deg": ..}, ...]``
-    or ``{"poses": [...]}``."""
-    body = json.loads(Path(path).read_text())
-    items = body.get("poses") if isinstance(body, dict) else body
-    if not isinstance(items, list) or not items:
-        raise ValueError(f"{path}: expected a non-empty list of poses")
-    return [CapturePose.from_dict(p, i) for i, p in enumerate(items)]
 
 
 def poses_for(scene: Scene, spec: str, n: int, seed: int = 0) -> list[CapturePose]:

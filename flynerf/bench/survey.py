@@ -41,15 +41,14 @@ async def run(a, work: Path) -> dict:
     from flynerf.shared.messages import Frame, decode
     from flynerf.sim.camera import SimCamera, d435i_intrinsics
     from flynerf.sim.dataset import survey_poses
-    from flynerf.sim.vehicle import SimVehicle, VehicleConfig
+    from flynerf.sim.vehicle import SimVehicle, config_for_volume
     from flynerf.sim.world import get_scene, render
 
     scene = get_scene(a.scene)
     poses = survey_poses(scene, a.waypoints)
     lo, hi = scene.flight_volume_array()
     port = _udp_port()
-    vcfg = VehicleConfig(max_speed_mps=a.speed, pose_noise_m=a.pose_noise,
-                         geofence_ned_min=(lo[1], lo[0], -hi[2]), geofence_ned_max=(hi[1], hi[0], 1.0))
+    vcfg = config_for_volume(lo, hi, max_speed_mps=a.speed, pose_noise_m=a.pose_noise)
     intr = d435i_intrinsics(a.downscale)
     cam = SimCamera(scene, intr)
     store = CaptureStore(work / "store")

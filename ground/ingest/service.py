@@ -23,7 +23,7 @@ from typing import Callable
 import zenoh
 
 from flynerf.shared import keys
-from flynerf.shared.messages import Frame, MessageError, Status, decode
+from flynerf.shared.messages import Frame, MessageError, Status, Telemetry, decode
 
 from .dataset import FlightDataset, atomic_write, write_merged
 
@@ -88,6 +88,8 @@ class Ingest:
         self.fsync = fsync
         self.on_frame = on_frame
         self.stats = IngestStats()
+        self.statuses: dict[str, Status] = {}  #: the latest Status of each drone
+        self.telemetry: dict[str, Telemetry] = {}  #: the latest Telemetry of each drone
         self._q: queue.Queue = queue.Queue(maxsize=queue_size)
         self._flights: dict[tuple[str, str], _FlightState] = {}
         self._lock = threading.Lock()
@@ -111,6 +113,7 @@ class Ingest:
         for d in self.drones:
             self._decls.append(self.session.declare_subscriber(keys.frame(d), self._on_sample("frame")))
             self._decls.append(self.session.declare_subscriber(keys.status(d), self._on_sample("status")))
+            self._decls.append(self.session.declare_subscriber(keys.telemetry(d), self._on_telemetry))
         self._threads = [
             threading.Thread(target=self._work, name="ingest-worker", daemon=True),
             threading.Thread(target=self._housekeep, name="ingest-housekeeping", daemon=True),
@@ -144,6 +147,16 @@ class Ingest:
             self._q.put((kind, str(sample.key_expr), sample.payload.to_bytes()))
 
         return callback
+
+    def _on_telemetry(self, sample: zenoh.Sample) -> None:
+        # tiny and latest-wins: decoded here, not queued behind frames
+        key = str(sample.key_expr)
+        try:
+            t = decode(sample.payload.to_bytes(), Telemetry, drone_id=keys.drone_of(key))
+        except MessageError as e:
+            self._reject(key, str(e))
+            return
+        self.telemetry[t.drone_id] = t
 
     def _work(self) -> None:
         while (item := self._q.get()) is not None:
@@ -197,6 +210,7 @@ class Ingest:
 
     def _handle_status(self, key: str, raw: bytes) -> None:
         status = decode(raw, Status, drone_id=keys.drone_of(key))
+        self.statuses[status.drone_id] = status
         if status.flight_id:
             st = self._flight(status.drone_id, status.flight_id)
             with self._lock:

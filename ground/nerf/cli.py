@@ -115,7 +115,7 @@ def cmd_render(argv) -> int:
 
         cams = [(_pose(f, str(a.poses)), _intrinsics(f, body, None, str(a.poses))) for f in body["frames"]]
     else:
-        from flynerf.sim.dataset import load_poses
+        from flynerf.shared.survey import load_poses
 
         w, h = a.size
         f = 0.5 * w / math.tan(math.radians(a.fov_deg) / 2)

@@ -30,7 +30,7 @@ from pymavlink import mavutil
 
 from flynerf.shared.geodesy import global_to_ned, ned_to_global
 
-__all__ = ["VehicleConfig", "SimVehicle", "PX4_MODES"]
+__all__ = ["VehicleConfig", "SimVehicle", "PX4_MODES", "body2world_from_ned_yaw", "config_for_volume"]
 
 mav = mavutil.mavlink
 
@@ -69,6 +69,13 @@ class VehicleConfig:
     seed: int = 0
 
 
+def config_for_volume(lo, hi, **kw) -> VehicleConfig:
+    """A vehicle whose geofence is the world (ENU) box ``lo``..``hi`` (ground level allowed,
+    to take off and land)."""
+    return VehicleConfig(geofence_ned_min=(float(lo[1]), float(lo[0]), -float(hi[2])),
+                         geofence_ned_max=(float(hi[1]), float(hi[0]), 1.0), **kw)
+
+
 @dataclass
 class _State:
     pos: np.ndarray = field(default_factory=lambda: np.zeros(3))  # NED
@@ -80,6 +87,18 @@ class _State:
     target_yaw: float | None = None
     battery: float = 1.0
     landed: bool = True
+
+
+def body2world_from_ned_yaw(ned, yaw: float) -> np.ndarray:
+    """Body (FLU) -> world (ENU) of a level vehicle at NED position ``ned`` with heading
+    ``yaw`` (rad from north)."""
+    from flynerf.shared import geometry
+
+    c, s = math.cos(yaw), math.sin(yaw)
+    t = np.eye(4)
+    t[:3, :3] = [[s, -c, 0.0], [c, s, 0.0], [0.0, 0.0, 1.0]]  # columns: forward, left, up
+    t[:3, 3] = geometry.world_from_ned(ned)
+    return t
 
 
 class SimVehicle:
@@ -129,16 +148,34 @@ class SimVehicle:
             return self.s.pos.copy(), self.s.yaw
 
     def true_body2world(self) -> np.ndarray:
-        """The true body (FLU) pose in the world frame (ENU, origin at home), 4x4. The vehicle
-        flies level, so its attitude is its heading."""
-        from flynerf.shared import geometry
+        """The true body (FLU) pose in the world frame (ENU, origin at home), 4x4."""
+        return body2world_from_ned_yaw(*self.true_pose_ned())
 
-        ned, yaw = self.true_pose_ned()
-        c, s = math.cos(yaw), math.sin(yaw)
-        t = np.eye(4)
-        t[:3, :3] = [[s, -c, 0.0], [c, s, 0.0], [0.0, 0.0, 1.0]]  # columns: forward, left, up
-        t[:3, 3] = geometry.world_from_ned(ned)
-        return t
+    def serve_truth(self, port: int, host: str = "127.0.0.1") -> int:
+        """Answer truth requests on UDP ``host:port`` (0 = any free port; returns the port):
+        any datagram gets back msgpack ``[sim_time_s, north, east, down, yaw_rad]`` — the
+        simulated camera in another process renders at this pose."""
+        import socket
+
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind((host, port))
+        sock.settimeout(0.2)
+        self._truth_sock = sock
+
+        def serve():
+            import msgpack
+
+            while not self._stop.is_set():
+                try:
+                    _, addr = sock.recvfrom(64)
+                except (TimeoutError, OSError):
+                    continue
+                ned, yaw = self.true_pose_ned()
+                sock.sendto(msgpack.packb([self.sim_time_s, *map(float, ned), float(yaw)]), addr)
+            sock.close()
+
+        threading.Thread(target=serve, name=f"sim-truth-{port}", daemon=True).start()
+        return sock.getsockname()[1]
 
     # -- main loop
 

@@ -1,0 +1,176 @@
+"""The long-running onboard agent: survey, then wait for capture plans and fly them.
+
+States, published as :class:`Status` (with the current flight id and its last stored seq):
+
+``starting`` -> (``recovering``: found in the air at start — a restart mid-flight — so the
+vehicle is told to hold, then to land) -> ``takeoff`` -> ``survey`` -> ``landing`` ->
+``waiting_plan`` -> ``takeoff`` -> ``capturing`` -> ``landing`` -> ``waiting_plan`` ... ;
+``aborted`` (with the reason) when a flight fails, after which plans are taken again once the
+vehicle is on the ground. A completed survey leaves a marker in the store, so a restarted
+agent goes straight to waiting for plans; an interrupted one is flown again (its frames so far
+stay stored, new ones continue the sequence).
+
+Plans arrive as Zenoh queries on the drone's plan key and are answered at once: refused with
+the reason (see :mod:`.plans`; also "busy" while a flight is under way), or accepted and
+queued for the flight loop. A plan's frames are stored and streamed as flight ``plan_id``.
+Telemetry is published at ``telemetry_hz`` for the ground station (its route starts where
+the drone is).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass
+
+from flynerf.shared import geometry
+from flynerf.shared.messages import CapturePlan, CapturePose, Intrinsics, PlanReply, Telemetry
+
+from .agent import Agent, CameraFn
+from .flight import Flight, FlightError
+from .link import DroneLink
+from .plans import PlanGate
+from .pose import PoseBuffer
+from .stream import FrameStreamer
+
+__all__ = ["ServiceConfig", "AgentService"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    drone_id: str = "drone1"
+    survey_flight_id: str = "survey"
+    survey_alt_m: float | None = None  #: take-off altitude (default: the first pose's)
+    survey_speed_mps: float = 3.0
+    telemetry_hz: float = 2.0
+    exit_after_plans: int = 0  #: stop after this many flown plans (0 = run until stopped)
+
+
+class AgentService:
+    def __init__(self, cfg: ServiceConfig, flight: Flight, poses: PoseBuffer, camera: CameraFn,
+                 intrinsics: Intrinsics, link: DroneLink, streamer: FrameStreamer, gate: PlanGate,
+                 survey: list[CapturePose] | None = None, pose_source_name: str = "telemetry"):
+        self.cfg = cfg
+        self.flight = flight
+        self.link = link
+        self.streamer = streamer
+        self.gate = gate
+        self.survey = survey
+        self.agent = Agent(flight, poses, camera, intrinsics, streamer, pose_source_name=pose_source_name)
+        self.plans_flown = 0
+        self._busy = threading.Lock()
+        self._flying = ""
+        self._queue: asyncio.Queue[CapturePlan] | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        link.plan_handler = self.on_plan
+
+    # -- plans (called on the link's thread)
+
+    def on_plan(self, plan: CapturePlan) -> PlanReply:
+        with self._busy:
+            if self._loop is None:
+                return PlanReply(self.cfg.drone_id, plan.plan_id, False, f"busy: {self.streamer.state}")
+            if self._flying or (self._queue is not None and not self._queue.empty()):
+                return PlanReply(self.cfg.drone_id, plan.plan_id, False, f"busy: flying {self._flying or 'a queued plan'}")
+            if self.streamer.state not in ("waiting_plan", "aborted"):
+                return PlanReply(self.cfg.drone_id, plan.plan_id, False, f"busy: {self.streamer.state}")
+            reason = self.gate.check(plan, start_m=self.flight.state.position_m)
+            if reason:
+                log.warning("plan %s refused: %s", plan.plan_id, reason)
+                return PlanReply(self.cfg.drone_id, plan.plan_id, False, reason)
+            self.gate.accept(plan)
+            self._flying = plan.plan_id
+            self._loop.call_soon_threadsafe(self._queue.put_nowait, plan)
+        log.info("plan %s accepted: %d poses", plan.plan_id, len(plan.poses))
+        return PlanReply(self.cfg.drone_id, plan.plan_id, True, f"accepted: {len(plan.poses)} poses")
+
+    # -- the flight loop
+
+    def _state(self, state: str, message: str = "") -> None:
+        self.streamer.state, self.streamer.message = state, message
+        self.streamer.publish_status()
+
+    async def _telemetry(self) -> None:
+        period = 1.0 / self.cfg.telemetry_hz
+        while True:
+            s = self.flight.state
+            if s.position_m is not None:
+                yaw = math.radians(s.yaw_deg)
+                q = geometry.quat_from_matrix([[math.sin(yaw), -math.cos(yaw), 0], [math.cos(yaw), math.sin(yaw), 0],
+                                               [0, 0, 1]])  # body FLU -> world ENU of a level vehicle
+                vel = s.velocity_mps if s.velocity_mps is not None else (0.0, 0.0, 0.0)
+                self.link.publish_telemetry(Telemetry(
+                    self.cfg.drone_id, time.time(), tuple(map(float, s.position_m)), tuple(map(float, vel)),
+                    tuple(map(float, q)), float(s.battery_pct), bool(s.armed), bool(s.in_air), s.flight_mode or "unknown"))
+            await asyncio.sleep(period)
+
+    async def recover(self) -> bool:
+        """At start: if the vehicle is already flying (we restarted mid-flight), hold, then land."""
+        await self.flight.wait_healthy()
+        await asyncio.sleep(0.5)  # let in-air / armed telemetry arrive
+        if not (self.flight.state.in_air or self.flight.state.armed):
+            return False
+        self._state("recovering", "restarted in flight: holding, then landing")
+        log.warning("restarted while in flight: commanding hold, then land")
+        try:
+            await self.flight._call("hold", self.flight.action.hold())
+        except FlightError as e:
+            log.warning("hold refused: %s", e)
+        await self.flight.land()
+        return True
+
+    async def _fly(self, flight_id: str, poses: list[CapturePose], state: str, speed: float, alt: float | None):
+        self.streamer.flight_id = flight_id
+        alt_m = alt if alt is not None else float(poses[0].position_m[2])
+        rep = await self.agent.fly_and_capture(poses, alt_m, state=state, speed_mps=speed)
+        if rep.error:
+            log.error("%s %s ended: %s", state, flight_id, rep.error)
+        else:
+            log.info("%s %s: %d/%d poses, %d frames", state, flight_id, rep.reached, rep.waypoints, rep.frames)
+        return rep
+
+    async def run(self, stop: asyncio.Event) -> None:
+        self._queue = asyncio.Queue()
+        tele = asyncio.create_task(self._telemetry())
+        try:
+            self._state("starting")
+            try:
+                await self.recover()
+            except FlightError as e:
+                self._state("aborted", str(e))
+                return
+            marker = self.streamer.store.root / f"{self.cfg.survey_flight_id}.done"
+            if self.survey and not marker.exists():
+                rep = await self._fly(self.cfg.survey_flight_id, self.survey, "survey", self.cfg.survey_speed_mps,
+                                      self.cfg.survey_alt_m)
+                if rep.error:
+                    return
+                marker.write_text(f"{rep.frames} frames\n")
+            with self._busy:
+                self._loop = asyncio.get_running_loop()
+            self._state("waiting_plan")
+            while not stop.is_set():
+                get = asyncio.create_task(self._queue.get())
+                halt = asyncio.create_task(stop.wait())
+                done, _ = await asyncio.wait({get, halt}, return_when=asyncio.FIRST_COMPLETED)
+                if get not in done:
+                    get.cancel()
+                    break
+                halt.cancel()
+                plan = get.result()
+                rep = await self._fly(plan.plan_id, list(plan.poses), "capturing", plan.speed_mps, None)
+                self.plans_flown += 1
+                with self._busy:
+                    self._flying = ""
+                if not rep.error:
+                    self._state("waiting_plan")
+                if self.cfg.exit_after_plans and self.plans_flown >= self.cfg.exit_after_plans:
+                    break
+        finally:
+            tele.cancel()
+            self.streamer.publish_status()
