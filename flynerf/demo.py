@@ -1,9 +1,11 @@
-"""``flynerf demo``: the loopback demo.
+"""``flynerf demo``: the whole two-flight mission in loopback simulation.
 
-Until the two-flight mission lands, the demo is the streaming half of it: a simulated drone
-(the onboard agent's streamer, a synthetic camera, its capture store) and a ground station's
-ingest run as two processes that talk over Zenoh on loopback, and the ground writes a
-nerfstudio-format dataset. It ends by printing where the dataset is and what arrived.
+Three processes talk as they would in the field: the simulated vehicle (MAVLink on loopback
+UDP, with a truth channel for the simulated camera), the onboard agent (the real MAVSDK flies
+the vehicle; it captures, stores and streams frames over Zenoh and flies signed plans), and
+the ground station's mission (ingest, NeRF, candidates, evaluator, filter, plan, report).
+A fresh plan-signing key is made for the run in ``OUT/keys`` (never in the repository).
+The demo ends with the report's path and its key numbers; ``--json`` prints them as one line.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import secrets
 import signal
 import socket
 import subprocess
@@ -20,52 +23,105 @@ from pathlib import Path
 
 __all__ = ["main"]
 
+SURVEY_POSES = {"quick": 28, "default": 40, "full": 60}
 
-def _port() -> int:
-    with socket.socket() as s:
+
+def _port(kind=socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
 
 
+def _csv(v) -> str:
+    return ",".join(f"{float(x):g}" for x in v)
+
+
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="flynerf demo", description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", type=Path, default=Path("demo-out"), help="folder for the drone's store and the dataset")
-    p.add_argument("--frames", type=int, default=120)
-    p.add_argument("--size", default="640x360")
-    p.add_argument("--rate", type=float, default=30.0)
+    p.add_argument("--scene", default="courtyard", help="simulated scene (see 'flynerf sim scenes')")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quality", default="default", choices=sorted(SURVEY_POSES), help="how much work")
+    p.add_argument("--out", type=Path, default=None, help="folder for everything (default: demo-out/SCENE-sSEED-QUALITY)")
+    p.add_argument("--downscale", type=float, default=12.0, help="sim camera: D435i 1920x1080 / this")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a mission setting")
     p.add_argument("--json", action="store_true", help="print one JSON line of results at the end")
     a = p.parse_args(argv)
-    port = _port()
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    z = ["--no-multicast-scouting"]
-    flight = time.strftime("flight-%Y%m%d-%H%M%S")
-    ground_dir, store_dir = a.out / "ground", a.out / "drone-store"
-    t0 = time.monotonic()
-    ground = subprocess.Popen([sys.executable, "-m", "flynerf", "ground", "ingest", "--out", str(ground_dir),
-                               "--connect", f"tcp/127.0.0.1:{port}", *z, "--timeout", "600"], env=env)
-    drone = subprocess.Popen([sys.executable, "-m", "flynerf", "onboard", "stream", "--drone", "drone1",
-                              "--flight", flight, "--store", str(store_dir), "--frames", str(a.frames),
-                              "--size", a.size, "--rate", str(a.rate), "--wait-ground", "10",
-                              "--linger", "3", "--listen", f"tcp/127.0.0.1:{port}", *z], env=env)
-    meta = ground_dir / "drone1" / flight / "meta"
+
+    from flynerf.shared.survey import save_poses
+    from flynerf.sim.dataset import survey_poses
+    from flynerf.sim.world import get_scene
+
     try:
-        while drone.poll() is None:
-            n = len(list(meta.glob("[0-9]*.json"))) if meta.is_dir() else 0
-            print(f"\rdemo: {n}/{a.frames} frames in the ground dataset", end="", file=sys.stderr, flush=True)
-            time.sleep(0.2)
-        print(file=sys.stderr)
+        scene = get_scene(a.scene)
+    except KeyError as e:
+        raise SystemExit(f"flynerf demo: {e}") from None
+    out = a.out or Path("demo-out") / f"{a.scene}-s{a.seed}-{a.quality}"
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "keys").mkdir(exist_ok=True)
+    key = out / "keys" / "plan.key"
+    if not key.is_file():
+        key.write_text(secrets.token_hex(32))
+        key.chmod(0o600)
+    survey = save_poses(out / "survey.json", survey_poses(scene, SURVEY_POSES[a.quality]))
+    lo, hi = scene.flight_volume_array()
+    vport, tport, zport = _port(socket.SOCK_DGRAM), _port(socket.SOCK_DGRAM), _port()
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    logs = out / "logs"
+    logs.mkdir(exist_ok=True)
+    py = [sys.executable, "-m", "flynerf"]
+    z = ["--no-multicast-scouting"]
+    t0 = time.monotonic()
+    procs = []
+
+    def start(name, args):
+        f = open(logs / f"{name}.log", "ab")
+        pr = subprocess.Popen(py + args, stdout=f, stderr=subprocess.STDOUT, env=env)
+        procs.append(pr)
+        return pr
+
+    try:
+        # it stands in a corner of the flight volume, clear of the scene, and takes off from there
+        start("vehicle", ["sim", "vehicle", "--port", str(vport), "--truth-port", str(tport), "--scene", a.scene,
+                          "--seed", str(a.seed), f"--start={lo[0] + 2:g},{lo[1] + 2:g}"])
+        start("agent", ["onboard", "agent", "--drone", "drone1", "--store", str(out / "drone-store"),
+                        "--mavsdk", f"udpin://127.0.0.1:{vport}", "--sim-scene", a.scene,
+                        "--sim-truth", f"127.0.0.1:{tport}", "--downscale", str(a.downscale), "--survey", str(survey),
+                        "--plan-key", str(key), f"--geofence={_csv(lo)},{_csv(hi)}",
+                        "--listen", f"tcp/127.0.0.1:{zport}", *z])
+        sets = [x for s in a.set for x in ("--set", s)]
+        ground = subprocess.Popen(py + ["ground", "mission", "--out", str(out / "mission"), "--sim-scene", a.scene,
+                                        "--quality", a.quality, "--seed", str(a.seed), "--plan-key", str(key),
+                                        "--connect", f"tcp/127.0.0.1:{zport}", *z, "--json", *sets],
+                                  stdout=subprocess.PIPE, stderr=open(logs / "ground.log", "ab"), env=env, text=True)
+        procs.append(ground)
+        result = None
+        for line in ground.stdout:
+            line = line.rstrip()
+            if line.startswith("{"):
+                result = json.loads(line)
+            else:
+                print(f"[{time.monotonic() - t0:5.0f}s] {line}", file=sys.stderr, flush=True)
+        ground.wait()
     finally:
-        if drone.poll() is None:
-            drone.terminate()
-        ground.send_signal(signal.SIGTERM)
-        ground.wait(timeout=30)
-    stats = json.loads((ground_dir / "ingest_stats.json").read_text())
-    n = stats["flights"].get(f"drone1/{flight}", 0)
-    result = {"frames_sent": a.frames, "frames_in_dataset": n, "lost": a.frames - n,
-              "dataset": str(ground_dir / "drone1" / flight / "transforms.json"),
-              "mission_dataset": str(ground_dir / "transforms.json"), "wall_s": round(time.monotonic() - t0, 1)}
+        for pr in procs:
+            if pr.poll() is None:
+                pr.send_signal(signal.SIGTERM)
+        for pr in procs:
+            try:
+                pr.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                pr.kill()
+    if result is None:
+        print(f"flynerf demo: the mission failed; see {logs}/ and {out / 'mission'}", file=sys.stderr)
+        return 1
+    result["wall_s"] = round(time.monotonic() - t0, 1)
+    (out / "demo.json").write_text(json.dumps(result, indent=1))
     if a.json:
-        print(json.dumps(result))
+        print(json.dumps(result), flush=True)
     else:
-        print(f"demo: {n} of {a.frames} frames arrived; dataset: {result['dataset']}")
-    return 0 if result["lost"] == 0 and drone.returncode == 0 else 1
+        print(f"report: {result['report']}")
+        for k in ("psnr_q25_I", "psnr_q10_I", "psnr_q05_I", "psnr_q25_II", "psnr_q10_II", "psnr_q05_II",
+                  "psnr_q10_random", "psnr_q10_farthest", "n_survey_images", "n_extra_images", "wall_s"):
+            if k in result:
+                print(f"  {k:18} {result[k]}")
+    return 0

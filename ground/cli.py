@@ -9,6 +9,8 @@ import threading
 import time
 from pathlib import Path
 
+from flynerf.shared.cliargs import floats
+
 __all__ = ["main"]
 
 
@@ -24,7 +26,92 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--timeout", type=float, default=0.0, help="exit after S seconds (0 = run until SIGTERM)")
     s.add_argument("--no-fsync", action="store_true", help="skip fsync (faster, less durable)")
     add_zenoh_args(s)
+
+    m = sub.add_parser("mission", help="the two-flight mission: survey -> train -> plan -> flight II -> report")
+    m.add_argument("--out", type=Path, required=True, help="mission folder (a rerun skips finished stages)")
+    m.add_argument("--drone", default="drone1")
+    m.add_argument("--station", default="ground1", help="this ground station's id (the drone checks it)")
+    m.add_argument("--plan-key", type=Path, default=None, help="key file to sign plans with")
+    m.add_argument("--evaluator", type=Path, default=None, help="evaluator ONNX model (default: the shipped one)")
+    m.add_argument("--quality", default="default", help="preset: quick, default or full")
+    m.add_argument("--seed", type=int, default=0)
+    m.add_argument("--geofence", type=floats(6), default=None, help="x0,y0,z0,x1,y1,z1: where the drone may fly")
+    m.add_argument("--roi", type=floats(6), default=None, help="x0,y0,z0,x1,y1,z1: the region to reconstruct")
+    m.add_argument("--look-at", type=floats(3), default=None, help="x,y,z the candidate views face")
+    m.add_argument("--sim-scene", default=None, help="simulation: evaluate against this scene's ground truth")
+    m.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a mission setting")
+    m.add_argument("--json", action="store_true", help="print the report's key numbers as one JSON line")
+    add_zenoh_args(m)
     return p
+
+
+def _overrides(items: list[str]) -> dict:
+    import dataclasses
+
+    from .mission import MissionConfig
+
+    types = {f.name: f.type for f in dataclasses.fields(MissionConfig)}
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or key not in types:
+            raise SystemExit(f"flynerf ground mission: --set takes FIELD=VALUE with FIELD one of {', '.join(types)}")
+        default = getattr(MissionConfig(), key)
+        try:
+            out[key] = type(default)(value) if not isinstance(default, bool) else value.lower() in ("1", "true", "yes")
+        except (TypeError, ValueError):
+            raise SystemExit(f"flynerf ground mission: --set {key}: cannot read {value!r}") from None
+    return out
+
+
+def mission(a) -> int:
+    import json
+
+    from flynerf.shared.signing import load_key
+    from flynerf.shared.zconfig import open_session, settings_from_args
+
+    from .evaluator import Scorer, default_model_path
+    from .ingest import Ingest
+    from .mission import Mission, MissionError, preset
+    from .mission.simtruth import SimTruth
+
+    kw = dict(drone_id=a.drone, station_id=a.station, seed=a.seed)
+    truth = None
+    if a.sim_scene:
+        truth = SimTruth(a.sim_scene)
+        lo, hi = truth.scene.flight_volume_array()
+        blo, bhi = truth.scene.bounds_array()
+        kw.update(geofence_lo=tuple(lo), geofence_hi=tuple(hi), roi_lo=tuple(blo), roi_hi=tuple(bhi),
+                  look_at=tuple(truth.scene.look_at))
+    if a.geofence:
+        kw.update(geofence_lo=a.geofence[:3], geofence_hi=a.geofence[3:])
+    if a.roi:
+        kw.update(roi_lo=a.roi[:3], roi_hi=a.roi[3:])
+    if a.look_at:
+        kw.update(look_at=a.look_at)
+    try:
+        cfg = preset(a.quality, **kw, **_overrides(a.set))
+    except ValueError as e:
+        raise SystemExit(f"flynerf ground mission: {e}") from None
+    scorer = Scorer(a.evaluator or default_model_path())
+    key = load_key(a.plan_key) if a.plan_key else None
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    with open_session(settings_from_args(a)) as session:
+        ing = Ingest(session, a.out / "data", (a.drone,)).start()
+        m = Mission(a.out, cfg, ing, session, scorer, key, truth, say=lambda t: print(t, flush=True))
+        try:
+            result = m.run()
+        except MissionError as e:
+            print(f"flynerf ground mission: {e}", flush=True)
+            return 1
+        finally:
+            ing.stop()
+    if a.json:
+        print(json.dumps(result), flush=True)
+    else:
+        print(f"report: {result['report']}", flush=True)
+    return 0
 
 
 def ingest(a) -> int:
@@ -56,4 +143,6 @@ def main(argv: list[str]) -> int:
     a = build_parser().parse_args(argv)
     if a.cmd == "ingest":
         return ingest(a)
+    if a.cmd == "mission":
+        return mission(a)
     return 2

@@ -10,7 +10,7 @@ import threading
 import time
 from pathlib import Path
 
-from flynerf.shared.cliargs import image_size
+from flynerf.shared.cliargs import floats, image_size
 
 __all__ = ["main"]
 
@@ -56,7 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--survey-speed", type=float, default=3.0)
     g.add_argument("--station", default="ground1", help="the ground station whose plans are flown")
     g.add_argument("--plan-key", type=Path, default=None, help="key file: refuse plans not signed with it")
-    g.add_argument("--geofence", type=_floats(6), default=None, help="x0,y0,z0,x1,y1,z1 world box plans must stay in")
+    g.add_argument("--geofence", type=floats(6), default=None, help="x0,y0,z0,x1,y1,z1 world box plans must stay in")
     g.add_argument("--min-alt", type=float, default=1.0)
     g.add_argument("--max-plan-poses", type=int, default=200)
     g.add_argument("--max-speed", type=float, default=5.0)
@@ -64,19 +64,6 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--jpeg-quality", type=int, default=90)
     add_zenoh_args(g)
     return p
-
-
-def _floats(n: int):
-    def parse(text: str) -> tuple[float, ...]:
-        try:
-            v = tuple(float(x) for x in text.split(","))
-        except ValueError:
-            v = ()
-        if len(v) != n:
-            raise argparse.ArgumentTypeError(f"expected {n} comma-separated numbers, got {text!r}")
-        return v
-
-    return parse
 
 
 def _open_source(a):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["image_size"]
+__all__ = ["image_size", "floats"]
 
 
 def image_size(text: str) -> tuple[int, int]:
@@ -16,3 +16,19 @@ def image_size(text: str) -> tuple[int, int]:
     if not (16 <= w <= 8192 and 16 <= h <= 8192):
         raise argparse.ArgumentTypeError(f"size {w}x{h} is out of range (16-8192 per side)")
     return w, h
+
+
+def floats(n: int):
+    """An argparse type: ``n`` comma-separated numbers (write ``--opt=-1,2,3`` when the first
+    is negative)."""
+
+    def parse(text: str) -> tuple[float, ...]:
+        try:
+            v = tuple(float(x) for x in text.split(","))
+        except ValueError:
+            v = ()
+        if len(v) != n:
+            raise argparse.ArgumentTypeError(f"expected {n} comma-separated numbers, got {text!r}")
+        return v
+
+    return parse

@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from flynerf.shared.cliargs import floats
+
 __all__ = ["main"]
 
 
@@ -39,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--battery-s", type=float, default=1200.0, help="flight time on a full battery")
     v.add_argument("--pose-noise", type=float, default=0.0, help="noise on the reported position (m)")
     v.add_argument("--seed", type=int, default=0)
+    v.add_argument("--start", type=floats(2), default=(0.0, 0.0), help="x,y (world, m) where it stands at power-on")
     r = sub.add_parser("picture", help="render one overview picture of a scene to a PNG")
     r.add_argument("scene")
     r.add_argument("--out", type=Path, required=True)
@@ -84,7 +87,7 @@ def main(argv: list[str]) -> int:
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         signal.signal(signal.SIGINT, lambda *_: stop.set())
         kw = dict(sysid=a.sysid, max_speed_mps=a.max_speed, battery_s=a.battery_s, pose_noise_m=a.pose_noise,
-                  seed=a.seed)
+                  seed=a.seed, start_ned=(a.start[1], a.start[0], 0.0))
         if a.scene:
             lo, hi = get_scene(a.scene).flight_volume_array()
             cfg = config_for_volume(lo, hi, **kw)

@@ -68,3 +68,12 @@ class Scorer:
         x = self.prep(images)
         out = [self.session.run(None, {"image": x[i : i + batch_size]})[0] for i in range(0, len(x), batch_size)]
         return np.concatenate(out).reshape(-1)
+
+
+def default_model_path() -> Path:
+    """The evaluator shipped in the package (see ``models/MODEL_CARD.md``)."""
+    p = Path(__file__).parent / "models" / "evaluator.onnx"
+    if not p.is_file():
+        raise FileNotFoundError(f"no shipped evaluator at {p}: train and export one "
+                                "('flynerf evaluator dataset|train|export') and pass --evaluator")
+    return p

@@ -223,6 +223,10 @@ class Ingest:
         with self._lock:
             return sum(len(st.dataset) for st in self._flights.values())
 
+    def frames(self, drone_id: str, flight_id: str) -> int:
+        """Frames of one flight in its dataset so far."""
+        return len(self._flight(drone_id, flight_id).dataset)
+
     def missing(self) -> dict[tuple[str, str], list[int]]:
         """Sequence numbers known to exist on a drone but not yet in the dataset."""
         out = {}

@@ -27,7 +27,7 @@ from .optim import GridAdam
 from .rays import image_rays
 from .sampler import SamplerConfig
 
-__all__ = ["TrainConfig", "Trainer", "apply_preset", "scene_norm_for", "save_run", "load_run", "resume"]
+__all__ = ["TrainConfig", "Trainer", "apply_preset", "scene_norm_for", "save_run", "load_run", "resume", "warm_start"]
 
 
 @dataclass(frozen=True)
@@ -357,5 +357,26 @@ def resume(run: Path, ds: NerfDataset, log=None) -> Trainer:
     state = torch.load(Path(run) / "checkpoint.pt", weights_only=True)
     tr.carved_vertices = state.get("carved_vertices")
     tr.level, tr.step, tr.elapsed_s = body["level"], body["step"], body["elapsed_s"]
+    tr._make_optim()
+    return tr
+
+
+def warm_start(run: Path, ds: NerfDataset, cfg: TrainConfig | None = None, log=None) -> Trainer:
+    """A trainer on a *new* dataset (say, the survey plus extra images) that starts from the
+    field of ``run``: same scene box and grid, fresh optimisers and budget, per-image terms
+    (appearance, pose refinement) starting at zero for every image."""
+    body = json.loads((Path(run) / "config.json").read_text())
+    cfg = cfg or _cfg_from_json(body["train"])
+    tr = Trainer(ds, cfg, SceneNorm.from_dict(body["norm"]), log=log)
+    model, _ = load_run(run)
+    if tr.model.field.res != body["res"]:
+        tr.model.field.upsample(body["res"])
+    with torch.no_grad():
+        tr.model.field.density.data = model.field.density.data.clone()
+        tr.model.field.colour.data = model.field.colour.data.clone()
+        tr.model.env.data = model.env.data.clone()
+    tr.model.occupancy = model.occupancy
+    sched = tr.model.cfg.field.res_schedule
+    tr.level = sched.index(body["res"]) if body["res"] in sched else len(sched) - 1  # the schedule goes on from here
     tr._make_optim()
     return tr

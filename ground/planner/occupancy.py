@@ -38,10 +38,12 @@ class OccupancyMap:
 
     @classmethod
     def from_density(cls, alpha_fn: DensityFn, lo, hi, cell_m: float = 0.5, alpha: float = 0.5,
-                     samples_per_cell: int = 2) -> "OccupancyMap":
+                     samples_per_cell: int = 2, region=None) -> "OccupancyMap":
         """Sample ``alpha_fn`` (opacity of one cell-sized step at each point) on a
         ``samples_per_cell``^3 lattice inside every cell; a cell is occupied when its largest
-        sample reaches ``alpha``."""
+        sample reaches ``alpha``. With ``region`` (lo, hi), only cells inside it can be
+        occupied: beyond the reconstructed region a NeRF's density is a coarse, contracted
+        background model (floaters near the cameras, sky), not geometry to plan around."""
         lo, hi = np.asarray(lo, float), np.asarray(hi, float)
         if np.any(hi <= lo) or cell_m <= 0:
             raise ValueError(f"occupancy map needs lo < hi and cell_m > 0, got {lo}, {hi}, {cell_m}")
@@ -54,7 +56,13 @@ class OccupancyMap:
         for s in range(0, len(pts), 1 << 18):
             a[s : s + (1 << 18)] = alpha_fn(pts[s : s + (1 << 18)])
         a = a.reshape(shape[0], k, shape[1], k, shape[2], k).max(axis=(1, 3, 5))
-        return cls.from_occupied(lo + 0.5 * cell_m, cell_m, a >= alpha)
+        occ = a >= alpha
+        if region is not None:
+            rlo, rhi = np.asarray(region[0], float), np.asarray(region[1], float)
+            centres = [lo[i] + (np.arange(shape[i]) + 0.5) * cell_m for i in range(3)]
+            inside = [(c >= rlo[i]) & (c <= rhi[i]) for i, c in enumerate(centres)]
+            occ &= inside[0][:, None, None] & inside[1][None, :, None] & inside[2][None, None, :]
+        return cls.from_occupied(lo + 0.5 * cell_m, cell_m, occ)
 
     def clearance(self, points) -> np.ndarray:
         """Clearance (m) at each point (nearest cell); 0 outside the map."""

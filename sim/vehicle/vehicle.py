@@ -54,7 +54,8 @@ class VehicleConfig:
     sysid: int = 1
     home_lat_deg: float = 47.397742
     home_lon_deg: float = 8.545594
-    home_alt_m: float = 488.0
+    home_alt_m: float = 488.0  #: lat/lon/alt of the local frame's origin (the world origin)
+    start_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)  #: where it stands at power-on: its home
     max_speed_mps: float = 5.0
     max_accel_mps2: float = 3.0
     max_climb_mps: float = 2.0
@@ -110,6 +111,7 @@ class SimVehicle:
         self.conn = mavutil.mavlink_connection(f"udpout:{host}:{mavsdk_port}", source_system=cfg.sysid,
                                                source_component=1, dialect="common")
         self.s = _State()
+        self.s.pos = np.array(cfg.start_ned, dtype=float)
         self.sim_time_s = 0.0
         self.params = {"MIS_TAKEOFF_ALT": float(cfg.takeoff_alt_m)}
         self.last_setpoint_s = -1e9
@@ -287,8 +289,10 @@ class SimVehicle:
 
     def _send_home(self) -> None:
         c = self.cfg
-        self.conn.mav.home_position_send(int(c.home_lat_deg * 1e7), int(c.home_lon_deg * 1e7), int(c.home_alt_m * 1000),
-                                         0, 0, 0, [1, 0, 0, 0], 0, 0, 0)
+        n, e, d = c.start_ned
+        lat, lon, alt = ned_to_global(n, e, d, c.home_lat_deg, c.home_lon_deg, c.home_alt_m)
+        self.conn.mav.home_position_send(int(lat * 1e7), int(lon * 1e7), int(alt * 1000),
+                                         float(n), float(e), float(d), [1, 0, 0, 0], 0, 0, 0)
 
     def _send_version(self) -> None:
         caps = (mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
@@ -349,7 +353,7 @@ class SimVehicle:
             if cmd == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
                 if not s.armed:
                     return self._ack(cmd, denied)
-                s.mode, s.target = "RTL", np.array([0.0, 0.0, min(s.pos[2], -5.0)])
+                s.mode, s.target = "RTL", np.array([c.start_ned[0], c.start_ned[1], min(s.pos[2], -5.0)])
                 return self._ack(cmd, ok)
             if cmd == mav.MAV_CMD_DO_SET_MODE:
                 mode = _MODE_OF.get((int(p[1]) << 16) | (int(p[2]) << 24))

@@ -1,0 +1,64 @@
+"""What a mission does, and the quick / default / full presets of the demo."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+__all__ = ["MissionConfig", "PRESETS", "preset"]
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    drone_id: str = "drone1"
+    station_id: str = "ground1"
+    survey_flight: str = "survey"
+    plan_id: str = "plan1"
+    plan_seq: int = 1
+    # where the drone may fly and what to reconstruct (world ENU; in simulation, the scene's)
+    geofence_lo: tuple[float, float, float] = (-16.0, -16.0, 1.5)
+    geofence_hi: tuple[float, float, float] = (16.0, 16.0, 14.0)
+    roi_lo: tuple[float, float, float] | None = None  #: region of interest (default: cameras' focus)
+    roi_hi: tuple[float, float, float] | None = None
+    look_at: tuple[float, float, float] | None = None  #: candidates face it (default: the ROI centre)
+    # NeRF
+    train_s_I: float = 100.0
+    train_s_II: float = 60.0  #: flight II (and each baseline) continues from flight I's model this long
+    seed: int = 0
+    # candidates, quality map and filter
+    candidate_increment_m: float = 4.0
+    min_alt_m: float = 2.0
+    clearance_m: float = 1.5
+    occupancy_cell_m: float = 0.5
+    occupancy_alpha: float = 0.5
+    occupancy_margin_m: float = 1.0  #: obstacles are looked for in the region of interest grown by this
+    threshold: float = 0.7
+    max_jump: float = 0.4
+    min_region: int = 2
+    # plan
+    max_extra: int = 16
+    speed_mps: float = 3.0
+    order: str = "2opt"
+    battery_s: float = 900.0
+    # evaluation (simulation only)
+    eval_poses: int = 40
+    eval_min_distance_m: float = 2.0  #: held-out poses keep this far from every captured pose
+    candidate_eval_max: int = 60  #: candidate poses also scored against ground truth
+    baselines: bool = True
+    # waiting on the drone
+    flight_timeout_s: float = 900.0
+
+
+PRESETS = {
+    "quick": dict(train_s_I=40.0, train_s_II=25.0, candidate_increment_m=5.0, max_extra=10, eval_poses=24,
+                  candidate_eval_max=30),
+    "default": {},
+    "full": dict(train_s_I=240.0, train_s_II=150.0, candidate_increment_m=3.0, max_extra=24, eval_poses=80,
+                 candidate_eval_max=120),
+}
+
+
+def preset(name: str, **overrides) -> MissionConfig:
+    if name not in PRESETS:
+        raise ValueError(f"unknown quality preset {name!r}: choose from {', '.join(PRESETS)}")
+    return dataclasses.replace(MissionConfig(), **{**PRESETS[name], **overrides})

@@ -1,0 +1,425 @@
+"""The two-flight mission, as resumable stages on disk.
+
+flight I (the survey) -> ingest -> train -> candidates -> quality map -> filter -> plan ->
+send (signed; the drone validates and answers) -> flight II -> ingest -> train on all images
+-> [simulation: held-out evaluation, random and farthest-point baselines] -> report.
+
+Each stage writes its outputs under the mission folder and a ``stages/<name>.json`` record
+last; a rerun skips every stage whose record exists (delete a record to redo it). The drone
+side is only reached through Zenoh: frames and statuses through :class:`Ingest`, the plan
+through the plan key.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from flynerf.shared.messages import CapturePose
+
+from .config import MissionConfig
+
+__all__ = ["Mission", "MissionError"]
+
+log = logging.getLogger(__name__)
+
+
+class MissionError(RuntimeError):
+    pass
+
+
+def _json(path: Path, body) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(body, indent=1))
+    tmp.replace(path)
+
+
+class Mission:
+    def __init__(self, out: Path, cfg: MissionConfig, ingest=None, session=None, scorer=None,
+                 plan_key: bytes | None = None, truth=None, say: Callable[[str], None] = print):
+        """``ingest``/``session``: the ground's Zenoh side (not needed when every drone stage
+        is already done); ``scorer``: an evaluator :class:`Scorer`; ``truth``: a
+        :class:`SimTruth` in simulation (enables evaluation and baselines)."""
+        self.out = Path(out)
+        self.cfg = cfg
+        self.ingest = ingest
+        self.session = session
+        self.scorer = scorer
+        self.plan_key = plan_key
+        self.truth = truth
+        self.say = say
+        self.records: dict[str, dict] = {}
+        self.timings: dict[str, float] = {}
+        (self.out / "stages").mkdir(parents=True, exist_ok=True)
+
+    # -- stage machinery
+
+    def stage(self, name: str, fn: Callable[[], dict]) -> dict:
+        rec = self.out / "stages" / f"{name}.json"
+        if rec.is_file():
+            self.records[name] = json.loads(rec.read_text())
+            self.say(f"[{name}] done before, skipped")
+            return self.records[name]
+        self.say(f"[{name}] ...")
+        t = time.perf_counter()
+        result = fn()
+        self.timings[name] = round(time.perf_counter() - t, 1)
+        result = {**result, "stage_s": self.timings[name]}
+        _json(rec, result)
+        self.records[name] = result
+        self.say(f"[{name}] done in {self.timings[name]:.0f} s")
+        return result
+
+    # -- the drone
+
+    def _need_link(self, what: str):
+        if self.ingest is None:
+            raise MissionError(f"{what} needs the drone link (ground session), and none was given")
+
+    def _wait_flight(self, flight_id: str) -> dict:
+        self._need_link(f"waiting for flight {flight_id}")
+        cfg, ing = self.cfg, self.ingest
+        deadline = time.monotonic() + cfg.flight_timeout_s
+        last_note = 0.0
+        while time.monotonic() < deadline:
+            st = ing.statuses.get(cfg.drone_id)
+            if st is not None and st.flight_id == flight_id and st.state in ("waiting_plan", "aborted"):
+                n = ing.frames(cfg.drone_id, flight_id)
+                if n == st.last_seq + 1 and not ing.missing().get((cfg.drone_id, flight_id)):
+                    ing.flush()
+                    if st.state == "aborted":
+                        self.say(f"flight {flight_id} aborted on the drone: {st.message}")
+                    if n == 0:
+                        raise MissionError(f"flight {flight_id} brought no frames ({st.state}: {st.message})")
+                    return {"frames": n, "drone_state": st.state, "drone_message": st.message}
+            if time.monotonic() - last_note > 5:
+                n = ing.frames(cfg.drone_id, flight_id)
+                self.say(f"  waiting for flight {flight_id}: drone {st.state if st else 'not heard yet'}, "
+                         f"{n} frames in")
+                last_note = time.monotonic()
+            time.sleep(0.2)
+        raise MissionError(f"flight {flight_id} did not finish within {cfg.flight_timeout_s:.0f} s")
+
+    # -- datasets
+
+    def _roi(self):
+        c = self.cfg
+        if c.roi_lo is None or c.roi_hi is None:
+            return None
+        return [list(map(float, c.roi_lo)), list(map(float, c.roi_hi))]
+
+    def _training_set(self, name: str, flights: list[str], extra: Path | None = None) -> Path:
+        """A transforms.json under ``train/<name>/`` over ingested flights (and an extra
+        folder of frames), with the mission's region of interest."""
+        root = self.out / "train" / name
+        root.mkdir(parents=True, exist_ok=True)
+        frames, top = [], None
+        sources = [self.out / "data" / self.cfg.drone_id / f for f in flights] + ([extra] if extra else [])
+        for src in sources:
+            body = json.loads((src / "transforms.json").read_text())
+            rel = Path("../..") / src.relative_to(self.out)
+            for f in body["frames"]:
+                f = dict(f)
+                f["file_path"] = str(rel / f["file_path"])
+                for k in ("fl_x", "fl_y", "cx", "cy", "w", "h", "camera_model", "k1", "k2", "p1", "p2"):
+                    if k in body and k not in f:
+                        f[k] = body[k]
+                frames.append(f)
+            top = top or {k: v for k, v in body.items() if k != "frames"}
+        body = {**(top or {}), "frames": frames}
+        for k in ("fl_x", "fl_y", "cx", "cy", "w", "h", "k1", "k2", "p1", "p2"):
+            body.pop(k, None)
+        if self._roi():
+            body["scene_bounds"] = self._roi()
+        _json(root / "transforms.json", body)
+        return root
+
+    def _train(self, name: str, data: Path, seconds: float, warm_from: Path | None = None) -> dict:
+        from flynerf.ground.nerf.data import load_dataset
+        from flynerf.ground.nerf.trainer import TrainConfig, Trainer, save_run, warm_start
+
+        ds = load_dataset(data, holdout_every=0)
+        run = self.out / "runs" / name
+        cfg = TrainConfig(seed=self.cfg.seed)
+        tr = warm_start(warm_from, ds, log=lambda m: None) if warm_from else Trainer(ds, cfg, log=lambda m: None)
+        info = tr.fit(seconds=seconds, progress=False, checkpoint_dir=run, checkpoint_every_s=30)
+        return {"run": str(run.relative_to(self.out)), "images": len(ds.train_idx), **info}
+
+    def model(self, name: str):
+        from flynerf.ground.nerf.trainer import load_run
+
+        return load_run(self.out / "runs" / name)[0]
+
+    # -- stages
+
+    def run(self) -> dict:
+        c = self.cfg
+        self.stage("flight_I", lambda: self._wait_flight(c.survey_flight))
+        self.stage("train_I", lambda: self._train("I", self._training_set("I", [c.survey_flight]), c.train_s_I))
+        self.stage("candidates", self._candidates)
+        self.stage("quality", self._quality)
+        self.stage("filter", self._filter)
+        self.stage("plan", self._plan)
+        self.stage("send", self._send)
+        if self.truth is not None:
+            self.stage("heldout_poses", self._heldout_poses)
+        self.stage("flight_II", lambda: self._wait_flight(c.plan_id))
+        self.stage("train_II", lambda: self._train("II", self._training_set("II", [c.survey_flight, c.plan_id]),
+                                                   c.train_s_II, warm_from=self.out / "runs" / "I"))
+        if self.truth is not None:
+            if c.baselines:
+                for kind in ("random", "farthest"):
+                    self.stage(f"baseline_{kind}", lambda kind=kind: self._baseline(kind))
+            self.stage("evaluate", self._evaluate)
+        self.stage("exports", self._exports)
+        from .report import write_report
+
+        return self.stage("report", lambda: write_report(self))
+
+    def _look_at(self) -> np.ndarray:
+        c = self.cfg
+        if c.look_at is not None:
+            return np.asarray(c.look_at, float)
+        if self._roi():
+            lo, hi = np.asarray(self._roi())
+            return np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2] + 0.25 * (hi[2] - lo[2])])
+        return np.asarray(self.model("I").norm.center, float)
+
+    def _candidates(self) -> dict:
+        from flynerf.ground.planner import CandidateConfig, OccupancyMap, candidate_grid, nerf_density_fn
+
+        c = self.cfg
+        model = self.model("I")
+        region = None
+        if self._roi():
+            lo, hi = np.asarray(self._roi())
+            region = (lo - c.occupancy_margin_m, hi + c.occupancy_margin_m)
+        occ = OccupancyMap.from_density(nerf_density_fn(model, c.occupancy_cell_m), c.geofence_lo, c.geofence_hi,
+                                        c.occupancy_cell_m, c.occupancy_alpha, region=region)
+        np.savez_compressed(self.out / "occupancy.npz", lo=occ.lo, cell_m=occ.cell_m, occupied=occ.occupied)
+        cc = CandidateConfig(lo=c.geofence_lo, hi=c.geofence_hi, increment_m=c.candidate_increment_m,
+                             look_at=tuple(self._look_at()), min_alt_m=c.min_alt_m, clearance_m=c.clearance_m)
+        cands = candidate_grid(cc, occ)
+        _json(self.out / "candidates.json", {"shape": list(cands.shape), "rejected": cands.rejected,
+                                             "index": cands.index.tolist(),
+                                             "poses": [p.to_dict() for p in cands.poses]})
+        return {"candidates": len(cands), "lattice": list(cands.shape), "rejected": cands.rejected,
+                "occupied_cells": int(occ.occupied.sum())}
+
+    def occupancy(self):
+        from flynerf.ground.planner import OccupancyMap
+
+        z = np.load(self.out / "occupancy.npz")
+        return OccupancyMap.from_occupied(z["lo"], float(z["cell_m"]), z["occupied"])
+
+    def candidates(self):
+        from flynerf.ground.planner import Candidates
+
+        body = json.loads((self.out / "candidates.json").read_text())
+        poses = [CapturePose.from_dict(p, i) for i, p in enumerate(body["poses"])]
+        return Candidates(np.array([p.position_m for p in poses]).reshape(-1, 3), np.array(body["index"]).reshape(-1, 3),
+                          tuple(body["shape"]), poses, body["rejected"])
+
+    def intrinsics(self):
+        from flynerf.ground.nerf.data import load_dataset
+
+        return load_dataset(self.out / "train" / "I", holdout_every=0).intrinsics[0]
+
+    def _quality(self) -> dict:
+        from flynerf.ground.planner.quality import score_candidates
+
+        if self.scorer is None:
+            raise MissionError("the quality map needs an evaluator model (Scorer)")
+        t = time.perf_counter()
+        probs = score_candidates(self.model("I"), self.scorer, self.candidates(), self.intrinsics(), self.out / "quality",
+                                 progress=lambda i, n: self.say(f"  rendered {i}/{n} candidates") if i % 50 == 0 else None)
+        return {"scored": len(probs), "low": int((probs < self.cfg.threshold).sum()),
+                "mean_probability": float(np.mean(probs)) if len(probs) else None,
+                "render_and_score_s": round(time.perf_counter() - t, 1)}
+
+    def quality(self):
+        from flynerf.ground.planner.quality import load_quality
+
+        return load_quality(self.out / "quality" / "quality.json")
+
+    def _filter(self) -> dict:
+        from flynerf.ground.planner import FilterConfig, spatial_filter
+
+        c = self.cfg
+        cands, probs = self.quality()
+        r = spatial_filter(cands.grid(probs), FilterConfig(c.threshold, c.max_jump, c.min_region))
+        at = tuple(cands.index.T)
+        low, outlier, region = r.low[at], r.outlier[at], r.regions[at]
+        _json(self.out / "filter.json", {"low": low.tolist(), "outlier": outlier.tolist(), "region": region.tolist()})
+        return {"below_threshold": int(r.below[at].sum()), "outliers_disregarded": int(outlier.sum()),
+                "low_kept": int(low.sum()), "regions": r.n_regions}
+
+    def _start_position(self) -> np.ndarray:
+        """Where the drone is (its telemetry); on the ground, the point above it at the
+        minimum altitude, since it takes off straight up."""
+        self._need_link("planning from the drone's position")
+        deadline = time.monotonic() + 15
+        while (t := self.ingest.telemetry.get(self.cfg.drone_id)) is None:
+            if time.monotonic() > deadline:
+                raise MissionError(f"no telemetry from {self.cfg.drone_id} within 15 s: cannot plan from its position")
+            time.sleep(0.1)
+        p = np.array(t.position_m, float)
+        if not t.in_air:
+            p[2] = max(p[2], self.cfg.min_alt_m)  # it takes off straight up first
+        return p
+
+    def _plan(self) -> dict:
+        from flynerf.ground.planner import Budget, LegChecker, plan_route, select_poses, write_qgc_plan
+
+        c = self.cfg
+        cands, probs = self.quality()
+        f = json.loads((self.out / "filter.json").read_text())
+        region = np.array(f["region"], int)
+        sel = select_poses(probs, region, cands.positions, c.max_extra)
+        if not sel:
+            raise MissionError("no low-quality region survived the filter: nothing to re-capture "
+                               "(the survey may already be good enough, or the threshold too low)")
+        legs = LegChecker(self.occupancy(), np.array([c.geofence_lo, c.geofence_hi], float), margin_m=c.clearance_m)
+        budget = Budget(max_poses=c.max_extra, speed_mps=c.speed_mps, battery_s=c.battery_s)
+        start = self._start_position()
+        poses = [cands.poses[i] for i in sel]
+        route = plan_route(start, poses, probs[sel], legs, budget, order=c.order)
+        if not route.captures:
+            raise MissionError(f"no flyable route to any of the {len(sel)} selected poses from {start.round(2).tolist()} "
+                               f"(dropped: {route.dropped})")
+        other = plan_route(start, poses, probs[sel], legs, budget, order="subsequent" if c.order == "2opt" else "2opt")
+        plan_poses = route.poses
+        _json(self.out / "plan.json", {"start": start.tolist(), "poses": [p.to_dict() for p in plan_poses],
+                                       "candidates": [int(sel[k]) for k in route.captures]})
+        home = (47.397742, 8.545594, 488.0)  # the sim vehicle's home; a real station reads it from telemetry
+        write_qgc_plan(self.out / "plan.plan", plan_poses, home, c.speed_mps,
+                       geofence=[c.geofence_lo, c.geofence_hi])
+        return {"captures": len(route.captures), "waypoints": len(plan_poses), "path_m": round(route.path_m, 1),
+                "flight_s": round(route.flight_s, 1), "dropped": route.dropped, "order": c.order,
+                f"path_m_{'subsequent' if c.order == '2opt' else '2opt'}": round(other.path_m, 1)}
+
+    def _send(self) -> dict:
+        from flynerf.ground.plansend import make_plan, send_plan
+
+        self._need_link("sending the plan")
+        c = self.cfg
+        body = json.loads((self.out / "plan.json").read_text())
+        poses = [CapturePose.from_dict(p, i) for i, p in enumerate(body["poses"])]
+        plan = make_plan(c.drone_id, c.plan_id, c.plan_seq, c.station_id, poses, c.speed_mps, key=self.plan_key)
+        reply = send_plan(self.session, plan, timeout_s=20)
+        if not reply.accepted:
+            raise MissionError(f"the drone refused the plan: {reply.reason}")
+        return {"accepted": True, "reason": reply.reason, "signed": self.plan_key is not None}
+
+    # -- simulation: evaluation and baselines
+
+    def _captured_positions(self, flights: list[str]) -> np.ndarray:
+        pos = []
+        for f in flights:
+            p = self.out / "data" / self.cfg.drone_id / f / "transforms.json"
+            if p.is_file():
+                pos += [np.array(fr["transform_matrix"])[:3, 3] for fr in json.loads(p.read_text())["frames"]]
+        return np.array(pos).reshape(-1, 3)
+
+    def _heldout_poses(self) -> dict:
+        c = self.cfg
+        poses = self.truth.heldout_poses(c.eval_poses, np.array([c.geofence_lo, c.geofence_hi]), self._look_at(),
+                                         self._captured_positions([c.survey_flight]), c.eval_min_distance_m, c.min_alt_m,
+                                         c.seed + 1000)
+        _json(self.out / "eval" / "heldout_poses.json", {"poses": [p.to_dict() for p in poses]})
+        return {"poses": len(poses)}
+
+    def _baseline(self, kind: str) -> dict:
+        """The same number of extra images as flight II, placed at random candidates or by
+        farthest-point coverage of the candidate set, rendered by the sim camera, trained the
+        same way as flight II (from flight I's model, same budget)."""
+        c = self.cfg
+        n = self.records["flight_II"]["frames"]
+        cands, _ = self.quality()
+        rng = np.random.default_rng(c.seed + (1 if kind == "random" else 2))
+        if kind == "random":
+            sel = rng.choice(len(cands), size=min(n, len(cands)), replace=False)
+        else:
+            taken = self._captured_positions([c.survey_flight])
+            d = np.min(np.linalg.norm(cands.positions[:, None] - taken[None], axis=2), axis=1)
+            sel = []
+            for _ in range(min(n, len(cands))):
+                k = int(np.argmax(d))
+                sel.append(k)
+                d = np.minimum(d, np.linalg.norm(cands.positions - cands.positions[k], axis=1))
+        folder = self.out / "baselines" / kind
+        self.truth.capture_dataset([cands.poses[int(i)] for i in sel], self.intrinsics(), folder)
+        data = self._training_set(kind, [c.survey_flight], extra=folder)
+        info = self._train(kind, data, c.train_s_II, warm_from=self.out / "runs" / "I")
+        return {**info, "extra_images": len(sel), "candidates": [int(i) for i in sel]}
+
+    def _evaluate(self) -> dict:
+        from flynerf.ground.metrics import psnr, ssim
+        from flynerf.ground.nerf.render import render_view
+        from flynerf.shared.geometry import cam2world_from_yaw_pitch
+        from flynerf.shared.survey import load_poses
+
+        c = self.cfg
+        intr = self.intrinsics()
+        held = load_poses(self.out / "eval" / "heldout_poses.json")
+        cands, probs = self.quality()
+        rng = np.random.default_rng(c.seed + 7)
+        cidx = np.sort(rng.choice(len(cands), size=min(c.candidate_eval_max, len(cands)), replace=False))
+        sets = {"heldout": held, "candidates": [cands.poses[i] for i in cidx]}
+        models = ["I", "II"] + (["random", "farthest"] if c.baselines else [])
+        out = {"candidate_index": cidx.tolist(), "views": {}}
+        (self.out / "eval" / "renders").mkdir(parents=True, exist_ok=True)
+        from PIL import Image
+
+        for set_name, poses in sets.items():
+            gts = [self.truth.render(p, intr) for p in poses]
+            for k, g in enumerate(gts[:6]):
+                Image.fromarray((g * 255 + 0.5).astype(np.uint8)).save(self.out / "eval" / "renders" / f"{set_name}_{k}_gt.png")
+            for name in models if set_name == "heldout" else ["I", "II"]:
+                m = self.model(name)
+                rows = []
+                for k, (p, g) in enumerate(zip(poses, gts)):
+                    v = render_view(m, cam2world_from_yaw_pitch(p.position_m, p.yaw_deg, p.pitch_deg), intr).rgb
+                    rows.append({"psnr": psnr(v, g), "ssim": ssim(v, g)})
+                    if k < 6:
+                        Image.fromarray((v * 255 + 0.5).astype(np.uint8)).save(
+                            self.out / "eval" / "renders" / f"{set_name}_{k}_{name}.png")
+                out["views"][f"{set_name}/{name}"] = rows
+                self.say(f"  {set_name} {name}: mean PSNR {np.mean([r['psnr'] for r in rows]):.2f} dB")
+        _json(self.out / "eval" / "metrics.json", out)
+        return {"models": models, "heldout": len(held), "candidates": len(cidx)}
+
+    def _exports(self) -> dict:
+        from flynerf.ground.nerf.data import load_dataset
+        from flynerf.ground.nerf.export import mesh, point_cloud, write_mesh, write_point_cloud
+
+        res = {}
+        for name in ("I", "II"):
+            m = self.model(name)
+            ds = load_dataset(self.out / "train" / name, holdout_every=0)
+            pts, cols = point_cloud(m, ds, max_points=60_000)
+            write_point_cloud(self.out / f"pointcloud_{name}.ply", pts, cols)
+            res[f"points_{name}"] = len(pts)
+        try:
+            v, f, col = mesh(self.model("II"))
+            write_mesh(self.out / "mesh_II.ply", v, f, col)
+            res["mesh_faces_II"] = len(f)
+        except ValueError as e:
+            res["mesh_error"] = str(e)
+        return res
+
+    def reset_from(self, name: str) -> None:
+        """Forget stage ``name`` and every stage after it (for a rerun with new settings)."""
+        order = ["flight_I", "train_I", "candidates", "quality", "filter", "plan", "send", "heldout_poses",
+                 "flight_II", "train_II", "baseline_random", "baseline_farthest", "evaluate", "exports", "report"]
+        for n in order[order.index(name):]:
+            (self.out / "stages" / f"{n}.json").unlink(missing_ok=True)
+        if name in ("train_I",):
+            shutil.rmtree(self.out / "runs" / "I", ignore_errors=True)

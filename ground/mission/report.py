@@ -1,0 +1,206 @@
+"""The mission report: one self-contained HTML file (figures embedded) and a JSON of every number.
+
+Every figure is on the held-out evaluation poses (never captured by any flight); the same
+figures at candidate poses are given beside them (flights I and II only). Without ground truth
+(a real mission) the report holds the quality map, the plan and the exports.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+from flynerf.ground.metrics import quantiles
+
+__all__ = ["write_report", "summary_numbers"]
+
+COLOURS = {"I": "#888888", "II": "#d62728", "random": "#1f77b4", "farthest": "#2ca02c"}
+
+
+def _png(fig) -> str:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode()
+
+
+def _img(path: Path) -> str:
+    return "data:image/png;base64," + base64.b64encode(Path(path).read_bytes()).decode()
+
+
+def summary_numbers(m) -> dict:
+    """Quantiles per model and pose set, from ``eval/metrics.json``."""
+    ev = json.loads((m.out / "eval" / "metrics.json").read_text())
+    out = {}
+    for key, rows in ev["views"].items():
+        set_name, model = key.split("/")
+        p = [r["psnr"] for r in rows]
+        s = [r["ssim"] for r in rows]
+        q = quantiles(p)
+        out[key] = {**{f"psnr_{k}": round(v, 3) for k, v in q.items()},
+                    **{f"ssim_{k}": round(v, 4) for k, v in quantiles(s).items()},
+                    "psnr_mean": round(float(np.mean(p)), 3), "ssim_mean": round(float(np.mean(s)), 4), "n": len(p)}
+    return out
+
+
+def _cdf_figure(ev: dict, set_name: str) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for key, rows in ev["views"].items():
+        s, model = key.split("/")
+        if s != set_name:
+            continue
+        for ax, metric in zip(axes, ("psnr", "ssim")):
+            v = np.sort([r[metric] for r in rows])
+            ax.step(v, np.arange(1, len(v) + 1) / len(v), where="post", label=f"flight {model}" if model in ("I", "II")
+                    else f"{model} extra", color=COLOURS.get(model))
+    for ax, metric in zip(axes, ("PSNR (dB)", "SSIM")):
+        ax.set_xlabel(metric)
+        ax.set_ylabel("fraction of views")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="lower right", fontsize=8)
+    fig.suptitle(f"CDF over {set_name} poses")
+    return _png(fig)
+
+
+def _map_figure(m) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cands, probs = m.quality()
+    f = json.loads((m.out / "filter.json").read_text())
+    low, outlier = np.array(f["low"], bool), np.array(f["outlier"], bool)
+    plan = json.loads((m.out / "plan.json").read_text())
+    survey = m._captured_positions([m.cfg.survey_flight])
+    occ = m.occupancy()
+    fig, ax = plt.subplots(figsize=(6.4, 6.0))
+    top = occ.occupied.any(axis=2)
+    ext = [occ.lo[0] - occ.cell_m / 2, occ.lo[0] + (top.shape[0] - 0.5) * occ.cell_m,
+           occ.lo[1] - occ.cell_m / 2, occ.lo[1] + (top.shape[1] - 0.5) * occ.cell_m]
+    ax.imshow(top.T, origin="lower", extent=ext, cmap="Greys", alpha=0.35)
+    # the quality field seen from above: the worst probability in each column of candidates
+    cols = {}
+    for p, q in zip(cands.positions, probs):
+        k = (round(p[0], 3), round(p[1], 3))
+        cols[k] = min(cols.get(k, 1.0), q)
+    xy = np.array(list(cols.keys()))
+    sc = ax.scatter(xy[:, 0], xy[:, 1], c=list(cols.values()), cmap="RdYlGn", vmin=0, vmax=1, s=90, marker="s")
+    fig.colorbar(sc, ax=ax, label="lowest predicted quality in the column")
+    if low.any():
+        ax.scatter(cands.positions[low, 0], cands.positions[low, 1], facecolors="none", edgecolors="k", s=160,
+                   label="low-quality region")
+    if outlier.any():
+        ax.scatter(cands.positions[outlier, 0], cands.positions[outlier, 1], marker="x", c="purple", s=50,
+                   label="abrupt change (disregarded)")
+    ax.plot(survey[:, 0], survey[:, 1], "o-", c="#555", ms=3, lw=0.8, label="flight I (survey)")
+    path = np.array([plan["start"]] + [p["position_m"] for p in plan["poses"]])
+    ax.plot(path[:, 0], path[:, 1], "-", c="#d62728", lw=1.8, label="flight II (plan)")
+    ax.scatter(path[1:, 0], path[1:, 1], c="#d62728", s=18, zorder=5)
+    ax.scatter([path[0, 0]], [path[0, 1]], marker="*", c="k", s=120, label="start", zorder=6)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x east (m)")
+    ax.set_ylabel("y north (m)")
+    ax.legend(fontsize=7, loc="upper right")
+    ax.set_title("quality map, low-quality regions and flown paths (top-down)")
+    return _png(fig)
+
+
+def _cloud_figure(m) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from plyfile import PlyData
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.6))
+    for ax, name in zip(axes, ("I", "II")):
+        path = m.out / f"pointcloud_{name}.ply"
+        if not path.is_file():
+            continue
+        v = PlyData.read(str(path))["vertex"]
+        p = np.stack([v["x"], v["y"], v["z"]], -1)
+        c = np.stack([v["red"], v["green"], v["blue"]], -1) / 255.0
+        k = np.random.default_rng(0).permutation(len(p))[:20000]
+        order = k[np.argsort(p[k, 2])]
+        ax.scatter(p[order, 0], p[order, 1], c=c[order], s=1.5)
+        ax.set_aspect("equal")
+        ax.set_title(f"point cloud, flight {name} ({len(p)} points, top-down)")
+    return _png(fig)
+
+
+def write_report(m) -> dict:
+    out = m.out
+    rec = m.records
+    c = m.cfg
+    numbers = {"scene": m.truth.scene.name if m.truth is not None else None, "seed": c.seed,
+               "n_survey_images": rec["flight_I"]["frames"], "n_extra_images": rec["flight_II"]["frames"],
+               "stages": {k: v for k, v in rec.items()}}
+    body = [f"<h1>FlyNeRF mission report</h1><p>{html.escape(str(out.resolve()))}</p>"]
+    has_eval = (out / "eval" / "metrics.json").is_file()
+    if has_eval:
+        ev = json.loads((out / "eval" / "metrics.json").read_text())
+        q = summary_numbers(m)
+        numbers["metrics"] = q
+        for model in ("I", "II", "random", "farthest"):
+            key = f"heldout/{model}"
+            if key in q:
+                for qq in ("q25", "q10", "q05"):
+                    numbers[f"psnr_{qq}_{model}"] = q[key][f"psnr_{qq}"]
+        for model in ("I", "II"):
+            if f"candidates/{model}" in q:
+                numbers[f"psnr_q10_{model}_candidates"] = q[f"candidates/{model}"]["psnr_q10"]
+        rows = []
+        for key, v in q.items():
+            rows.append(f"<tr><td>{key}</td><td>{v['n']}</td><td>{v['psnr_q25']:.2f}</td><td>{v['psnr_q10']:.2f}</td>"
+                        f"<td>{v['psnr_q05']:.2f}</td><td>{v['psnr_mean']:.2f}</td><td>{v['ssim_q10']:.3f}</td>"
+                        f"<td>{v['ssim_mean']:.3f}</td></tr>")
+        body.append("<h2>Table II: PSNR quantiles (dB)</h2><p>held-out poses (no flight captured there); candidate "
+                    "poses beside them. I = survey only; II = survey + the evaluator-driven plan; random / farthest = "
+                    "survey + the same number of extra images at random candidates / by farthest-point coverage, "
+                    "trained identically to II.</p><table border=1 cellpadding=4><tr><th>poses/model</th><th>n</th>"
+                    "<th>q0.25</th><th>q0.10</th><th>q0.05</th><th>mean</th><th>SSIM q0.10</th><th>SSIM mean</th></tr>"
+                    + "".join(rows) + "</table>")
+        body.append(f"<h2>CDFs (the paper's Fig. 5)</h2><img src='{_cdf_figure(ev, 'heldout')}'>"
+                    f"<img src='{_cdf_figure(ev, 'candidates')}'>")
+        # before/after (Table I): GT, I, II, with predicted quality
+        renders = out / "eval" / "renders"
+        cells = []
+        for k in range(6):
+            names = ["gt", "I", "II"]
+            paths = [renders / f"heldout_{k}_{n}.png" for n in names]
+            if not all(p.is_file() for p in paths):
+                break
+            from PIL import Image
+
+            imgs = np.stack([np.asarray(Image.open(p).convert("RGB")) for p in paths[1:]])
+            pred = m.scorer.score(imgs) if m.scorer is not None else [np.nan, np.nan]
+            rI, rII = ev["views"]["heldout/I"][k], ev["views"]["heldout/II"][k]
+            cells.append(f"<tr><td><img src='{_img(paths[0])}' width=200></td>"
+                         f"<td><img src='{_img(paths[1])}' width=200><br>quality {pred[0]:.2f}, {rI['psnr']:.1f} dB, "
+                         f"SSIM {rI['ssim']:.2f}</td><td><img src='{_img(paths[2])}' width=200><br>quality {pred[1]:.2f}, "
+                         f"{rII['psnr']:.1f} dB, SSIM {rII['ssim']:.2f}</td></tr>")
+        body.append("<h2>Before / after (the paper's Table I)</h2><table border=1><tr><th>ground truth</th>"
+                    "<th>flight I</th><th>flight II</th></tr>" + "".join(cells) + "</table>")
+    body.append(f"<h2>Quality map and paths</h2><img src='{_map_figure(m)}'>")
+    body.append(f"<h2>Point clouds</h2><img src='{_cloud_figure(m)}'>")
+    body.append("<h2>Stages</h2><pre>" + html.escape(json.dumps(rec, indent=1)) + "</pre>")
+    page = ("<!doctype html><html><head><meta charset='utf-8'><title>FlyNeRF mission report</title>"
+            "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}td{vertical-align:top;font-size:12px}"
+            "</style></head><body>" + "".join(body) + "</body></html>")
+    (out / "report.html").write_text(page)
+    (out / "report.json").write_text(json.dumps(numbers, indent=1))
+    keys = [k for k in numbers if k.startswith("psnr_")] + ["n_survey_images", "n_extra_images", "scene", "seed"]
+    return {"report": str(out / "report.html"), **{k: numbers[k] for k in keys}}
