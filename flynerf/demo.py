@@ -43,6 +43,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--quality", default="default", choices=sorted(SURVEY_POSES), help="how much work")
     p.add_argument("--out", type=Path, default=None, help="folder for everything (default: demo-out/SCENE-sSEED-QUALITY)")
     p.add_argument("--downscale", type=float, default=12.0, help="sim camera: D435i 1920x1080 / this")
+    p.add_argument("--survey-poses", type=int, default=None, help="survey poses (default by --quality)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a mission setting")
     p.add_argument("--json", action="store_true", help="print one JSON line of results at the end")
     a = p.parse_args(argv)
@@ -62,7 +63,7 @@ def main(argv: list[str]) -> int:
     if not key.is_file():
         key.write_text(secrets.token_hex(32))
         key.chmod(0o600)
-    survey = save_poses(out / "survey.json", survey_poses(scene, SURVEY_POSES[a.quality]))
+    survey = save_poses(out / "survey.json", survey_poses(scene, a.survey_poses or SURVEY_POSES[a.quality]))
     lo, hi = scene.flight_volume_array()
     vport, tport, zport = _port(socket.SOCK_DGRAM), _port(socket.SOCK_DGRAM), _port()
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
@@ -72,6 +73,11 @@ def main(argv: list[str]) -> int:
     z = ["--no-multicast-scouting"]
     t0 = time.monotonic()
     procs = []
+
+    def on_term(*_):
+        raise SystemExit(143)  # unwinds through the finally below: every child is stopped
+
+    signal.signal(signal.SIGTERM, on_term)
 
     def start(name, args):
         f = open(logs / f"{name}.log", "ab")
@@ -85,7 +91,7 @@ def main(argv: list[str]) -> int:
                           "--seed", str(a.seed), f"--start={lo[0] + 2:g},{lo[1] + 2:g}"])
         start("agent", ["onboard", "agent", "--drone", "drone1", "--store", str(out / "drone-store"),
                         "--mavsdk", f"udpin://127.0.0.1:{vport}", "--sim-scene", a.scene,
-                        "--sim-truth", f"127.0.0.1:{tport}", "--downscale", str(a.downscale), "--survey", str(survey),
+                        "--sim-truth", f"127.0.0.1:{tport}", "--downscale", str(a.downscale), "--survey", str(survey), "--survey-speed", "5",
                         "--plan-key", str(key), f"--geofence={_csv(lo)},{_csv(hi)}",
                         "--listen", f"tcp/127.0.0.1:{zport}", *z])
         sets = [x for s in a.set for x in ("--set", s)]

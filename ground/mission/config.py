@@ -37,7 +37,7 @@ class MissionConfig:
     min_region: int = 2
     # plan
     max_extra: int = 16
-    speed_mps: float = 3.0
+    speed_mps: float = 5.0
     order: str = "2opt"
     battery_s: float = 900.0
     # evaluation (simulation only)

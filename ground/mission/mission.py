@@ -169,14 +169,21 @@ class Mission:
         self.stage("plan", self._plan)
         self.stage("send", self._send)
         if self.truth is not None:
+            # while the drone flies the plan: held-out poses and ground truth, flight I's
+            # evaluation, and the first baseline (its size is the plan's, known already)
             self.stage("heldout_poses", self._heldout_poses)
+            self.stage("eval_I", lambda: self._eval_model("I"))
+            if c.baselines:
+                self.stage("baseline_random", lambda: self._baseline("random"))
         self.stage("flight_II", lambda: self._wait_flight(c.plan_id))
         self.stage("train_II", lambda: self._train("II", self._training_set("II", [c.survey_flight, c.plan_id]),
                                                    c.train_s_II, warm_from=self.out / "runs" / "I"))
         if self.truth is not None:
+            self.stage("eval_II", lambda: self._eval_model("II"))
             if c.baselines:
+                self.stage("baseline_farthest", lambda: self._baseline("farthest"))
                 for kind in ("random", "farthest"):
-                    self.stage(f"baseline_{kind}", lambda kind=kind: self._baseline(kind))
+                    self.stage(f"eval_{kind}", lambda kind=kind: self._eval_model(kind))
             self.stage("evaluate", self._evaluate)
         self.stage("exports", self._exports)
         from .report import write_report
@@ -328,73 +335,100 @@ class Mission:
                 pos += [np.array(fr["transform_matrix"])[:3, 3] for fr in json.loads(p.read_text())["frames"]]
         return np.array(pos).reshape(-1, 3)
 
-    def _heldout_poses(self) -> dict:
+    def _baseline_selection(self, kind: str) -> list[int]:
+        """Candidate indices of a baseline: as many as the plan captures, at random or by
+        farthest-point coverage of the candidate set (seeded away from the survey)."""
         c = self.cfg
+        n = self.records["plan"]["captures"]
+        cands, _ = self.quality()
+        n = min(n, len(cands))
+        if kind == "random":
+            return [int(i) for i in np.random.default_rng(c.seed + 1).choice(len(cands), size=n, replace=False)]
+        taken = self._captured_positions([c.survey_flight])
+        d = np.min(np.linalg.norm(cands.positions[:, None] - taken[None], axis=2), axis=1)
+        sel = []
+        for _ in range(n):
+            k = int(np.argmax(d))
+            sel.append(k)
+            d = np.minimum(d, np.linalg.norm(cands.positions - cands.positions[k], axis=1))
+        return sel
+
+    def _heldout_poses(self) -> dict:
+        """Held-out poses far from every pose any arm trains on: the survey, the plan and
+        both baselines' extra poses."""
+        c = self.cfg
+        cands, _ = self.quality()
+        plan = json.loads((self.out / "plan.json").read_text())
+        used = [self._captured_positions([c.survey_flight]), np.array([p["position_m"] for p in plan["poses"]])]
+        for kind in ("random", "farthest"):
+            used.append(cands.positions[self._baseline_selection(kind)])
+        used = np.concatenate([u.reshape(-1, 3) for u in used])
         poses = self.truth.heldout_poses(c.eval_poses, np.array([c.geofence_lo, c.geofence_hi]), self._look_at(),
-                                         self._captured_positions([c.survey_flight]), c.eval_min_distance_m, c.min_alt_m,
-                                         c.seed + 1000)
+                                         used, c.eval_min_distance_m, c.min_alt_m, c.seed + 1000)
+        rng = np.random.default_rng(c.seed + 7)
+        cidx = np.sort(rng.choice(len(cands), size=min(c.candidate_eval_max, len(cands)), replace=False))
+        intr = self.intrinsics()
+        sets = {"heldout": poses, "candidates": [cands.poses[i] for i in cidx]}
+        (self.out / "eval").mkdir(parents=True, exist_ok=True)
+        for name, ps in sets.items():
+            np.save(self.out / "eval" / f"gt_{name}.npy", np.stack([self.truth.render(p, intr) for p in ps]).astype(np.float16))
         _json(self.out / "eval" / "heldout_poses.json", {"poses": [p.to_dict() for p in poses]})
-        return {"poses": len(poses)}
+        _json(self.out / "eval" / "candidate_poses.json", {"index": cidx.tolist(),
+                                                           "poses": [cands.poses[i].to_dict() for i in cidx]})
+        return {"poses": len(poses), "candidate_poses": len(cidx)}
 
     def _baseline(self, kind: str) -> dict:
-        """The same number of extra images as flight II, placed at random candidates or by
-        farthest-point coverage of the candidate set, rendered by the sim camera, trained the
-        same way as flight II (from flight I's model, same budget)."""
+        """The same number of extra images as the plan, at the baseline's poses, rendered by
+        the sim camera, trained the same way as flight II (from flight I's model, same budget)."""
         c = self.cfg
-        n = self.records["flight_II"]["frames"]
+        sel = self._baseline_selection(kind)
         cands, _ = self.quality()
-        rng = np.random.default_rng(c.seed + (1 if kind == "random" else 2))
-        if kind == "random":
-            sel = rng.choice(len(cands), size=min(n, len(cands)), replace=False)
-        else:
-            taken = self._captured_positions([c.survey_flight])
-            d = np.min(np.linalg.norm(cands.positions[:, None] - taken[None], axis=2), axis=1)
-            sel = []
-            for _ in range(min(n, len(cands))):
-                k = int(np.argmax(d))
-                sel.append(k)
-                d = np.minimum(d, np.linalg.norm(cands.positions - cands.positions[k], axis=1))
         folder = self.out / "baselines" / kind
-        self.truth.capture_dataset([cands.poses[int(i)] for i in sel], self.intrinsics(), folder)
+        self.truth.capture_dataset([cands.poses[i] for i in sel], self.intrinsics(), folder)
         data = self._training_set(kind, [c.survey_flight], extra=folder)
         info = self._train(kind, data, c.train_s_II, warm_from=self.out / "runs" / "I")
-        return {**info, "extra_images": len(sel), "candidates": [int(i) for i in sel]}
+        return {**info, "extra_images": len(sel), "candidates": sel}
 
-    def _evaluate(self) -> dict:
+    def _eval_model(self, name: str) -> dict:
+        """Render ``name`` at the held-out poses (and, for flights I and II, at the candidate
+        poses) and compare with the ground truth."""
+        from PIL import Image
+
         from flynerf.ground.metrics import psnr, ssim
         from flynerf.ground.nerf.render import render_view
         from flynerf.shared.geometry import cam2world_from_yaw_pitch
         from flynerf.shared.survey import load_poses
 
-        c = self.cfg
         intr = self.intrinsics()
-        held = load_poses(self.out / "eval" / "heldout_poses.json")
-        cands, probs = self.quality()
-        rng = np.random.default_rng(c.seed + 7)
-        cidx = np.sort(rng.choice(len(cands), size=min(c.candidate_eval_max, len(cands)), replace=False))
-        sets = {"heldout": held, "candidates": [cands.poses[i] for i in cidx]}
-        models = ["I", "II"] + (["random", "farthest"] if c.baselines else [])
-        out = {"candidate_index": cidx.tolist(), "views": {}}
-        (self.out / "eval" / "renders").mkdir(parents=True, exist_ok=True)
-        from PIL import Image
+        m = self.model(name)
+        res = {}
+        renders = self.out / "eval" / "renders"
+        renders.mkdir(parents=True, exist_ok=True)
+        for set_name in ("heldout", "candidates") if name in ("I", "II") else ("heldout",):
+            poses = load_poses(self.out / "eval" / f"{'heldout' if set_name == 'heldout' else 'candidate'}_poses.json")
+            gts = np.load(self.out / "eval" / f"gt_{set_name}.npy").astype(np.float32)
+            rows = []
+            for k, (p, g) in enumerate(zip(poses, gts)):
+                v = render_view(m, cam2world_from_yaw_pitch(p.position_m, p.yaw_deg, p.pitch_deg), intr).rgb
+                rows.append({"psnr": psnr(v, g), "ssim": ssim(v, g)})
+                if k < 6:
+                    Image.fromarray((v * 255 + 0.5).astype(np.uint8)).save(renders / f"{set_name}_{k}_{name}.png")
+                    if not (renders / f"{set_name}_{k}_gt.png").is_file():
+                        Image.fromarray((np.clip(g, 0, 1) * 255 + 0.5).astype(np.uint8)).save(renders / f"{set_name}_{k}_gt.png")
+            _json(self.out / "eval" / f"views_{set_name}_{name}.json", rows)
+            res[f"{set_name}_psnr_mean"] = round(float(np.mean([r["psnr"] for r in rows])), 3)
+            self.say(f"  {set_name} {name}: mean PSNR {res[f'{set_name}_psnr_mean']:.2f} dB")
+        return res
 
-        for set_name, poses in sets.items():
-            gts = [self.truth.render(p, intr) for p in poses]
-            for k, g in enumerate(gts[:6]):
-                Image.fromarray((g * 255 + 0.5).astype(np.uint8)).save(self.out / "eval" / "renders" / f"{set_name}_{k}_gt.png")
-            for name in models if set_name == "heldout" else ["I", "II"]:
-                m = self.model(name)
-                rows = []
-                for k, (p, g) in enumerate(zip(poses, gts)):
-                    v = render_view(m, cam2world_from_yaw_pitch(p.position_m, p.yaw_deg, p.pitch_deg), intr).rgb
-                    rows.append({"psnr": psnr(v, g), "ssim": ssim(v, g)})
-                    if k < 6:
-                        Image.fromarray((v * 255 + 0.5).astype(np.uint8)).save(
-                            self.out / "eval" / "renders" / f"{set_name}_{k}_{name}.png")
-                out["views"][f"{set_name}/{name}"] = rows
-                self.say(f"  {set_name} {name}: mean PSNR {np.mean([r['psnr'] for r in rows]):.2f} dB")
-        _json(self.out / "eval" / "metrics.json", out)
-        return {"models": models, "heldout": len(held), "candidates": len(cidx)}
+    def _evaluate(self) -> dict:
+        """Gather every model's per-view metrics into ``eval/metrics.json``."""
+        views = {}
+        for f in sorted((self.out / "eval").glob("views_*_*.json")):
+            set_name, model = f.stem.split("_", 2)[1:]
+            views[f"{set_name}/{model}"] = json.loads(f.read_text())
+        cidx = json.loads((self.out / "eval" / "candidate_poses.json").read_text())["index"]
+        _json(self.out / "eval" / "metrics.json", {"candidate_index": cidx, "views": views})
+        return {"sets": sorted(views)}
 
     def _exports(self) -> dict:
         from flynerf.ground.nerf.data import load_dataset
@@ -417,8 +451,9 @@ class Mission:
 
     def reset_from(self, name: str) -> None:
         """Forget stage ``name`` and every stage after it (for a rerun with new settings)."""
-        order = ["flight_I", "train_I", "candidates", "quality", "filter", "plan", "send", "heldout_poses",
-                 "flight_II", "train_II", "baseline_random", "baseline_farthest", "evaluate", "exports", "report"]
+        order = ["flight_I", "train_I", "candidates", "quality", "filter", "plan", "send", "heldout_poses", "eval_I",
+                 "baseline_random", "flight_II", "train_II", "eval_II", "baseline_farthest", "eval_random",
+                 "eval_farthest", "evaluate", "exports", "report"]
         for n in order[order.index(name):]:
             (self.out / "stages" / f"{n}.json").unlink(missing_ok=True)
         if name in ("train_I",):

@@ -1,0 +1,46 @@
+"""The whole two-flight mission in loopback simulation, as the demo runs it (tiny settings):
+sim vehicle, MAVSDK, onboard agent and ground mission in separate processes over Zenoh."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from ..conftest import wait_for
+
+TINY = ["--quality", "quick", "--survey-poses", "12", "--downscale", "24",
+        "--set", "train_s_I=12", "--set", "train_s_II=6", "--set", "candidate_increment_m=8",
+        "--set", "max_extra=4", "--set", "eval_poses=6", "--set", "candidate_eval_max=6"]
+
+
+@pytest.mark.timeout(420)
+def test_demo_mission_end_to_end_then_rerun_skips(procs, tmp_path):
+    out = tmp_path / "demo"
+    demo = procs.flynerf("demo", "--scene", "courtyard", "--out", str(out), "--json", *TINY, name="demo")
+    wait_for(lambda: demo.poll() is not None, 400, "the demo to finish", poll_s=1)
+    log = demo.log_path.read_text(errors="replace")
+    assert demo.returncode == 0, log[-3000:]
+    result = json.loads([ln for ln in log.splitlines() if ln.startswith("{")][-1])
+    for k in ("psnr_q25_I", "psnr_q10_I", "psnr_q05_I", "psnr_q25_II", "psnr_q10_II", "psnr_q05_II",
+              "psnr_q10_random", "psnr_q10_farthest", "wall_s"):
+        assert isinstance(result[k], float), k
+    assert result["n_survey_images"] == 12 and 1 <= result["n_extra_images"] <= 4
+    assert result["scene"] == "courtyard" and result["seed"] == 0
+    m = out / "mission"
+    stages = json.loads((m / "report.json").read_text())["stages"]
+    assert stages["send"]["accepted"] and stages["send"]["signed"]
+    assert stages["flight_II"]["frames"] == stages["plan"]["captures"] == result["n_extra_images"]
+    assert stages["baseline_random"]["extra_images"] == stages["baseline_farthest"]["extra_images"] == result["n_extra_images"]
+    page = (m / "report.html").read_text()
+    assert page.count("data:image/png;base64,") >= 5 and "Table II" in page
+    qgc = json.loads((m / "plan.plan").read_text())
+    assert qgc["fileType"] == "Plan" and qgc["mission"]["items"][0]["command"] == 22
+    for name in ("pointcloud_I.ply", "pointcloud_II.ply"):
+        assert (m / name).read_bytes().startswith(b"ply")
+    # a rerun on the same folder skips every stage (no drone is needed for that)
+    r = subprocess.run([sys.executable, "-m", "flynerf", "ground", "mission", "--out", str(m), "--sim-scene",
+                        "courtyard", "--quality", "quick", "--json", "--no-multicast-scouting"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.stdout.count("done before, skipped") == len(list((m / "stages").glob("*.json")))
