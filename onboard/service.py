@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from flynerf.shared import geometry
 from flynerf.shared.messages import CapturePlan, CapturePose, Intrinsics, PlanReply, Telemetry
 
+from . import sdnotify
 from .agent import Agent, CameraFn
 from .flight import Flight, FlightError
 from .link import DroneLink
@@ -94,6 +95,14 @@ class AgentService:
     def _state(self, state: str, message: str = "") -> None:
         self.streamer.state, self.streamer.message = state, message
         self.streamer.publish_status()
+        sdnotify.notify(STATUS=f"{state} {message}".strip())
+
+    async def _watchdog(self, period_s: float) -> None:
+        """Feed systemd's watchdog from the event loop: if the loop hangs, systemd restarts us
+        (and the restarted agent holds and lands the vehicle)."""
+        while True:
+            sdnotify.notify(WATCHDOG="1")
+            await asyncio.sleep(period_s)
 
     async def _telemetry(self) -> None:
         period = 1.0 / self.cfg.telemetry_hz
@@ -137,8 +146,11 @@ class AgentService:
     async def run(self, stop: asyncio.Event) -> None:
         self._queue = asyncio.Queue()
         tele = asyncio.create_task(self._telemetry())
+        period = sdnotify.watchdog_period_s()
+        dog = asyncio.create_task(self._watchdog(period)) if period else None
         try:
             self._state("starting")
+            sdnotify.notify(READY="1")
             try:
                 await self.recover()
             except FlightError as e:
@@ -173,4 +185,7 @@ class AgentService:
                     break
         finally:
             tele.cancel()
+            if dog is not None:
+                dog.cancel()
+            sdnotify.notify(STOPPING="1")
             self.streamer.publish_status()

@@ -9,6 +9,7 @@ BENCHES = {
     "stream": "flynerf.bench.stream",
     "nerf": "flynerf.bench.nerf",
     "survey": "flynerf.bench.survey",
+    "evaluator": "flynerf.bench.evaluator",
 }
 
 

@@ -149,11 +149,65 @@ def cmd_score(argv) -> int:
     return 0
 
 
-COMMANDS = {"dataset": cmd_dataset, "train": cmd_train, "export": cmd_export, "score": cmd_score}
+def cmd_ship(argv) -> int:
+    """Export a trained model into the package with its model card (what a fresh install scores with)."""
+    from collections import Counter
+
+    from .dataset import load_rows
+    from .onnx_io import default_model_path
+
+    p = argparse.ArgumentParser(prog="flynerf evaluator ship", description=cmd_ship.__doc__)
+    p.add_argument("model", type=Path, help="folder written by 'flynerf evaluator train'")
+    p.add_argument("--data", type=Path, required=True, help="the dataset it was trained from")
+    p.add_argument("--commands", default="", help="the commands that made it, for the card")
+    a = p.parse_args(argv)
+    dest = Path(__file__).parent / "models"
+    dest.mkdir(exist_ok=True)
+    onnx_path = dest / "evaluator.onnx"
+    cmd_export([str(a.model), "--out", str(onnx_path)])
+    body = json.loads((a.model / "config.json").read_text())
+    rep = body["report"]
+    rows = load_rows(a.data)
+    per_scene = Counter(r["scene"] for r in rows)
+    lows = Counter(r["scene"] for r in rows if r["label"] == 0)
+    nerfs = len({r["nerf"] for r in rows})
+    card = {"test_scenes": rep["test_scenes"], "train_scenes": sorted(set(per_scene) - set(rep["test_scenes"])),
+            "renders": len(rows), "nerfs": nerfs, "low_fraction": round(sum(lows.values()) / max(1, len(rows)), 3),
+            "n_train_balanced": rep["n_train"], "params": rep["params"], "model": body["model"],
+            "preprocess": body["preprocess"], "held_out": {k: rep[k] for k in ("accuracy", "roc_auc", "confusion",
+                                                                              "spearman_psnr", "n", "reliability")}}
+    (dest / "model.json").write_text(json.dumps(card, indent=1))
+    lines = ["# FlyNeRF evaluator — model card", "",
+             "The paper's CNN (three 3x3 convolutions 32/64/128 with ReLU and 2x2 max-pooling, two fully connected",
+             "layers with ReLU and dropout 0.5, a sigmoid output), binary cross-entropy, 20 epochs, left-right flips.",
+             "It scores a NeRF render: the probability that it is *high* quality (not SSIM < 0.7 and PSNR < 20 dB).", "",
+             "## Data", "",
+             f"{len(rows)} renders of {nerfs} NeRFs of deliberately varied quality (views, training length, pose noise,",
+             "dark and noisy inputs) over the simulator's training scenes, 128x96, each compared with ground truth.", "",
+             "| scene | renders | low quality | role |", "|---|---|---|---|"]
+    for sc in sorted(per_scene):
+        role = "held out (never trained on)" if sc in rep["test_scenes"] else "training"
+        lines.append(f"| {sc} | {per_scene[sc]} | {lows[sc]} | {role} |")
+    lines += ["", f"Training used a 50/50 class balance of the training scenes: {rep['n_train']} renders.", "",
+              "## Settings", "", f"- network: {json.dumps(body['model'])}, {rep['params']:,} parameters",
+              f"- preprocessing (carried in the ONNX metadata): {json.dumps(body['preprocess'])}",
+              f"- file: `evaluator.onnx`, {onnx_path.stat().st_size / 1e6:.1f} MB, float32", "",
+              "## Held-out metrics (scenes never seen in training)", "",
+              f"- accuracy {rep['accuracy']}, ROC AUC {rep['roc_auc']}, Spearman(score, PSNR) {rep['spearman_psnr']},"
+              f" n = {rep['n']}", f"- confusion (threshold 0.5): {json.dumps(rep['confusion'])}",
+              "- reliability (score bin -> fraction actually high):"]
+    lines += [f"  - {r['bin']}: n = {r['n']}, mean score {r['mean_score']}, high {r['frac_high']}" for r in rep["reliability"]]
+    lines += ["", "## How it was made", "", "```", a.commands or "(see the closing note)", "```", ""]
+    (dest / "MODEL_CARD.md").write_text("\n".join(lines))
+    print(default_model_path())
+    return 0
+
+
+COMMANDS = {"dataset": cmd_dataset, "train": cmd_train, "export": cmd_export, "score": cmd_score, "ship": cmd_ship}
 
 
 def main(argv: list[str]) -> int:
     if not argv or argv[0] not in COMMANDS:
-        print("usage: flynerf evaluator {dataset,train,export,score} ...", file=sys.stderr)
+        print("usage: flynerf evaluator {dataset,train,export,score,ship} ...", file=sys.stderr)
         return 2
     return COMMANDS[argv[0]](argv[1:])

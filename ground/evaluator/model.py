@@ -4,8 +4,9 @@ Three 3x3 convolutions (32, 64, 128 channels), each with ReLU and 2x2 max-poolin
 two fully connected layers, each with ReLU and dropout 0.5; a final linear layer with a
 sigmoid; trained with binary cross-entropy. Input size and FC widths are configurable: the
 paper's 16.3M parameters come out at a 128x128 input with a first FC layer of 496 units
-(``EvaluatorConfig.paper()``); the default is narrower (128 units, 4.2M parameters) so the
-shipped ONNX file stays small.
+(``EvaluatorConfig.paper()``); the default sees 96x128 (the 4:3 renders it is trained on, so
+scoring them needs no resize) with a narrower first FC layer (128 units, 3.2M parameters), so
+the shipped ONNX file stays small and scoring fast.
 """
 
 from __future__ import annotations
@@ -20,14 +21,14 @@ __all__ = ["EvaluatorConfig", "EvaluatorCNN", "count_params"]
 
 @dataclass(frozen=True)
 class EvaluatorConfig:
-    input_hw: tuple[int, int] = (128, 128)
+    input_hw: tuple[int, int] = (96, 128)  #: (H, W): the 4:3 renders it is trained on, unresized
     channels: tuple[int, int, int] = (32, 64, 128)
     fc: tuple[int, int] = (128, 64)
     dropout: float = 0.5
 
     @classmethod
     def paper(cls) -> "EvaluatorConfig":
-        return cls(fc=(496, 64))
+        return cls(input_hw=(128, 128), fc=(496, 64))
 
 
 class EvaluatorCNN(nn.Module):

@@ -12,8 +12,11 @@ __all__ = ["train_evaluator"]
 
 
 def train_evaluator(images, labels, cfg: EvaluatorConfig = EvaluatorConfig(), prep: Preprocess | None = None,
-                    epochs: int = 20, batch_size: int = 32, lr: float = 1e-3, seed: int = 0, log=None):
-    """Fit a CNN to ``images`` (N, H, W, 3) and 0/1 ``labels``; returns (model, per-epoch losses)."""
+                    epochs: int = 20, batch_size: int = 32, lr: float = 1e-3, seed: int = 0, log=None,
+                    flip: bool = True):
+    """Fit a CNN to ``images`` (N, H, W, 3) and 0/1 ``labels``; returns (model, per-epoch losses).
+    ``flip``: mirror a random half of every batch left-right (a mirrored render is as good or
+    as bad as the render; measured to generalise better to unseen scenes)."""
     prep = prep or Preprocess(size=cfg.input_hw)
     y = np.asarray(labels, dtype=np.float32)
     if set(np.unique(y)) - {0.0, 1.0}:
@@ -34,7 +37,11 @@ def train_evaluator(images, labels, cfg: EvaluatorConfig = EvaluatorConfig(), pr
         total = 0.0
         for i in range(0, len(x), batch_size):
             idx = order[i : i + batch_size]
-            loss = loss_fn(model.logits(x[idx]), y[idx])
+            xb = x[idx]
+            if flip:
+                m = torch.rand(len(idx), generator=gen) < 0.5
+                xb = torch.where(m[:, None, None, None], xb.flip(-1), xb)
+            loss = loss_fn(model.logits(xb), y[idx])
             opt.zero_grad()
             loss.backward()
             opt.step()

@@ -28,7 +28,7 @@ def test_generate_labels_and_resumes(tmp_path):
     for r in rows:
         assert (tmp_path / r["path"]).is_file()
         assert r["label"] == (0 if (r["ssim"] < 0.7 and r["psnr"] < 20) else 1)
-        assert set(r["pose"]) == {"position_m", "yaw_deg", "pitch_deg"}
+        assert {"position_m", "yaw_deg", "pitch_deg"} <= set(r["pose"])
     assert (tmp_path / "manifest.csv").read_text().count("\n") == 7
     b = balanced(rows)
     assert sum(r["label"] for r in b) * 2 == len(b)

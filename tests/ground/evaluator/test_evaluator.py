@@ -19,7 +19,7 @@ def test_label_rule_follows_the_paper():
 
 def test_paper_size_and_default():
     assert abs(count_params(EvaluatorCNN(EvaluatorConfig.paper())) - 16.3e6) < 0.2e6
-    out = EvaluatorCNN()(torch.zeros(2, 3, 128, 128))
+    out = EvaluatorCNN()(torch.zeros(2, 3, 96, 128))
     assert out.shape == (2,) and torch.all((out > 0) & (out < 1))
 
 

@@ -1,0 +1,62 @@
+"""``flynerf bench evaluator``: the shipped ONNX evaluator on scenes it never saw in training.
+
+The held-out scenes are the ones its model card names. Their renders come from ``--data``
+(a folder made by ``flynerf evaluator dataset``, e.g. the one the model was trained from);
+when it holds none for those scenes, a small held-out set is generated first into the cache
+(six NeRFs of varied quality per scene — minutes on a 2-core CPU, once). Scoring speed is
+onnxruntime batch scoring including preprocessing, best of three passes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["main"]
+
+
+def main(argv: list[str]) -> int:
+    from flynerf.ground.evaluator import Scorer, default_model_path
+    from flynerf.ground.evaluator.cli import _load_images, metrics
+    from flynerf.ground.evaluator.dataset import generate, load_rows, plan_variants
+
+    p = argparse.ArgumentParser(prog="flynerf bench evaluator", description=__doc__.split("\n\n")[0])
+    p.add_argument("--model", type=Path, default=None, help="ONNX model (default: the shipped one)")
+    p.add_argument("--data", type=Path, default=Path.home() / ".cache" / "flynerf" / "evaluator-heldout")
+    p.add_argument("--nerfs-per-scene", type=int, default=6)
+    p.add_argument("--json", action="store_true")
+    a = p.parse_args(argv)
+    path = a.model or default_model_path()
+    card = json.loads((path.parent / "model.json").read_text()) if (path.parent / "model.json").is_file() else {}
+    test_scenes = card.get("test_scenes")
+    if not test_scenes:
+        raise SystemExit(f"flynerf bench evaluator: {path.parent}/model.json names no held-out scenes")
+    rows = [r for r in (load_rows(a.data) if a.data.is_dir() else []) if r["scene"] in test_scenes]
+    if not rows:
+        print(f"no held-out renders in {a.data}: generating them (once)", file=sys.stderr)
+        generate(a.data, plan_variants(test_scenes, a.nerfs_per_scene * len(test_scenes), seed=4242),
+                 progress=lambda m: print(m, file=sys.stderr, flush=True))
+        rows = [r for r in load_rows(a.data) if r["scene"] in test_scenes]
+    scorer = Scorer(path)
+    images = _load_images(a.data, rows)
+    best = float("inf")
+    for _ in range(3):
+        t = time.perf_counter()
+        score = scorer.score(images)
+        best = min(best, time.perf_counter() - t)
+    y = np.array([r["label"] for r in rows])
+    m = metrics(score, y, np.array([r["psnr"] for r in rows]))
+    import onnx
+
+    params = sum(int(np.prod(t.dims)) for t in onnx.load(str(path)).graph.initializer)
+    out = {"accuracy": m["accuracy"], "roc_auc": m["roc_auc"], "n_test": len(rows), "n_test_scenes": len(test_scenes),
+           "test_scenes": test_scenes, "spearman_psnr": m["spearman_psnr"], "scored_per_s": round(len(rows) / best, 1),
+           "params": params, "model_mb": round(path.stat().st_size / 1e6, 2), "confusion": m["confusion"],
+           "low_fraction": round(float((y == 0).mean()), 3)}
+    print(json.dumps(out), flush=True)
+    return 0

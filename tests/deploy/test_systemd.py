@@ -1,0 +1,56 @@
+"""The onboard agent's systemd unit verifies cleanly, is hardened, and the agent speaks the
+notify protocol (READY, STATUS, watchdog)."""
+
+import configparser
+import shutil
+import socket
+import subprocess
+
+import pytest
+
+from flynerf.onboard import sdnotify
+
+from ..conftest import REPO
+
+UNIT = REPO / "deploy" / "systemd" / "flynerf-agent.service"
+
+
+def unit():
+    cp = configparser.ConfigParser(strict=False, interpolation=None)
+    cp.optionxform = str
+    cp.read(UNIT)
+    return cp
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="needs systemd-analyze (Debian's systemd)")
+def test_unit_verifies(tmp_path):
+    # the unit names the installed venv; verify a copy whose ExecStart is this machine's flynerf
+    exe = shutil.which("flynerf")
+    assert exe, "flynerf is not on PATH"
+    text = UNIT.read_text().replace("/opt/flynerf/venv/bin/flynerf", exe)
+    (tmp_path / "flynerf-agent.service").write_text(text)
+    r = subprocess.run(["systemd-analyze", "verify", "--man=no", str(tmp_path / "flynerf-agent.service")],
+                       capture_output=True, text=True, timeout=60)
+    out = (r.stdout + r.stderr).strip()
+    assert r.returncode == 0 and "flynerf-agent.service" not in out, out
+
+
+def test_unit_is_hardened():
+    s = unit()["Service"]
+    assert s["Type"] == "notify" and int(s["WatchdogSec"]) > 0 and s["Restart"] == "on-failure"
+    assert s["User"] != "root" and s["NoNewPrivileges"] == "yes" and s["ProtectSystem"] == "strict"
+    assert s["DevicePolicy"] == "closed" and "EnvironmentFile" in s
+    assert "--plan-key" in s["ExecStart"] and "--geofence" in s["ExecStart"]
+
+
+def test_notify_protocol(tmp_path, monkeypatch):
+    assert not sdnotify.notify(READY="1")  # outside systemd: a no-op
+    path = str(tmp_path / "notify.sock")
+    with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as s:
+        s.bind(path)
+        s.settimeout(2)
+        monkeypatch.setenv("NOTIFY_SOCKET", path)
+        assert sdnotify.notify(READY="1", STATUS="survey")
+        assert s.recv(256) == b"READY=1\nSTATUS=survey"
+    monkeypatch.setenv("WATCHDOG_USEC", "30000000")
+    assert sdnotify.watchdog_period_s() == pytest.approx(10.0)
