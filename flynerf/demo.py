@@ -120,6 +120,7 @@ def main(argv: list[str]) -> int:
     if result is None:
         print(f"flynerf demo: the mission failed; see {logs}/ and {out / 'mission'}", file=sys.stderr)
         return 1
+    result.pop("stage_s", None)
     result["wall_s"] = round(time.monotonic() - t0, 1)
     (out / "demo.json").write_text(json.dumps(result, indent=1))
     if a.json:

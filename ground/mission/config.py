@@ -25,6 +25,7 @@ class MissionConfig:
     train_s_I: float = 100.0
     train_s_II: float = 60.0  #: flight II (and each baseline) continues from flight I's model this long
     seed: int = 0
+    input_filter: bool = True  #: drop blurred / badly exposed frames before training (counts in the report)
     # candidates, quality map and filter
     candidate_increment_m: float = 4.0
     min_alt_m: float = 2.0

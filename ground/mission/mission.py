@@ -118,14 +118,26 @@ class Mission:
     def _training_set(self, name: str, flights: list[str], extra: Path | None = None) -> Path:
         """A transforms.json under ``train/<name>/`` over ingested flights (and an extra
         folder of frames), with the mission's region of interest."""
+        from collections import Counter
+
+        from PIL import Image
+
+        from flynerf.ground.inputfilter import filter_frames
+
         root = self.out / "train" / name
         root.mkdir(parents=True, exist_ok=True)
         frames, top = [], None
+        self.rejected_inputs = Counter()
         sources = [self.out / "data" / self.cfg.drone_id / f for f in flights] + ([extra] if extra else [])
         for src in sources:
             body = json.loads((src / "transforms.json").read_text())
             rel = Path("../..") / src.relative_to(self.out)
-            for f in body["frames"]:
+            imgs = [np.asarray(Image.open(src / f["file_path"]).convert("RGB")) for f in body["frames"]]
+            keep, why = filter_frames(imgs) if self.cfg.input_filter else ([True] * len(imgs), [""] * len(imgs))
+            self.rejected_inputs.update(w for w in why if w)
+            for f, kept in zip(body["frames"], keep):
+                if not kept:
+                    continue
                 f = dict(f)
                 f["file_path"] = str(rel / f["file_path"])
                 for k in ("fl_x", "fl_y", "cx", "cy", "w", "h", "camera_model", "k1", "k2", "p1", "p2"):
@@ -150,7 +162,8 @@ class Mission:
         cfg = TrainConfig(seed=self.cfg.seed)
         tr = warm_start(warm_from, ds, log=lambda m: None) if warm_from else Trainer(ds, cfg, log=lambda m: None)
         info = tr.fit(seconds=seconds, progress=False, checkpoint_dir=run, checkpoint_every_s=30)
-        return {"run": str(run.relative_to(self.out)), "images": len(ds.train_idx), **info}
+        return {"run": str(run.relative_to(self.out)), "images": len(ds.train_idx),
+                "inputs_rejected": dict(getattr(self, "rejected_inputs", {})), **info}
 
     def model(self, name: str):
         from flynerf.ground.nerf.trainer import load_run

@@ -113,7 +113,7 @@ def _map_figure(m) -> str:
     ax.set_aspect("equal")
     ax.set_xlabel("x east (m)")
     ax.set_ylabel("y north (m)")
-    ax.legend(fontsize=7, loc="upper right")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3)
     ax.set_title("quality map, low-quality regions and flown paths (top-down)")
     return _png(fig)
 
