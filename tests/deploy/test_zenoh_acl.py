@@ -1,0 +1,68 @@
+"""The router's access-control rules, enforced by a real zenoh router on loopback.
+
+The shipped router authenticates by TLS certificate name; here the same rules and policies
+are bound to usernames (zenoh's user/password authentication) so the test needs no
+certificates: drones may publish frames and answer plan queries, only a ground station may
+send a plan, and an unknown peer can do neither."""
+
+import json
+import time
+
+import json5
+import pytest
+import zenoh
+
+from ..conftest import REPO, free_port, wait_for
+
+
+def router_acl() -> dict:
+    acl = json5.loads((REPO / "deploy" / "zenoh" / "router.json5").read_text())["access_control"]
+    names = {"drones": ["drone1", "drone2"], "ground stations": ["ground1", "ground2"]}
+    acl["subjects"] = [{"id": s["id"], "usernames": names[s["id"]]} for s in acl["subjects"]]
+    return acl
+
+
+def config(port, tmp_path, user=None):
+    c = zenoh.Config()
+    c.insert_json5("scouting/multicast/enabled", "false")
+    if user is None:
+        (tmp_path / "users.txt").write_text("drone1:d1\ndrone2:d2\nground1:g1\nground2:g2\nstranger:s1\n")
+        c.insert_json5("mode", '"router"')
+        c.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+        c.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(tmp_path / "users.txt")))
+        c.insert_json5("access_control", json.dumps(router_acl()))
+    else:
+        pw = {"drone1": "d1", "drone2": "d2", "ground1": "g1", "ground2": "g2", "stranger": "s1"}[user]
+        c.insert_json5("mode", '"client"')
+        c.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+        c.insert_json5("transport/auth/usrpwd/user", json.dumps(user))
+        c.insert_json5("transport/auth/usrpwd/password", json.dumps(pw))
+    return c
+
+
+@pytest.mark.timeout(60)
+def test_router_enforces_who_may_do_what(tmp_path):
+    port = free_port()
+    with zenoh.open(config(port, tmp_path)):
+        s = {u: zenoh.open(config(port, tmp_path, u)) for u in ("drone1", "drone2", "ground1", "ground2", "stranger")}
+        try:
+            frames = []
+            s["drone1"].declare_queryable("flynerf/drone1/plan", lambda q: q.reply("flynerf/drone1/plan", b"accepted"))
+            s["ground2"].declare_subscriber("flynerf/drone1/frame", lambda smp: frames.append(smp.payload.to_bytes()))
+            time.sleep(0.5)
+
+            def plan_replies(user):
+                return [r.ok.payload.to_bytes() for r in s[user].get("flynerf/drone1/plan", timeout=1.5)
+                        if r.ok is not None]
+
+            wait_for(lambda: plan_replies("ground1") == [b"accepted"], 10, "the ground station's plan query")
+            assert plan_replies("stranger") == [] and plan_replies("drone2") == []
+            s["drone1"].put("flynerf/drone1/frame", b"real")
+            s["stranger"].put("flynerf/drone1/frame", b"forged")
+            s["ground1"].put("flynerf/drone1/frame", b"from-ground")
+            wait_for(lambda: b"real" in frames, 5, "the drone's frame")
+            time.sleep(0.5)
+            assert frames == [b"real"]
+        finally:
+            for x in s.values():
+                x.close()
