@@ -155,12 +155,18 @@ class Mission:
 
     def _train(self, name: str, data: Path, seconds: float, warm_from: Path | None = None) -> dict:
         from flynerf.ground.nerf.data import load_dataset
-        from flynerf.ground.nerf.trainer import TrainConfig, Trainer, save_run, warm_start
+        from flynerf.ground.nerf.trainer import TrainConfig, Trainer, resume, warm_start
 
         ds = load_dataset(data, holdout_every=0)
         run = self.out / "runs" / name
         cfg = TrainConfig(seed=self.cfg.seed)
-        tr = warm_start(warm_from, ds, log=lambda m: None) if warm_from else Trainer(ds, cfg, log=lambda m: None)
+        if (run / "config.json").is_file():  # a station killed mid-training: go on from its checkpoint
+            tr = resume(run, ds, log=lambda m: None)
+            self.say(f"  resuming {name} at step {tr.step} ({tr.elapsed_s:.0f} s done)")
+        elif warm_from:
+            tr = warm_start(warm_from, ds, log=lambda m: None)
+        else:
+            tr = Trainer(ds, cfg, log=lambda m: None)
         info = tr.fit(seconds=seconds, progress=False, checkpoint_dir=run, checkpoint_every_s=30)
         return {"run": str(run.relative_to(self.out)), "images": len(ds.train_idx),
                 "inputs_rejected": dict(getattr(self, "rejected_inputs", {})), **info}

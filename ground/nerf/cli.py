@@ -67,6 +67,7 @@ def cmd_train(argv) -> int:
     add_data_args(p)
     p.add_argument("--out", type=Path, required=True, help="run folder (resumed if it holds a run)")
     p.add_argument("--no-eval", action="store_true", help="skip the held-out evaluation at the end")
+    p.add_argument("--checkpoint-every", type=float, default=60.0, help="seconds between checkpoints")
     add_train_args(p)
     a = p.parse_args(argv)
     if a.steps is None and a.seconds is None:
@@ -76,8 +77,11 @@ def cmd_train(argv) -> int:
     from .trainer import Trainer, resume
 
     ds = load_data(a)
-    tr = resume(a.out, ds) if (a.out / "config.json").is_file() else Trainer(ds, train_config(a))
-    info = tr.fit(seconds=a.seconds, steps=a.steps, checkpoint_dir=a.out)
+    resumed = (a.out / "config.json").is_file()
+    tr = resume(a.out, ds) if resumed else Trainer(ds, train_config(a))
+    if resumed:
+        print(f"resuming {a.out} at step {tr.step} ({tr.elapsed_s:.0f} s done)", file=sys.stderr, flush=True)
+    info = tr.fit(seconds=a.seconds, steps=a.steps, checkpoint_dir=a.out, checkpoint_every_s=a.checkpoint_every)
     if not a.no_eval and len(ds.test_idx):
         views, vps = evaluate(tr.model, ds)
         info.update(summary(views), render_views_per_s=round(vps, 2), n_test=len(views))
