@@ -27,6 +27,7 @@ from flynerf.shared.messages import CapturePose, Intrinsics
 from .camera.base import CapturedImage
 from .flight import Flight, FlightError
 from .pose import CameraMount, PoseBuffer, PoseError
+from .store import StoreFullError
 from .stream import FrameStreamer
 
 __all__ = ["Agent", "CaptureReport"]
@@ -76,7 +77,10 @@ class Agent:
         async def at(i, pose):
             rep.reached += 1
             if pose.capture:
-                await self.capture_here(pose.pitch_deg)
+                try:
+                    await self.capture_here(pose.pitch_deg)
+                except StoreFullError as e:  # nothing stored is touched; the flight ends (home)
+                    raise FlightError(f"capture stopped: {e}") from e
                 rep.frames += 1
 
         try:
