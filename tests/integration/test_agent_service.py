@@ -34,17 +34,23 @@ def start(procs, tmp_path, vport, tport, zport, name="agent"):
         name=name)
 
 
+def vehicle_and_agent(procs, tmp_path, survey_poses):
+    """A sim vehicle and an agent (own processes) that will fly a survey of ``survey_poses``."""
+    vport, tport, zport = udp_port(), udp_port(), free_port()
+    (tmp_path / "plan.key").write_bytes(KEY.hex().encode())
+    save_poses(tmp_path / "survey.json",
+               rectangle_survey((-7, -9), (7, 7), 7.0, (0, 0, 1.2), margin_m=2.0, n_poses=survey_poses))
+    procs.flynerf("sim", "vehicle", "--port", str(vport), "--truth-port", str(tport), "--scene", SCENE, name="vehicle")
+    return vport, tport, zport, start(procs, tmp_path, vport, tport, zport)
+
+
 def plan_poses():
     return [CapturePose((10.0, 0.0, 4.0), -90.0, -15.0), CapturePose((10.0, 4.0, 6.0), -110.0, -20.0)]
 
 
 @pytest.mark.timeout(240)
 def test_survey_then_plans_refused_and_flown(procs, tmp_path):
-    vport, tport, zport = udp_port(), udp_port(), free_port()
-    (tmp_path / "plan.key").write_bytes(KEY.hex().encode())
-    save_poses(tmp_path / "survey.json", rectangle_survey((-7, -9), (7, 7), 7.0, (0, 0, 1.2), margin_m=2.0, n_poses=4))
-    procs.flynerf("sim", "vehicle", "--port", str(vport), "--truth-port", str(tport), "--scene", SCENE, name="vehicle")
-    agent = start(procs, tmp_path, vport, tport, zport)
+    vport, tport, zport, agent = vehicle_and_agent(procs, tmp_path, survey_poses=4)
     with open_session(ZenohSettings.loopback(zport, listen=False)) as s, Ingest(s, tmp_path / "ground") as ing:
         def st():
             assert agent.poll() is None, agent.log_path.read_text(errors="replace")[-2000:]
@@ -88,11 +94,7 @@ def test_survey_then_plans_refused_and_flown(procs, tmp_path):
 
 @pytest.mark.timeout(240)
 def test_agent_killed_mid_flight_restarts_lands_and_keeps_frames(procs, tmp_path):
-    vport, tport, zport = udp_port(), udp_port(), free_port()
-    (tmp_path / "plan.key").write_bytes(KEY.hex().encode())
-    save_poses(tmp_path / "survey.json", rectangle_survey((-7, -9), (7, 7), 7.0, (0, 0, 1.2), margin_m=2.0, n_poses=8))
-    procs.flynerf("sim", "vehicle", "--port", str(vport), "--truth-port", str(tport), "--scene", SCENE, name="vehicle")
-    agent = start(procs, tmp_path, vport, tport, zport)
+    vport, tport, zport, agent = vehicle_and_agent(procs, tmp_path, survey_poses=8)
     wait_for(lambda: CaptureStore(tmp_path / "store").count("survey") >= 3, 120, "three survey frames")
     os.kill(agent.pid, signal.SIGKILL)
     agent.wait(timeout=10)
