@@ -58,5 +58,8 @@ def main(argv: list[str]) -> int:
            "test_scenes": test_scenes, "spearman_psnr": m["spearman_psnr"], "scored_per_s": round(len(rows) / best, 1),
            "params": params, "model_mb": round(path.stat().st_size / 1e6, 2), "confusion": m["confusion"],
            "low_fraction": round(float((y == 0).mean()), 3)}
+    wrong = np.argsort(-np.abs(score - y))[:5]
+    out["worst_errors"] = [{"path": rows[i]["path"], "label": int(y[i]), "score": round(float(score[i]), 3),
+                            "psnr": rows[i]["psnr"], "ssim": rows[i]["ssim"]} for i in wrong if (score[i] >= 0.5) != y[i]]
     print(json.dumps(out), flush=True)
     return 0
