@@ -36,12 +36,12 @@ def main(argv: list[str]) -> int:
     test_scenes = card.get("test_scenes")
     if not test_scenes:
         raise SystemExit(f"flynerf bench evaluator: {path.parent}/model.json names no held-out scenes")
-    rows = [r for r in (load_rows(a.data) if a.data.is_dir() else []) if r["scene"] in test_scenes]
+    rows = [r for r in (load_rows(a.data) if a.data.is_dir() else []) if r["scene"] in test_scenes and not r.get("truth")]
     if not rows:
         print(f"no held-out renders in {a.data}: generating them (once)", file=sys.stderr)
         generate(a.data, plan_variants(test_scenes, a.nerfs_per_scene * len(test_scenes), seed=4242),
                  progress=lambda m: print(m, file=sys.stderr, flush=True))
-        rows = [r for r in load_rows(a.data) if r["scene"] in test_scenes]
+        rows = [r for r in load_rows(a.data) if r["scene"] in test_scenes and not r.get("truth")]
     scorer = Scorer(path)
     images = _load_images(a.data, rows)
     best = float("inf")

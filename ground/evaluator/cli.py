@@ -45,7 +45,7 @@ def metrics(p: np.ndarray, y: np.ndarray, psnrs: np.ndarray) -> dict:
 def cmd_dataset(argv) -> int:
     from flynerf.sim.world import SPLITS
 
-    from .dataset import generate, plan_variants
+    from .dataset import add_truth_rows, generate, plan_variants
 
     p = argparse.ArgumentParser(prog="flynerf evaluator dataset", description="renders of varied NeRFs, labelled")
     p.add_argument("--out", type=Path, required=True)
@@ -55,10 +55,17 @@ def cmd_dataset(argv) -> int:
     p.add_argument("--max-steps", type=int, default=1500)
     p.add_argument("--size", default="128x96")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-truth", dest="truth", action="store_false",
+                   help="leave out the ground-truth renders (labelled high) added beside the NeRF renders")
     a = p.parse_args(argv)
     w, h = (int(x) for x in a.size.split("x"))
     variants = plan_variants(a.scenes, a.nerfs, a.seed, a.max_steps)
-    print(generate(a.out, variants, a.views_per_nerf, (w, h), progress=lambda m: print(m, file=sys.stderr, flush=True)))
+    say = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
+    manifest = generate(a.out, variants, a.views_per_nerf, (w, h), progress=say)
+    if a.truth:
+        add_truth_rows(a.out, (w, h), progress=say)
+        manifest = generate(a.out, [], a.views_per_nerf, (w, h), progress=say)  # manifest with the truth rows
+    print(manifest)
     return 0
 
 
@@ -78,6 +85,7 @@ def cmd_train(argv) -> int:
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args(argv)
     rows = load_rows(a.data)
+    test_rows_of = lambda rs: [r for r in rs if not r.get("truth")]  # noqa: E731  (held-out: NeRF renders only)
     if not rows:
         raise SystemExit(f"flynerf evaluator train: no rows in {a.data}/rows")
     scenes = sorted({r["scene"] for r in rows})
@@ -85,7 +93,7 @@ def cmd_train(argv) -> int:
     if not test < set(scenes):
         raise SystemExit(f"--test-scenes must be some, not all, of {scenes}")
     train_rows = balanced([r for r in rows if r["scene"] not in test], a.seed)
-    test_rows = [r for r in rows if r["scene"] in test]
+    test_rows = test_rows_of([r for r in rows if r["scene"] in test])
     if not train_rows:
         raise SystemExit("no balanced training data (one class is missing)")
     cfg = EvaluatorConfig()

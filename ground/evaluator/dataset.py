@@ -27,7 +27,7 @@ import numpy as np
 
 from .labels import LabelRule
 
-__all__ = ["NerfVariant", "plan_variants", "generate", "load_rows", "balanced"]
+__all__ = ["NerfVariant", "plan_variants", "generate", "add_truth_rows", "load_rows", "balanced"]
 
 
 @dataclass(frozen=True)
@@ -152,6 +152,45 @@ def generate(out: str | Path, variants: list[NerfVariant], eval_views: int = 64,
         for r in bal:
             wr.writerow([r["path"], r["label"]])
     return out / "manifest.csv"
+
+
+def add_truth_rows(out: str | Path, size=(128, 96), progress=print) -> int:
+    """Add the ground-truth render at every NeRF row's pose, labelled high quality (a perfect
+    render is one): without them the CNN learns that fine texture — which a NeRF of few views
+    blurs away — looks like the noise of a bad NeRF, and calls sharp renders low. Written as
+    ``rows/truth-<nerf>.jsonl`` rows marked ``"truth": true`` (resumable like the rest);
+    evaluation on held-out scenes leaves them out."""
+    import math
+
+    from PIL import Image
+
+    from flynerf.shared import geometry
+    from flynerf.shared.messages import CapturePose, Intrinsics
+    from flynerf.sim.world import get_scene, render
+
+    out = Path(out)
+    w, h = size
+    f = 0.5 * w / math.tan(math.radians(69.4) / 2)
+    intr = Intrinsics(w, h, f, f, w / 2, h / 2)
+    added = 0
+    for path in sorted((out / "rows").glob("*.jsonl")):
+        if path.name.startswith("truth-") or (path.parent / f"truth-{path.name}").is_file():
+            continue
+        rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        new = []
+        for r in rows:
+            st = r["settings"]
+            pose = CapturePose.from_dict(r["pose"], 0)
+            gt = render(get_scene(st["scene"], st["scene_seed"]),
+                        geometry.cam2world_from_yaw_pitch(pose.position_m, pose.yaw_deg, pose.pitch_deg), intr).rgb
+            rel = r["path"].replace("renders/", "renders/truth-")
+            Image.fromarray((np.clip(gt, 0, 1) * 255 + 0.5).astype(np.uint8)).save(out / rel)
+            new.append({**r, "path": rel, "nerf": f"truth-{r['nerf']}", "psnr": 99.0, "ssim": 1.0, "label": 1,
+                        "truth": True})
+        _atomic_text(path.parent / f"truth-{path.name}", "".join(json.dumps(x) + "\n" for x in new))
+        added += len(new)
+        progress(f"truth renders for {path.stem}: {len(new)}")
+    return added
 
 
 def load_rows(out: str | Path) -> list[dict]:

@@ -38,6 +38,7 @@ class MissionConfig:
     min_region: int = 2
     # plan
     max_extra: int = 16
+    pose_spacing_m: float = 6.0  #: extra poses in one region keep this apart (halved when they do not fit)
     speed_mps: float = 5.0
     order: str = "2opt"
     battery_s: float = 900.0

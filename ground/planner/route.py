@@ -2,7 +2,9 @@
 
 * **Selection**: the budget's poses are shared among the regions in proportion to their size
   (every region gets one, worst regions first when there are more regions than poses); inside
-  a region, farthest-point sampling from its lowest-probability candidate spreads the views.
+  a region the lowest-probability candidates are taken first, each at least ``min_spacing_m``
+  from the others (halved until the share fits), so the views go where the evaluator is most
+  worried without piling onto one spot.
 * **Legs**: a leg is flown straight when it stays inside the geofence with ``margin_m`` of the
   NeRF's free space; otherwise over the top (climb to ``transit_alt_m``, cross, descend) when
   that is clear, with the transit points sent as non-capturing waypoints; otherwise it is
@@ -83,7 +85,25 @@ class Route:
     dropped: dict = field(default_factory=dict)  #: reason -> count
 
 
-def select_poses(probs: np.ndarray, region_of: np.ndarray, positions: np.ndarray, max_poses: int) -> list[int]:
+def _spread_worst(members, probs, positions, k: int, min_spacing_m: float) -> list[int]:
+    """``k`` of ``members``: the lowest-probability first, each at least ``min_spacing_m``
+    from those already chosen (the spacing halves until ``k`` fit)."""
+    order = [int(i) for i in members[np.argsort(probs[members], kind="stable")]]
+    spacing = min_spacing_m
+    while True:
+        chosen = []
+        for i in order:
+            if all(np.linalg.norm(positions[i] - positions[j]) >= spacing for j in chosen):
+                chosen.append(i)
+                if len(chosen) == k:
+                    return chosen
+        if spacing < 1e-3:
+            return chosen
+        spacing /= 2
+
+
+def select_poses(probs: np.ndarray, region_of: np.ndarray, positions: np.ndarray, max_poses: int,
+                 min_spacing_m: float = 6.0) -> list[int]:
     """Candidate indices to capture. ``region_of``: region label per candidate (0 = not low)."""
     regions = [r for r in np.unique(region_of) if r > 0]
     if not regions or max_poses <= 0:
@@ -108,14 +128,7 @@ def select_poses(probs: np.ndarray, region_of: np.ndarray, positions: np.ndarray
         m = members[r]
         if not share[r]:
             continue
-        first = m[np.argmin(probs[m])]
-        chosen = [first]
-        d = np.linalg.norm(positions[m] - positions[first], axis=1)
-        while len(chosen) < share[r]:
-            nxt = m[int(np.argmax(d))]
-            chosen.append(nxt)
-            d = np.minimum(d, np.linalg.norm(positions[m] - positions[nxt], axis=1))
-        out += [int(i) for i in chosen]
+        out += _spread_worst(m, probs, positions, share[r], min_spacing_m)
     assert len(out) <= max_poses and total >= len(out)
     return out
 

@@ -125,6 +125,15 @@ def test_select_poses_shares_the_budget_among_regions():
     assert select_poses(probs, np.zeros(12, int), pos, 6) == []
 
 
+def test_selection_takes_the_worst_first_and_spreads_them():
+    pos = np.array([[i, 0, 2] for i in range(10)], float)
+    probs = np.array([0.1, 0.15, 0.2, 0.6, 0.6, 0.6, 0.6, 0.6, 0.3, 0.6])
+    sel = select_poses(probs, np.ones(10, int), pos, 3, min_spacing_m=3.0)
+    assert sel[0] == 0 and 8 in sel  # worst, then the next worst far enough from it
+    assert all(abs(pos[a, 0] - pos[b, 0]) >= 3 for a in sel for b in sel if a != b)
+    assert len(select_poses(probs, np.ones(10, int), pos, 10, min_spacing_m=50.0)) == 10  # spacing relaxes
+
+
 def poses_ring(n=12, r=8.0, z=3.0, seed=0):
     rng = np.random.default_rng(seed)
     a = rng.permutation(np.linspace(0, 2 * np.pi, n, endpoint=False))
