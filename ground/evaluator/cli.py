@@ -55,8 +55,9 @@ def cmd_dataset(argv) -> int:
     p.add_argument("--max-steps", type=int, default=1500)
     p.add_argument("--size", default="128x96")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--no-truth", dest="truth", action="store_false",
-                   help="leave out the ground-truth renders (labelled high) added beside the NeRF renders")
+    p.add_argument("--truth", action="store_true",
+                   help="add ground-truth renders labelled high beside the NeRF renders (measured worse on the "
+                        "held-out scene: accuracy 0.65 -> 0.53, ROC AUC 0.98 -> 0.95; off by default)")
     a = p.parse_args(argv)
     w, h = (int(x) for x in a.size.split("x"))
     variants = plan_variants(a.scenes, a.nerfs, a.seed, a.max_steps)

@@ -159,7 +159,8 @@ def add_truth_rows(out: str | Path, size=(128, 96), progress=print) -> int:
     render is one): without them the CNN learns that fine texture — which a NeRF of few views
     blurs away — looks like the noise of a bad NeRF, and calls sharp renders low. Written as
     ``rows/truth-<nerf>.jsonl`` rows marked ``"truth": true`` (resumable like the rest);
-    evaluation on held-out scenes leaves them out."""
+    evaluation on held-out scenes leaves them out. Measured on the shipped setting (village held
+    out): accuracy 0.65 -> 0.53 and ROC AUC 0.98 -> 0.95 with them, so they are opt-in."""
     import math
 
     from PIL import Image
