@@ -10,8 +10,8 @@ The camera is any callable ``capture(mount) -> (rgb, t_capture_s)``: a real came
 mount (the gimbal is set by the flight controller); in simulation it renders the world at the
 vehicle's *true* pose, so pose noise shows up as it would on a real drone.
 
-Not here yet: the long-running service (waiting for plans on the plan key, watchdog,
-restart recovery) — see issue 4/8.
+The long-running service around it (survey, plans from the plan key, watchdog, restart
+recovery) is :mod:`.service`.
 """
 
 from __future__ import annotations
