@@ -254,9 +254,12 @@ class Mission:
                           tuple(body["shape"]), poses, body["rejected"])
 
     def intrinsics(self):
-        from flynerf.ground.nerf.data import load_dataset
+        """The camera of flight I (every render of the mission uses it)."""
+        if getattr(self, "_intrinsics", None) is None:
+            from flynerf.ground.nerf.data import load_dataset
 
-        return load_dataset(self.out / "train" / "I", holdout_every=0).intrinsics[0]
+            self._intrinsics = load_dataset(self.out / "train" / "I", holdout_every=0).intrinsics[0]
+        return self._intrinsics
 
     def _quality(self) -> dict:
         from flynerf.ground.planner.quality import score_candidates
