@@ -12,14 +12,13 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from flynerf.shared.files import atomic_write
 from flynerf.shared.messages import CapturePlan
 from flynerf.shared.signing import verify_plan
 
@@ -81,13 +80,7 @@ class PlanGate:
     def accept(self, plan: CapturePlan) -> None:
         self.last_seq = plan.plan_seq
         if self.state_path is not None:
-            p = Path(self.state_path)
-            fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=".tmp.")
-            with os.fdopen(fd, "w") as f:
-                json.dump({"last_plan_seq": self.last_seq}, f)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, p)
+            atomic_write(self.state_path, json.dumps({"last_plan_seq": self.last_seq}))
 
     def _check(self, plan: CapturePlan, start_m, now: float) -> str:
         pol = self.policy

@@ -109,9 +109,7 @@ class AgentService:
         while True:
             s = self.flight.state
             if s.position_m is not None:
-                yaw = math.radians(s.yaw_deg)
-                q = geometry.quat_from_matrix([[math.sin(yaw), -math.cos(yaw), 0], [math.cos(yaw), math.sin(yaw), 0],
-                                               [0, 0, 1]])  # body FLU -> world ENU of a level vehicle
+                q = geometry.quat_from_matrix(geometry.level_body2world(math.radians(s.yaw_deg)))
                 vel = s.velocity_mps if s.velocity_mps is not None else (0.0, 0.0, 0.0)
                 self.link.publish_telemetry(Telemetry(
                     self.cfg.drone_id, time.time(), tuple(map(float, s.position_m)), tuple(map(float, vel)),

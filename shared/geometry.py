@@ -31,6 +31,7 @@ __all__ = [
     "quat_multiply",
     "world_from_ned",
     "ned_from_world",
+    "level_body2world",
     "pose_matrix",
     "pose_from_matrix",
     "opengl_from_opencv_c2w",
@@ -128,6 +129,13 @@ def world_from_ned(v_ned) -> np.ndarray:
 def ned_from_world(v_world) -> np.ndarray:
     """Point or vector(s) (..., 3) in world ENU -> the autopilot's NED frame."""
     return np.asarray(v_world, dtype=float) @ NED2WORLD  # NED2WORLD is its own inverse
+
+
+def level_body2world(heading_rad: float) -> np.ndarray:
+    """Rotation (3x3) body FLU -> world ENU of a level vehicle heading ``heading_rad`` from
+    north (clockwise, the autopilot's yaw): its columns are forward, left, up in the world."""
+    c, s = np.cos(heading_rad), np.sin(heading_rad)
+    return np.array([[s, -c, 0.0], [c, s, 0.0], [0.0, 0.0, 1.0]])
 
 
 def pose_matrix(position_m, quat_wxyz) -> np.ndarray:

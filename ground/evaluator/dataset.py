@@ -17,13 +17,14 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
-import os
 import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from flynerf.shared.files import atomic_write
 
 from .labels import LabelRule
 
@@ -66,13 +67,6 @@ def plan_variants(scenes: list[str], n_nerfs: int, seed: int = 0, max_steps: int
             seed=i,
         ))
     return out
-
-
-def _atomic_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp.")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
 
 
 def _one(v: NerfVariant, out: Path, eval_views: int, size: tuple[int, int], rule: LabelRule) -> list[dict]:
@@ -135,7 +129,7 @@ def generate(out: str | Path, variants: list[NerfVariant], eval_views: int = 64,
         if path.is_file():
             continue
         rows = _one(v, out, eval_views, size, rule)
-        _atomic_text(path, "".join(json.dumps(r) + "\n" for r in rows))
+        atomic_write(path, "".join(json.dumps(r) + "\n" for r in rows))
         lows = sum(r["label"] == 0 for r in rows)
         progress(f"[{i + 1}/{len(variants)}] {v.name}: {len(rows)} renders, {lows} low, "
                  f"mean PSNR {np.mean([r['psnr'] for r in rows]):.1f} dB ({time.perf_counter() - t0:.0f} s)")
@@ -188,7 +182,7 @@ def add_truth_rows(out: str | Path, size=(128, 96), progress=print) -> int:
             Image.fromarray((np.clip(gt, 0, 1) * 255 + 0.5).astype(np.uint8)).save(out / rel)
             new.append({**r, "path": rel, "nerf": f"truth-{r['nerf']}", "psnr": 99.0, "ssim": 1.0, "label": 1,
                         "truth": True})
-        _atomic_text(path.parent / f"truth-{path.name}", "".join(json.dumps(x) + "\n" for x in new))
+        atomic_write(path.parent / f"truth-{path.name}", "".join(json.dumps(x) + "\n" for x in new))
         added += len(new)
         progress(f"truth renders for {path.stem}: {len(new)}")
     return added

@@ -14,27 +14,16 @@ Per mission: ``ROOT/transforms.json`` merges every flight of every drone, paths 
 from __future__ import annotations
 
 import json
-import os
 import threading
 from pathlib import Path
 
 
 from flynerf.shared import geometry
+from flynerf.shared.files import atomic_write
 from flynerf.shared.messages import Frame, Intrinsics, check_id
 from flynerf.shared.nsformat import FrameEntry, transforms_body
 
 __all__ = ["FlightDataset", "write_merged", "atomic_write"]
-
-
-def atomic_write(path: Path, data: bytes, fsync: bool = True) -> None:
-    """Write ``data`` to ``path`` so that readers see the old file or the new one, never half."""
-    tmp = path.with_name(f".tmp.{path.name}")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        if fsync:
-            f.flush()
-            os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def transforms_from_metas(metas: list[dict]) -> dict:

@@ -14,13 +14,13 @@ from __future__ import annotations
 
 import json
 import logging
-import shutil
 import time
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
+from flynerf.shared.files import atomic_write
 from flynerf.shared.messages import CapturePose
 
 from .config import MissionConfig
@@ -36,9 +36,7 @@ class MissionError(RuntimeError):
 
 def _json(path: Path, body) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(body, indent=1))
-    tmp.replace(path)
+    atomic_write(path, json.dumps(body, indent=1), fsync=False)
 
 
 class Mission:
@@ -56,7 +54,6 @@ class Mission:
         self.truth = truth
         self.say = say
         self.records: dict[str, dict] = {}
-        self.timings: dict[str, float] = {}
         (self.out / "stages").mkdir(parents=True, exist_ok=True)
 
     # -- stage machinery
@@ -70,11 +67,10 @@ class Mission:
         self.say(f"[{name}] ...")
         t = time.perf_counter()
         result = fn()
-        self.timings[name] = round(time.perf_counter() - t, 1)
-        result = {**result, "stage_s": self.timings[name]}
+        result = {**result, "stage_s": round(time.perf_counter() - t, 1)}
         _json(rec, result)
         self.records[name] = result
-        self.say(f"[{name}] done in {self.timings[name]:.0f} s")
+        self.say(f"[{name}] done in {result['stage_s']:.0f} s")
         return result
 
     # -- the drone
@@ -470,13 +466,3 @@ class Mission:
         except ValueError as e:
             res["mesh_error"] = str(e)
         return res
-
-    def reset_from(self, name: str) -> None:
-        """Forget stage ``name`` and every stage after it (for a rerun with new settings)."""
-        order = ["flight_I", "train_I", "candidates", "quality", "filter", "plan", "send", "heldout_poses", "eval_I",
-                 "baseline_random", "flight_II", "train_II", "eval_II", "baseline_farthest", "eval_random",
-                 "eval_farthest", "evaluate", "exports", "report"]
-        for n in order[order.index(name):]:
-            (self.out / "stages" / f"{n}.json").unlink(missing_ok=True)
-        if name in ("train_I",):
-            shutil.rmtree(self.out / "runs" / "I", ignore_errors=True)

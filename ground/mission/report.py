@@ -22,12 +22,20 @@ __all__ = ["write_report", "summary_numbers"]
 COLOURS = {"I": "#888888", "II": "#d62728", "random": "#1f77b4", "farthest": "#2ca02c"}
 
 
+def _plt():
+    """pyplot on the file-only backend (the report is written without a display)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def _png(fig) -> str:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
+    _plt().close(fig)
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode()
 
 
@@ -51,10 +59,7 @@ def summary_numbers(m) -> dict:
 
 
 def _cdf_figure(ev: dict, set_name: str) -> str:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _plt()
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for key, rows in ev["views"].items():
@@ -75,10 +80,7 @@ def _cdf_figure(ev: dict, set_name: str) -> str:
 
 
 def _map_figure(m) -> str:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _plt()
 
     cands, probs = m.quality()
     f = json.loads((m.out / "filter.json").read_text())
@@ -119,10 +121,7 @@ def _map_figure(m) -> str:
 
 
 def _cloud_figure(m) -> str:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _plt()
     from plyfile import PlyData
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.6))

@@ -95,9 +95,8 @@ def body2world_from_ned_yaw(ned, yaw: float) -> np.ndarray:
     ``yaw`` (rad from north)."""
     from flynerf.shared import geometry
 
-    c, s = math.cos(yaw), math.sin(yaw)
     t = np.eye(4)
-    t[:3, :3] = [[s, -c, 0.0], [c, s, 0.0], [0.0, 0.0, 1.0]]  # columns: forward, left, up
+    t[:3, :3] = geometry.level_body2world(yaw)
     t[:3, 3] = geometry.world_from_ned(ned)
     return t
 

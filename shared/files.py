@@ -1,0 +1,20 @@
+"""Files written so that a reader (or a crash) sees the old content or the new, never half."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+__all__ = ["atomic_write"]
+
+
+def atomic_write(path: str | Path, data: bytes | str, fsync: bool = True) -> None:
+    """Write ``data`` (bytes, or text as UTF-8) to ``path`` through a temporary file beside it."""
+    path = Path(path)
+    tmp = path.with_name(f".tmp.{path.name}")
+    with open(tmp, "wb") as f:
+        f.write(data.encode() if isinstance(data, str) else data)
+        if fsync:
+            f.flush()
+            os.fsync(f.fileno())
+    os.replace(tmp, path)
