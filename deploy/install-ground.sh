@@ -1,14 +1,34 @@
 #!/usr/bin/env bash
-# Install the ground station (a GPU machine or a laptop) in a venv, and make its plan key.
-# Usage: deploy/install-ground.sh [VENV]   (run from the repository root)
+# Install the ground station (a GPU machine or a laptop) and make its plan key.
+# Usage (run from the repository root):
+#   deploy/install-ground.sh [VENV]        a user install (default ~/.local/flynerf)
+#   sudo deploy/install-ground.sh --system the station as a service: /opt/flynerf/venv, /etc/flynerf,
+#                                          the flynerf user, deploy/systemd/flynerf-ground.service
 set -euo pipefail
-VENV=${1:-$HOME/.local/flynerf}
+SYSTEM=0
+if [ "${1:-}" = "--system" ]; then SYSTEM=1; VENV=/opt/flynerf/venv; CONF=/etc/flynerf; else VENV=${1:-$HOME/.local/flynerf}; CONF=$HOME/.config/flynerf; fi
+if [ $SYSTEM = 1 ]; then
+  id flynerf >/dev/null 2>&1 || useradd --system --home /var/lib/flynerf --shell /usr/sbin/nologin flynerf
+  install -d -m 0755 /opt/flynerf
+fi
 python3 -m venv "$VENV"
 "$VENV/bin/pip" install --upgrade pip
 "$VENV/bin/pip" install torch==2.13.0   # or the CUDA build for this GPU, within >=2.1,<2.14
 "$VENV/bin/pip" install ".[ground]"
-install -d -m 0700 "$HOME/.config/flynerf"
-KEY="$HOME/.config/flynerf/plan.key"
-[ -f "$KEY" ] || { "$VENV/bin/python" -c "import secrets; print(secrets.token_hex(32))" > "$KEY"; chmod 0600 "$KEY"; }
+install -d -m 0750 "$CONF"
+KEY="$CONF/plan.key"
+[ -f "$KEY" ] || { "$VENV/bin/python" -c "import secrets; print(secrets.token_hex(32))" > "$KEY"; chmod 0640 "$KEY"; }
+[ -f "$CONF/station.json5" ] || sed "s#/etc/flynerf#$CONF#g" deploy/ground/station.json5 > "$CONF/station.json5"
+[ -f "$CONF/zenoh-client.json5" ] || install -m 0640 deploy/zenoh/peer-lan.json5 "$CONF/zenoh-client.json5"
 echo "plan key: $KEY — copy it to each drone's /etc/flynerf/plan.key out of band"
-echo "run: $VENV/bin/flynerf ground mission --out MISSION --plan-key $KEY --zenoh-config deploy/zenoh/peer-lan.json5"
+echo "edit $CONF/station.json5 (drones, geofences, Zenoh), then:"
+if [ $SYSTEM = 1 ]; then
+  chgrp -R flynerf "$CONF"
+  install -m 0644 README.md /opt/flynerf/README.md
+  install -m 0644 deploy/systemd/flynerf-ground.service /etc/systemd/system/flynerf-ground.service
+  systemctl daemon-reload
+  systemctl enable flynerf-ground.service
+  echo "  systemctl start flynerf-ground   (logs: /var/log/flynerf/, status: /var/lib/flynerf/station/station.json)"
+else
+  echo "  $VENV/bin/flynerf ground run --config $CONF/station.json5"
+fi

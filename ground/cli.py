@@ -27,6 +27,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-fsync", action="store_true", help="skip fsync (faster, less durable)")
     add_zenoh_args(s)
 
+    r = sub.add_parser("run", help="the long-running station: ingest, training, planning, plans for one or many drones")
+    r.add_argument("--config", type=Path, required=True, help="station config, JSON5 (see deploy/ground/station.json5)")
+    r.add_argument("--exit-when-done", action="store_true", help="exit once every drone's mission has ended")
+
     m = sub.add_parser("mission", help="the two-flight mission: survey -> train -> plan -> flight II -> report")
     m.add_argument("--out", type=Path, required=True, help="mission folder (a rerun skips finished stages)")
     m.add_argument("--drone", default="drone1")
@@ -138,6 +142,19 @@ def ingest(a) -> int:
     return 0
 
 
+def run(a) -> int:
+    from .station import ConfigError, Station, load_config
+
+    try:
+        cfg = load_config(a.config)
+    except ConfigError as e:
+        raise SystemExit(f"flynerf ground run: {e}") from None
+    st = Station(cfg, say=lambda t: print(t, flush=True))
+    signal.signal(signal.SIGTERM, lambda *_: st.stop.set())
+    signal.signal(signal.SIGINT, lambda *_: st.stop.set())
+    return st.run(exit_when_done=a.exit_when_done)
+
+
 def main(argv: list[str]) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     a = build_parser().parse_args(argv)
@@ -145,4 +162,6 @@ def main(argv: list[str]) -> int:
         return ingest(a)
     if a.cmd == "mission":
         return mission(a)
+    if a.cmd == "run":
+        return run(a)
     return 2

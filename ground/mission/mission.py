@@ -12,8 +12,10 @@ through the plan key.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
+import threading
 import time
 from pathlib import Path
 from typing import Callable
@@ -25,13 +27,21 @@ from flynerf.shared.messages import CapturePose
 
 from .config import MissionConfig
 
-__all__ = ["Mission", "MissionError"]
+__all__ = ["Mission", "MissionError", "MissionStopped"]
 
 log = logging.getLogger(__name__)
 
 
 class MissionError(RuntimeError):
     pass
+
+
+class MissionStopped(MissionError):
+    """The mission was asked to stop; every finished stage is on disk and a rerun goes on."""
+
+
+#: stages that wait on the drone, not on this machine's CPU/GPU
+DRONE_STAGES = ("flight_I", "send", "flight_II")
 
 
 def _json(path: Path, body) -> None:
@@ -41,10 +51,14 @@ def _json(path: Path, body) -> None:
 
 class Mission:
     def __init__(self, out: Path, cfg: MissionConfig, ingest=None, session=None, scorer=None,
-                 plan_key: bytes | None = None, truth=None, say: Callable[[str], None] = print):
+                 plan_key: bytes | None = None, truth=None, say: Callable[[str], None] = print,
+                 stop: threading.Event | None = None, compute_lock=None):
         """``ingest``/``session``: the ground's Zenoh side (not needed when every drone stage
         is already done); ``scorer``: an evaluator :class:`Scorer`; ``truth``: a
-        :class:`SimTruth` in simulation (enables evaluation and baselines)."""
+        :class:`SimTruth` in simulation (enables evaluation and baselines). ``stop``: set it
+        to end the mission at the next stage boundary (or inside a wait or a training run,
+        which checkpoints); ``compute_lock``: held around every stage that is not waiting on
+        the drone, so that a station serving several drones trains one NeRF at a time."""
         self.out = Path(out)
         self.cfg = cfg
         self.ingest = ingest
@@ -53,6 +67,9 @@ class Mission:
         self.plan_key = plan_key
         self.truth = truth
         self.say = say
+        self.stop = stop or threading.Event()
+        self.compute_lock = compute_lock
+        self.current: str | None = None  #: the stage running now (None between stages)
         self.records: dict[str, dict] = {}
         (self.out / "stages").mkdir(parents=True, exist_ok=True)
 
@@ -64,9 +81,19 @@ class Mission:
             self.records[name] = json.loads(rec.read_text())
             self.say(f"[{name}] done before, skipped")
             return self.records[name]
+        if self.stop.is_set():
+            raise MissionStopped(f"stopped before {name}")
         self.say(f"[{name}] ...")
+        self.current = name
         t = time.perf_counter()
-        result = fn()
+        lock = self.compute_lock if self.compute_lock is not None and name not in DRONE_STAGES else contextlib.nullcontext()
+        try:
+            with lock:
+                result = fn()
+        finally:
+            self.current = None
+        if self.stop.is_set() and name in ("train_I", "train_II", "baseline_random", "baseline_farthest"):
+            raise MissionStopped(f"stopped during {name} (its checkpoint is kept; a rerun resumes it)")
         result = {**result, "stage_s": round(time.perf_counter() - t, 1)}
         _json(rec, result)
         self.records[name] = result
@@ -85,6 +112,8 @@ class Mission:
         deadline = time.monotonic() + cfg.flight_timeout_s
         last_note = 0.0
         while time.monotonic() < deadline:
+            if self.stop.is_set():
+                raise MissionStopped(f"stopped while waiting for flight {flight_id}")
             st = ing.statuses.get(cfg.drone_id)
             if st is not None and st.flight_id == flight_id and st.state in ("waiting_plan", "aborted"):
                 n = ing.frames(cfg.drone_id, flight_id)
@@ -163,7 +192,8 @@ class Mission:
             tr = warm_start(warm_from, ds, log=lambda m: None)
         else:
             tr = Trainer(ds, cfg, log=lambda m: None)
-        info = tr.fit(seconds=seconds, progress=False, checkpoint_dir=run, checkpoint_every_s=30)
+        info = tr.fit(seconds=seconds, progress=False, checkpoint_dir=run, checkpoint_every_s=30,
+                      should_stop=self.stop.is_set)
         return {"run": str(run.relative_to(self.out)), "images": len(ds.train_idx),
                 "inputs_rejected": dict(getattr(self, "rejected_inputs", {})), **info}
 

@@ -210,8 +210,10 @@ class Trainer:
         return float(loss.detach()), out.n_samples
 
     def fit(self, seconds: float | None = None, steps: int | None = None, progress: bool = True,
-            checkpoint_dir: Path | None = None, checkpoint_every_s: float = 60.0) -> dict:
-        """Train until the time or step budget is used (counting what a resumed run used)."""
+            checkpoint_dir: Path | None = None, checkpoint_every_s: float = 60.0,
+            should_stop=None) -> dict:
+        """Train until the time or step budget is used (counting what a resumed run used), or
+        until ``should_stop()`` is true (checked each step; the checkpoint is written then)."""
         if seconds is None and steps is None:
             raise ValueError("give a time budget (seconds) or a step budget (steps)")
         sched = self.model.cfg.field.res_schedule
@@ -224,7 +226,7 @@ class Trainer:
             now = time.perf_counter()
             self.elapsed_s = now - t_start
             frac = max(self.elapsed_s / seconds if seconds else 0.0, self.step / steps if steps else 0.0)
-            if frac >= 1.0:
+            if frac >= 1.0 or (should_stop is not None and should_stop()):
                 break
             while self.level < len(ups) and self.level + 1 < len(sched) and frac >= ups[self.level]:
                 self.level += 1

@@ -13,26 +13,34 @@ from flynerf.onboard import sdnotify
 from ..conftest import REPO
 
 UNIT = REPO / "deploy" / "systemd" / "flynerf-agent.service"
+GROUND_UNIT = REPO / "deploy" / "systemd" / "flynerf-ground.service"
 
 
-def unit():
+def unit(path=UNIT):
     cp = configparser.ConfigParser(strict=False, interpolation=None)
     cp.optionxform = str
-    cp.read(UNIT)
+    cp.read(path)
     return cp
 
 
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="needs systemd-analyze (Debian's systemd)")
-def test_unit_verifies(tmp_path):
+@pytest.mark.parametrize("path", [UNIT, GROUND_UNIT], ids=["agent", "ground"])
+def test_unit_verifies(tmp_path, path):
     # the unit names the installed venv; verify a copy whose ExecStart is this machine's flynerf
     exe = shutil.which("flynerf")
     assert exe, "flynerf is not on PATH"
-    text = UNIT.read_text().replace("/opt/flynerf/venv/bin/flynerf", exe)
-    (tmp_path / "flynerf-agent.service").write_text(text)
-    r = subprocess.run(["systemd-analyze", "verify", "--man=no", str(tmp_path / "flynerf-agent.service")],
+    text = path.read_text().replace("/opt/flynerf/venv/bin/flynerf", exe)
+    (tmp_path / path.name).write_text(text)
+    r = subprocess.run(["systemd-analyze", "verify", "--man=no", str(tmp_path / path.name)],
                        capture_output=True, text=True, timeout=60)
     out = (r.stdout + r.stderr).strip()
-    assert r.returncode == 0 and "flynerf-agent.service" not in out, out
+    assert r.returncode == 0 and path.name not in out, out
+
+
+def test_ground_unit_runs_the_station_unprivileged():
+    s = unit(GROUND_UNIT)["Service"]
+    assert "ground run --config" in s["ExecStart"] and s["Restart"] == "on-failure"
+    assert s["User"] != "root" and s["NoNewPrivileges"] == "yes" and s["ProtectSystem"] == "strict"
 
 
 def test_unit_is_hardened():

@@ -1,0 +1,61 @@
+"""The station config is checked at start-up and every mistake is named."""
+
+import json5
+import pytest
+
+from flynerf.ground.station import ConfigError, load_config, _mission_config
+
+from ..conftest import REPO
+
+
+def write(tmp_path, body):
+    p = tmp_path / "station.json5"
+    p.write_text(json5.dumps(body))
+    return p
+
+
+GOOD = {"station_id": "g", "out": "st", "drones": [{"id": "d1", "geofence": [-5, -5, 1, 5, 5, 9]}]}
+
+
+def test_shipped_example_loads_once_its_key_exists(tmp_path):
+    text = (REPO / "deploy" / "ground" / "station.json5").read_text()
+    (tmp_path / "plan.key").write_text("0" * 64)
+    p = tmp_path / "station.json5"
+    p.write_text(text.replace('"/etc/flynerf/plan.key"', '"plan.key"'))
+    cfg = load_config(p)
+    assert [d.id for d in cfg.drones] == ["drone1", "drone2"] and cfg.plan_key == tmp_path / "plan.key"
+    m = _mission_config(cfg, cfg.drones[0], None)
+    assert m.drone_id == "drone1" and m.station_id == "ground1" and m.max_extra == 16 and m.geofence_hi == (16, 16, 14)
+    with pytest.raises(ConfigError, match="plan_key .* does not exist"):
+        load_config(write(tmp_path, {**GOOD, "plan_key": "missing.key"}))
+
+
+def test_relative_paths_are_from_the_config_folder(tmp_path):
+    cfg = load_config(write(tmp_path, GOOD))
+    assert cfg.out == tmp_path / "st" and cfg.log_dir == tmp_path / "st" / "logs"
+
+
+@pytest.mark.parametrize("body,match", [
+    ({"out": "x", "drones": [{"id": "a"}]}, "'station_id' is required"),
+    ({**GOOD, "drones": []}, "non-empty list"),
+    ({**GOOD, "drones": [{"id": "a"}, {"id": "a"}]}, "unique"),
+    ({**GOOD, "drones": [{"id": "a/b"}]}, r"drones\[0\]\.id"),
+    ({**GOOD, "drones": [{"id": "a", "geofence": [0, 0, 0, 1, 1]}]}, "list of 6 numbers"),
+    ({**GOOD, "drones": [{"id": "a", "geofence": [5, 0, 0, 1, 1, 1]}]}, "low corner"),
+    ({**GOOD, "drones": [{"id": "a", "quality": "best"}]}, "quality must be one of"),
+    ({**GOOD, "drones": [{"id": "a", "set": {"nope": 1}}]}, r"set\.nope: not a mission setting"),
+    ({**GOOD, "drones": [{"id": "a", "set": {"max_extra": "many"}}]}, r"set\.max_extra must be int"),
+    ({**GOOD, "drones": [{"id": "a", "colour": "red"}]}, r"unknown key\(s\) colour"),
+    ({**GOOD, "zenoh": {"port": 1}}, "zenoh takes only"),
+    ({**GOOD, "parallel_jobs": 0}, "parallel_jobs"),
+])
+def test_mistakes_are_named(tmp_path, body, match):
+    with pytest.raises(ConfigError, match=match):
+        load_config(write(tmp_path, body))
+
+
+def test_not_json5(tmp_path):
+    p = tmp_path / "s.json5"
+    p.write_text("{station_id: ")
+    with pytest.raises(ConfigError, match="not valid JSON5"):
+        load_config(p)
