@@ -6,7 +6,8 @@ reason. At each reached pose the camera is triggered; the frame is tagged with t
 agent *measured* (its pose source interpolated at the capture time, composed with the camera
 mount at the pose's gimbal pitch), stored, then published.
 
-The camera is any callable ``capture(mount) -> (rgb, t_capture_s)``: a real camera ignores the
+The camera is any callable ``capture(mount) -> (rgb, t_capture_s[, depth_m])``: a real camera
+(the RealSense: the first frame exposed after the trigger, depth aligned to it) ignores the
 mount (the gimbal is set by the flight controller); in simulation it renders the world at the
 vehicle's *true* pose, so pose noise shows up as it would on a real drone.
 
@@ -63,9 +64,9 @@ class Agent:
 
     async def capture_here(self, pitch_deg: float) -> None:
         mount = CameraMount(self.mount_offset_m, pitch_deg)
-        rgb, t = self.camera(mount)
+        rgb, t, *depth = self.camera(mount)
         c2w = self.poses.camera_at(t, mount)
-        self.streamer.capture(CapturedImage(t, self.intrinsics, rgb=rgb), cam2world=c2w,
+        self.streamer.capture(CapturedImage(t, self.intrinsics, rgb=rgb, depth_m=depth[0] if depth else None), cam2world=c2w,
                               pose_source=self.pose_source_name)
 
     async def fly_and_capture(self, poses: list[CapturePose], alt_m: float, state: str = "survey",

@@ -47,7 +47,13 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--store", type=Path, required=True, help="capture store folder (survives restarts)")
     g.add_argument("--quota-mb", type=float, default=None)
     g.add_argument("--mavsdk", default="udpin://0.0.0.0:14540", help="MAVSDK connection URL of the autopilot")
-    g.add_argument("--camera", default="sim", help="'sim' (needs --sim-scene and --sim-truth)")
+    g.add_argument("--camera", default="sim",
+                   help="'sim' (needs --sim-scene and --sim-truth), 'realsense' (the D435i) or 'realsense:FILE' "
+                        "(a .db3/.bag recording, played in real time)")
+    g.add_argument("--rs-size", type=image_size, default=(1280, 720), help="RealSense colour size WxH")
+    g.add_argument("--rs-fps", type=int, default=30, help="RealSense stream rate")
+    g.add_argument("--rs-serial", default=None, help="RealSense serial number (default: the first camera)")
+    g.add_argument("--rs-depth", action="store_true", help="also send depth aligned to colour")
     g.add_argument("--sim-scene", default=None, help="scene the simulated camera renders")
     g.add_argument("--sim-truth", default=None, help="HOST:PORT of the sim vehicle's truth channel")
     g.add_argument("--downscale", type=float, default=12.0, help="sim camera: D435i resolution / this")
@@ -135,6 +141,23 @@ def _sim_camera(a):
     return capture, intr
 
 
+def _realsense_camera(a):
+    """The RealSense: each trigger takes the first frame exposed after it."""
+    from .camera.realsense import CameraError, RealSenseCamera
+
+    path = a.camera.removeprefix("realsense").removeprefix(":") or None
+    try:
+        cam = RealSenseCamera(a.rs_size[0], a.rs_size[1], a.rs_fps, depth=a.rs_depth, serial=a.rs_serial, playback=path)
+    except CameraError as e:
+        raise SystemExit(f"flynerf onboard agent: {e}") from None
+
+    def capture(mount):
+        img = cam.capture_after(time.time())
+        return img.rgb, img.t_capture_s, img.depth_m
+
+    return capture, cam.intrinsics
+
+
 async def _agent(a, stop_flag: threading.Event) -> int:
     import asyncio
 
@@ -150,9 +173,12 @@ async def _agent(a, stop_flag: threading.Event) -> int:
     from .store import CaptureStore
     from .stream import FrameStreamer
 
-    if a.camera != "sim":
-        raise SystemExit(f"flynerf onboard agent: unknown --camera {a.camera!r} (this build knows 'sim')")
-    camera, intr = _sim_camera(a)
+    if a.camera == "sim":
+        camera, intr = _sim_camera(a)
+    elif a.camera == "realsense" or a.camera.startswith("realsense:"):
+        camera, intr = _realsense_camera(a)
+    else:
+        raise SystemExit(f"flynerf onboard agent: unknown --camera {a.camera!r} (sim, realsense or realsense:FILE)")
     survey = load_poses(a.survey) if a.survey else None
     policy = PlanPolicy(station_id=a.station, key=load_key(a.plan_key) if a.plan_key else None,
                         max_poses=a.max_plan_poses, max_speed_mps=a.max_speed, min_alt_m=a.min_alt,

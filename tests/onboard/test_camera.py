@@ -1,6 +1,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from flynerf.onboard.camera import ReplayCamera, SyntheticCamera, iterate
 from flynerf.shared import geometry
@@ -31,3 +32,21 @@ def test_replay_nerfstudio_dataset(tmp_path):
     assert np.allclose(img.cam2world, c2w_cv)
     assert img.intrinsics.distortion == (0.01, 0.0, 0.0, 0.0)
     assert cam.read() is None
+
+
+def test_depth_aligned_to_colour_moves_by_the_baseline():
+    from flynerf.onboard.camera.realsense import align_depth_to_colour
+    from flynerf.shared.messages import Intrinsics
+
+    intr = Intrinsics(80, 60, 60.0, 60.0, 40.0, 30.0)
+    depth = np.full((60, 80), 2.0, np.float32)
+    depth[20:40, 30:50] = 1.0  # a box in front of a wall
+    d2c = np.eye(4)
+    d2c[0, 3] = -0.05  # the colour camera 5 cm to the depth camera's right: points move left
+    out = align_depth_to_colour(depth, intr, intr, d2c)
+    # at 1 m, 60 px * 0.05 m / 1 m = 3 px; at 2 m, 1.5 px
+    row = out[30]
+    assert np.all(row[27:47] == 1.0) and row[26] == 2.0 and np.all(row[48:78] == 2.0)
+    assert row[47] == 0  # wall the colour camera sees past the box's edge, hidden from the depth camera
+    assert np.all(row[:26] == 2.0) and np.all(out[:, -1] == 0)  # no holes; nothing lands past the view's edge
+    assert np.array_equal(align_depth_to_colour(depth, intr, intr, np.eye(4)), depth)
