@@ -57,6 +57,15 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--sim-scene", default=None, help="scene the simulated camera renders")
     g.add_argument("--sim-truth", default=None, help="HOST:PORT of the sim vehicle's truth channel")
     g.add_argument("--downscale", type=float, default=12.0, help="sim camera: D435i resolution / this")
+    g.add_argument("--pose-source", default="telemetry",
+                   help="'telemetry' (the autopilot's estimate, outdoors) or 'vicon:HOST[:PORT]' (a Vicon "
+                        "DataStream, indoors; its poses are also sent to the autopilot as vision estimates)")
+    g.add_argument("--vicon-subject", default=None, help="the Vicon subject of this drone (default: the drone id)")
+    g.add_argument("--vicon-segment", default=None, help="its segment (default: the subject's root)")
+    g.add_argument("--mocap-to-world", type=floats(4), default=(0.0, 0.0, 0.0, 0.0), metavar="X,Y,Z,YAW_DEG",
+                   help="where the mocap frame's origin lies in the world frame, and its turn about up")
+    g.add_argument("--vicon-network-latency", type=float, default=0.0,
+                   help="seconds added to the latency the Vicon SDK reports (which has its own ping estimate)")
     g.add_argument("--survey", type=Path, default=None, help="poses JSON of the survey flown at start")
     g.add_argument("--survey-flight", default="survey", help="flight id of the survey")
     g.add_argument("--survey-speed", type=float, default=3.0)
@@ -158,6 +167,33 @@ def _realsense_camera(a):
     return capture, cam.intrinsics
 
 
+async def _pose_source(a, flight):
+    """The telemetry pose source, or a Vicon one that also feeds the autopilot."""
+    import asyncio
+
+    import numpy as np
+
+    from .pose import PoseError, TelemetryPoseSource, ViconPoseSource
+
+    if a.pose_source == "telemetry":
+        return await TelemetryPoseSource(flight.telemetry, latency_s=0.0).start()
+    if not a.pose_source.startswith("vicon:") or not a.pose_source.removeprefix("vicon:"):
+        raise SystemExit(f"flynerf onboard agent: --pose-source must be telemetry or vicon:HOST[:PORT], got {a.pose_source!r}")
+    from mavsdk.asyncio.plugins.mocap import MocapAsync
+
+    x, y, z, yaw = a.mocap_to_world
+    c, s_ = np.cos(np.radians(yaw)), np.sin(np.radians(yaw))
+    m2w = np.eye(4)
+    m2w[:3, :3] = [[c, -s_, 0], [s_, c, 0], [0, 0, 1]]
+    m2w[:3, 3] = [x, y, z]
+    try:
+        return ViconPoseSource(a.pose_source.removeprefix("vicon:"), a.vicon_subject or a.drone, a.vicon_segment,
+                               mocap2world=m2w, forward=MocapAsync(flight.system), loop=asyncio.get_running_loop(),
+                               network_latency_s=a.vicon_network_latency).start()
+    except PoseError as e:
+        raise SystemExit(f"flynerf onboard agent: {e}") from None
+
+
 async def _agent(a, stop_flag: threading.Event) -> int:
     import asyncio
 
@@ -168,7 +204,6 @@ async def _agent(a, stop_flag: threading.Event) -> int:
     from .flight import Flight, FlightConfig, FlightError
     from .link import DroneLink
     from .plans import PlanGate, PlanPolicy
-    from .pose import TelemetryPoseSource
     from .service import AgentService, ServiceConfig
     from .store import CaptureStore
     from .stream import FrameStreamer
@@ -194,12 +229,16 @@ async def _agent(a, stop_flag: threading.Event) -> int:
         streamer = FrameStreamer(store, link, a.drone, a.survey_flight, a.jpeg_quality)
         try:
             async with Flight(FlightConfig(address=a.mavsdk, waypoint_timeout_s=120)) as f:
-                src = await TelemetryPoseSource(f.telemetry, latency_s=0.0).start()
+                src = await _pose_source(a, f)
                 svc = AgentService(ServiceConfig(a.drone, a.survey_flight, survey_speed_mps=a.survey_speed,
                                                  exit_after_plans=a.exit_after_plans),
-                                   f, src.buffer, camera, intr, link, streamer, gate, survey)
+                                   f, src.buffer, camera, intr, link, streamer, gate, survey,
+                                   pose_source_name="mocap" if a.pose_source.startswith("vicon:") else "telemetry")
                 await svc.run(stop)
-                await src.stop()
+                if asyncio.iscoroutinefunction(src.stop):
+                    await src.stop()
+                else:
+                    src.stop()
         except FlightError as e:
             streamer.state, streamer.message = "aborted", str(e)
             streamer.publish_status()

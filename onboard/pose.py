@@ -26,7 +26,7 @@ import numpy as np
 from flynerf.shared import geometry
 
 __all__ = ["PoseError", "PoseBuffer", "CameraMount", "body2world_from_ned_quat", "TelemetryPoseSource",
-           "MocapPoseSource", "ned_attitude_from_body2world"]
+           "MocapPoseSource", "ViconPoseSource", "ned_attitude_from_body2world"]
 
 _FRD2FLU = np.diag([1.0, -1.0, -1.0])
 
@@ -196,3 +196,98 @@ class MocapPoseSource:
             self.forwarded += 1
         except Exception as e:  # fire and forget, as MAVLink mocap is; count what went out
             logging.getLogger(__name__).warning("mocap forward failed: %s", e)
+
+
+class ViconPoseSource:
+    """Vehicle poses from a Vicon system through its DataStream SDK (``pyvicon-datastream``,
+    the optional extra built by ``deploy/build-pyvicon.sh``), on a thread of its own.
+
+    It connects to ``host`` ("HOST" or "HOST:PORT", the SDK's default port 801), streams in
+    ServerPush mode with the Z-up axis mapping and takes ``subject``'s ``segment`` (default:
+    its root segment) from every new frame: translation (mm -> m) and the global rotation
+    matrix, into the world frame by ``mocap2world`` (and on to the autopilot with ``forward``,
+    see :class:`MocapPoseSource`). Occluded frames are counted and skipped.
+
+    Latency compensation: a frame arrives ``GetLatencyTotal()`` after its cameras saw it —
+    the system's own report of its capture-to-send delay, to which the SDK adds the network's
+    share from its pings — plus whatever else is configured (``network_latency_s``), so each
+    pose is stamped at ``arrival - total latency``, the moment it describes. ``compensate=False`` stamps arrival (only to measure
+    what compensation buys). A lost connection is retried every ``reconnect_s``.
+    """
+
+    def __init__(self, host: str, subject: str, segment: str | None = None, buffer: PoseBuffer | None = None,
+                 mocap2world: np.ndarray | None = None, forward=None, loop: asyncio.AbstractEventLoop | None = None,
+                 network_latency_s: float = 0.0, compensate: bool = True, reconnect_s: float = 1.0):
+        self.host = host
+        self.subject = subject
+        self.segment = segment
+        self.mocap = MocapPoseSource(buffer, mocap2world, forward, loop)
+        self.buffer = self.mocap.buffer
+        self.network_latency_s = network_latency_s
+        self.compensate = compensate
+        self.reconnect_s = reconnect_s
+        self.frames = 0
+        self.occluded = 0
+        self.connects = 0
+        self.last_latency_s = float("nan")
+        self.error = ""  #: why no poses are coming, when none are
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="vicon", daemon=True)
+
+    def start(self) -> "ViconPoseSource":
+        try:
+            import pyvicon_datastream  # noqa: F401
+        except ImportError as e:
+            raise PoseError(f"the Vicon pose source needs pyvicon-datastream (deploy/build-pyvicon.sh): {e}") from None
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=3)
+
+    def _run(self) -> None:
+        import pyvicon_datastream as pv
+
+        while not self._stop.is_set():
+            client = pv.PyViconDatastream()
+            r = client.connect(self.host)
+            if r != pv.Result.Success:
+                self.error = f"cannot connect to the Vicon DataStream at {self.host}: {r.name}"
+                self._stop.wait(self.reconnect_s)
+                continue
+            self.connects += 1
+            client.enable_segment_data()
+            client.set_stream_mode(pv.StreamMode.ServerPush)
+            client.set_axis_mapping(pv.Direction.Forward, pv.Direction.Left, pv.Direction.Up)
+            last = None
+            try:
+                while not self._stop.is_set() and client.is_connected():
+                    if client.get_frame() != pv.Result.Success:
+                        time.sleep(0.001)
+                        continue
+                    arrival = time.time()
+                    n = client.get_frame_number()
+                    if n == last:
+                        continue
+                    last = n
+                    names = [client.get_subject_name(i) for i in range(client.get_subject_count())]
+                    if self.subject not in names:
+                        self.error = f"subject {self.subject!r} is not in the Vicon stream (it has: {', '.join(names) or 'none'})"
+                        continue
+                    seg = self.segment or client.get_subject_root_segment_name(self.subject)
+                    t = client.get_segment_global_translation(self.subject, seg)
+                    rot = client.get_segment_global_rotation_matrix(self.subject, seg)
+                    if t is None or rot is None:
+                        self.occluded += 1
+                        continue
+                    self.last_latency_s = float(client.get_latency_total()) + self.network_latency_s
+                    stamp = arrival - self.last_latency_s if self.compensate else arrival
+                    self.mocap.on_pose(stamp, np.asarray(t, float) / 1000.0, np.asarray(rot, float))
+                    self.frames += 1
+                    self.error = ""
+            finally:
+                client.disconnect()
+            if not self._stop.is_set():
+                self.error = f"the Vicon DataStream at {self.host} went away; reconnecting"
+                self._stop.wait(self.reconnect_s)

@@ -42,6 +42,17 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--pose-noise", type=float, default=0.0, help="noise on the reported position (m)")
     v.add_argument("--seed", type=int, default=0)
     v.add_argument("--start", type=floats(2), default=(0.0, 0.0), help="x,y (world, m) where it stands at power-on")
+    m = sub.add_parser("vicon", help="a simulated Vicon system (DataStream protocol over TCP) tracking a sim vehicle")
+    m.add_argument("--truth", required=True, help="HOST:PORT of the sim vehicle's truth channel (its --truth-port)")
+    m.add_argument("--port", type=int, default=801, help="TCP port of the DataStream server (Vicon's own: 801)")
+    m.add_argument("--host", default="127.0.0.1")
+    m.add_argument("--subject", default="drone1")
+    m.add_argument("--rate", type=float, default=100.0, help="frames per second")
+    m.add_argument("--latency", type=float, default=0.01, help="seconds from capture to send (reported per frame)")
+    m.add_argument("--noise", type=float, default=0.0, help="position noise (m)")
+    m.add_argument("--mocap-to-world", type=floats(4), default=(0.0, 0.0, 0.0, 0.0), metavar="X,Y,Z,YAW_DEG",
+                   help="where the mocap frame's origin lies in the world, and its turn about up")
+    m.add_argument("--seed", type=int, default=0)
     r = sub.add_parser("picture", help="render one overview picture of a scene to a PNG")
     r.add_argument("scene")
     r.add_argument("--out", type=Path, required=True)
@@ -97,6 +108,34 @@ def main(argv: list[str]) -> int:
             truth = f", truth on udp {a.host}:{v.serve_truth(a.truth_port, a.host)}" if a.truth_port is not None else ""
             print(f"sim vehicle {a.sysid} sending to udp {a.host}:{a.port}{truth}", flush=True)
             stop.wait(a.seconds or None)
+        return 0
+    if a.cmd == "vicon":
+        import signal
+        import threading
+
+        import numpy as np
+
+        from .truth import TruthClient
+        from .vicon import SimVicon
+
+        stop = threading.Event()
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        signal.signal(signal.SIGINT, lambda *_: stop.set())
+        truth = TruthClient.parse(a.truth)
+        x, y, z, yaw = a.mocap_to_world
+        c, s_ = np.cos(np.radians(yaw)), np.sin(np.radians(yaw))
+        m2w = np.eye(4)
+        m2w[:3, :3] = [[c, -s_, 0], [s_, c, 0], [0, 0, 1]]
+        m2w[:3, 3] = [x, y, z]
+        w2m = np.linalg.inv(m2w)
+
+        def pose():
+            b2w = truth.body2world()
+            return w2m[:3, :3] @ b2w[:3, 3] + w2m[:3, 3], w2m[:3, :3] @ b2w[:3, :3]
+
+        with SimVicon(pose, a.subject, a.port, a.rate, a.latency, a.noise, a.seed, a.host) as v:
+            print(f"sim vicon: subject {a.subject} on tcp {a.host}:{v.port}", flush=True)
+            stop.wait()
         return 0
     if a.cmd == "picture":
         import numpy as np
