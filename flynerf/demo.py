@@ -46,6 +46,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--survey-poses", type=int, default=None, help="survey poses (default by --quality)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a mission setting")
     p.add_argument("--json", action="store_true", help="print one JSON line of results at the end")
+    p.add_argument("--rerun", default=None, metavar="TARGET",
+                   help="live view in Rerun: 'spawn', HOST:PORT of a viewer, or FILE.rrd (needs flynerf[rerun])")
     a = p.parse_args(argv)
 
     from flynerf.shared.survey import save_poses
@@ -94,7 +96,7 @@ def main(argv: list[str]) -> int:
                         "--sim-truth", f"127.0.0.1:{tport}", "--downscale", str(a.downscale), "--survey", str(survey), "--survey-speed", "5",
                         "--plan-key", str(key), f"--geofence={_csv(lo)},{_csv(hi)}",
                         "--listen", f"tcp/127.0.0.1:{zport}", *z])
-        sets = [x for s in a.set for x in ("--set", s)]
+        sets = [x for s in a.set for x in ("--set", s)] + (["--rerun", a.rerun] if a.rerun else [])
         ground = subprocess.Popen(py + ["ground", "mission", "--out", str(out / "mission"), "--sim-scene", a.scene,
                                         "--quality", a.quality, "--seed", str(a.seed), "--plan-key", str(key),
                                         "--connect", f"tcp/127.0.0.1:{zport}", *z, "--json", *sets],

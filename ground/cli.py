@@ -45,6 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--sim-scene", default=None, help="simulation: evaluate against this scene's ground truth")
     m.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a mission setting")
     m.add_argument("--json", action="store_true", help="print the report's key numbers as one JSON line")
+    m.add_argument("--rerun", default=None, metavar="TARGET",
+                   help="live view in Rerun: 'spawn', HOST:PORT of a viewer, or FILE.rrd (needs flynerf[rerun])")
     add_zenoh_args(m)
     return p
 
@@ -99,11 +101,19 @@ def mission(a) -> int:
         raise SystemExit(f"flynerf ground mission: {e}") from None
     scorer = Scorer(a.evaluator or default_model_path())
     key = load_key(a.plan_key) if a.plan_key else None
+    view = None
+    if a.rerun:
+        from .liveview import LiveView, LiveViewError
+
+        try:
+            view = LiveView(a.rerun, name=f"{a.drone}-{a.out.name}")
+        except LiveViewError as e:
+            raise SystemExit(f"flynerf ground mission: {e}") from None
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     with open_session(settings_from_args(a)) as session:
-        ing = Ingest(session, a.out / "data", (a.drone,)).start()
-        m = Mission(a.out, cfg, ing, session, scorer, key, truth, say=lambda t: print(t, flush=True))
+        ing = Ingest(session, a.out / "data", (a.drone,), on_frame=view.frame if view else None).start()
+        m = Mission(a.out, cfg, ing, session, scorer, key, truth, say=lambda t: print(t, flush=True), view=view)
         try:
             result = m.run()
         except MissionError as e:
@@ -111,6 +121,8 @@ def mission(a) -> int:
             return 1
         finally:
             ing.stop()
+            if view is not None:
+                view.close()
     if a.json:
         print(json.dumps(result), flush=True)
     else:
@@ -149,10 +161,15 @@ def run(a) -> int:
         cfg = load_config(a.config)
     except ConfigError as e:
         raise SystemExit(f"flynerf ground run: {e}") from None
+    from .liveview import LiveViewError
+
     st = Station(cfg, say=lambda t: print(t, flush=True))
     signal.signal(signal.SIGTERM, lambda *_: st.stop.set())
     signal.signal(signal.SIGINT, lambda *_: st.stop.set())
-    return st.run(exit_when_done=a.exit_when_done)
+    try:
+        return st.run(exit_when_done=a.exit_when_done)
+    except LiveViewError as e:
+        raise SystemExit(f"flynerf ground run: {e}") from None
 
 
 def main(argv: list[str]) -> int:

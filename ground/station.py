@@ -63,6 +63,7 @@ class StationConfig:
     parallel_jobs: int = 1
     zenoh: dict = field(default_factory=dict)  #: config_file, mode, listen, connect, multicast_scouting
     status_every_s: float = 2.0
+    rerun: str | None = None  #: live view of every drone: 'spawn', HOST:PORT or FILE.rrd (flynerf[rerun])
 
     @property
     def log_dir(self) -> Path:
@@ -153,7 +154,8 @@ def load_config(path: str | Path) -> StationConfig:
     cfg = StationConfig(station_id=str(body["station_id"]), out=p(body["out"]), drones=drones, logs=p(body.get("logs")),
                         plan_key=p(body.get("plan_key")), evaluator=p(body.get("evaluator")),
                         parallel_jobs=int(body.get("parallel_jobs", 1)), zenoh=z,
-                        status_every_s=float(body.get("status_every_s", 2.0)))
+                        status_every_s=float(body.get("status_every_s", 2.0)),
+                        rerun=str(p(body["rerun"])) if str(body.get("rerun", "")).endswith(".rrd") else body.get("rerun"))
     if cfg.plan_key is not None and not cfg.plan_key.is_file():
         raise ConfigError(f"{path}: plan_key {cfg.plan_key} does not exist")
     if cfg.evaluator is not None and not cfg.evaluator.is_file():
@@ -210,6 +212,7 @@ class Station:
         self.stop = threading.Event()
         self.compute = threading.BoundedSemaphore(cfg.parallel_jobs)
         self.runs = {d.id: _DroneRun(d) for d in cfg.drones}
+        self.view = None
         cfg.out.mkdir(parents=True, exist_ok=True)
         cfg.log_dir.mkdir(parents=True, exist_ok=True)
         self.log = _file_logger("station", cfg.log_dir / "station.log")
@@ -243,7 +246,8 @@ class Station:
             truth = SimTruth(d.sim_scene) if d.sim_scene else None
             mcfg = _mission_config(self.cfg, d, truth)
             r.mission = Mission(self.cfg.out / d.id, mcfg, r.ingest, session, scorer, key, truth,
-                                say=lambda t: self._note(t, d.id), stop=self.stop, compute_lock=self.compute)
+                                say=lambda t: self._note(t, d.id), stop=self.stop, compute_lock=self.compute,
+                                view=self.view)
             r.state = "running"
             result = r.mission.run()
             r.state, r.report = "done", str(self.cfg.out / d.id / result.get("report", "report.html"))
@@ -277,10 +281,15 @@ class Station:
         key = load_key(c.plan_key) if c.plan_key else None
         if key is None:
             self._note("warning: no plan_key: plans go out unsigned and a drone that checks signatures refuses them")
+        if c.rerun:
+            from .liveview import LiveView
+
+            self.view = LiveView(c.rerun, name=c.station_id)
         with open_session(zs) as session:
             for did, r in self.runs.items():
                 r.logger = _file_logger(did, c.log_dir / f"{did}.log")
-                r.ingest = Ingest(session, c.out / did / "data", (did,)).start()
+                r.ingest = Ingest(session, c.out / did / "data", (did,),
+                                  on_frame=self.view.frame if self.view else None).start()
                 r.thread = threading.Thread(target=self._run_drone, args=(r, session, scorer, key), name=f"mission-{did}",
                                             daemon=True)
                 r.thread.start()
@@ -300,5 +309,7 @@ class Station:
                     if r.ingest is not None:
                         r.ingest.stop()
                 self.write_status()
+                if self.view is not None:
+                    self.view.close()
                 self._note("station stopped")
         return 0 if all(r.state in ("done", "stopped") for r in self.runs.values()) else 1

@@ -206,7 +206,10 @@ class Ingest:
             st.missing_since.pop(frame.seq, None)
             st.next_try.pop(frame.seq, None)
         if written and self.on_frame is not None:
-            self.on_frame(frame, time.time())
+            try:
+                self.on_frame(frame, time.time())
+            except Exception as e:  # an observer (the live view) must never stop ingest
+                log.warning("on_frame hook failed for %s/%s #%d: %s", frame.drone_id, frame.flight_id, frame.seq, e)
 
     def _handle_status(self, key: str, raw: bytes) -> None:
         status = decode(raw, Status, drone_id=keys.drone_of(key))

@@ -52,13 +52,14 @@ def _json(path: Path, body) -> None:
 class Mission:
     def __init__(self, out: Path, cfg: MissionConfig, ingest=None, session=None, scorer=None,
                  plan_key: bytes | None = None, truth=None, say: Callable[[str], None] = print,
-                 stop: threading.Event | None = None, compute_lock=None):
+                 stop: threading.Event | None = None, compute_lock=None, view=None):
         """``ingest``/``session``: the ground's Zenoh side (not needed when every drone stage
         is already done); ``scorer``: an evaluator :class:`Scorer`; ``truth``: a
         :class:`SimTruth` in simulation (enables evaluation and baselines). ``stop``: set it
         to end the mission at the next stage boundary (or inside a wait or a training run,
         which checkpoints); ``compute_lock``: held around every stage that is not waiting on
-        the drone, so that a station serving several drones trains one NeRF at a time."""
+        the drone, so that a station serving several drones trains one NeRF at a time;
+        ``view``: a :class:`~flynerf.ground.liveview.LiveView` shown each stage's outputs."""
         self.out = Path(out)
         self.cfg = cfg
         self.ingest = ingest
@@ -69,6 +70,7 @@ class Mission:
         self.say = say
         self.stop = stop or threading.Event()
         self.compute_lock = compute_lock
+        self.view = view
         self.current: str | None = None  #: the stage running now (None between stages)
         self.records: dict[str, dict] = {}
         (self.out / "stages").mkdir(parents=True, exist_ok=True)
@@ -80,6 +82,7 @@ class Mission:
         if rec.is_file():
             self.records[name] = json.loads(rec.read_text())
             self.say(f"[{name}] done before, skipped")
+            self._show(name)
             return self.records[name]
         if self.stop.is_set():
             raise MissionStopped(f"stopped before {name}")
@@ -98,7 +101,31 @@ class Mission:
         _json(rec, result)
         self.records[name] = result
         self.say(f"[{name}] done in {result['stage_s']:.0f} s")
+        self._show(name)
         return result
+
+    def _show(self, name: str) -> None:
+        """Put what stage ``name`` made on disk into the live view, if there is one."""
+        if self.view is None:
+            return
+        try:
+            if name == "filter":
+                cands, probs = self.quality()
+                f = json.loads((self.out / "filter.json").read_text())
+                self.view.quality(cands.positions, probs, self.cfg.threshold, np.array(f["low"]), np.array(f["outlier"]))
+            elif name == "plan":
+                body = json.loads((self.out / "plan.json").read_text())
+                self.view.plan(body["start"], [CapturePose.from_dict(p, i) for i, p in enumerate(body["poses"])])
+            elif name == "exports":
+                from plyfile import PlyData
+
+                for model in ("I", "II"):
+                    v = PlyData.read(str(self.out / f"pointcloud_{model}.ply"))["vertex"]
+                    self.view.point_cloud(model, np.stack([v["x"], v["y"], v["z"]], 1),
+                                          np.stack([v["red"], v["green"], v["blue"]], 1).astype(np.uint8))
+            self.view.note(f"stage {name} done")
+        except (OSError, KeyError, ValueError) as e:  # the view must never stop the mission
+            log.warning("live view: %s: %s", name, e)
 
     # -- the drone
 

@@ -66,3 +66,62 @@ def test_router_enforces_who_may_do_what(tmp_path):
         finally:
             for x in s.values():
                 x.close()
+
+
+def make_certs(tmp_path):
+    """A fleet CA and certificates for the router (named localhost, where the test reaches it)
+    and the machines, as the README's openssl commands make them."""
+    import shutil
+    import subprocess
+
+    if shutil.which("openssl") is None:
+        pytest.skip("needs the openssl command")
+
+    def run(*args):
+        subprocess.run(["openssl", *args], cwd=tmp_path, check=True, capture_output=True, timeout=30)
+
+    run("req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes", "-days", "30",
+        "-subj", "/CN=flynerf-ca", "-keyout", "ca-key.pem", "-out", "ca.pem")
+    for n, cn in (("router", "localhost"), ("drone1", "drone1.flynerf"), ("ground1", "ground1.flynerf"),
+                  ("stranger", "stranger.flynerf")):
+        run("req", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes", "-subj", f"/CN={cn}",
+            "-addext", f"subjectAltName=DNS:{cn}", "-keyout", f"{n}-key.pem", "-out", f"{n}.csr")
+        run("x509", "-req", "-in", f"{n}.csr", "-CA", "ca.pem", "-CAkey", "ca-key.pem", "-CAcreateserial", "-days", "30",
+            "-copy_extensions", "copy", "-out", f"{n}-cert.pem")
+
+
+def tls_config(path, port, tmp_path, who):
+    """A shipped config (router.json5 or client-tls.json5) with this test's files and port."""
+    text = (REPO / "deploy" / "zenoh" / path).read_text().replace("/etc/flynerf/tls/", f"{tmp_path}/")
+    text = text.replace("this-key.pem", f"{who}-key.pem").replace("this-cert.pem", f"{who}-cert.pem")
+    text = text.replace("tls/0.0.0.0:7447", f"tls/127.0.0.1:{port}").replace("tls/router.flynerf:7447", f"tls/localhost:{port}")
+    (tmp_path / f"{who}.json5").write_text(text)
+    return zenoh.Config.from_file(str(tmp_path / f"{who}.json5"))
+
+
+@pytest.mark.timeout(60)
+def test_shipped_tls_router_and_client_configs_enforce_the_rules(tmp_path):
+    make_certs(tmp_path)
+    port = free_port()
+    with zenoh.open(tls_config("router.json5", port, tmp_path, "router")):
+        s = {u: zenoh.open(tls_config("client-tls.json5", port, tmp_path, u)) for u in ("drone1", "ground1", "stranger")}
+        try:
+            frames = []
+            s["drone1"].declare_queryable("flynerf/drone1/plan", lambda q: q.reply("flynerf/drone1/plan", b"accepted"))
+            s["ground1"].declare_subscriber("flynerf/drone1/frame", lambda smp: frames.append(smp.payload.to_bytes()))
+            time.sleep(0.5)
+
+            def plan_replies(user):
+                return [r.ok.payload.to_bytes() for r in s[user].get("flynerf/drone1/plan", timeout=1.5)
+                        if r.ok is not None]
+
+            wait_for(lambda: plan_replies("ground1") == [b"accepted"], 10, "the ground station's plan query over TLS")
+            assert plan_replies("stranger") == []
+            s["drone1"].put("flynerf/drone1/frame", b"real")
+            s["stranger"].put("flynerf/drone1/frame", b"forged")
+            wait_for(lambda: b"real" in frames, 5, "the drone's frame over TLS")
+            time.sleep(0.5)
+            assert frames == [b"real"]
+        finally:
+            for x in s.values():
+                x.close()

@@ -1,6 +1,7 @@
 """The whole two-flight mission in loopback simulation, as the demo runs it (tiny settings):
 sim vehicle, MAVSDK, onboard agent and ground mission in separate processes over Zenoh."""
 
+import importlib.util
 import json
 import subprocess
 import sys
@@ -17,7 +18,9 @@ TINY = ["--quality", "quick", "--survey-poses", "12", "--downscale", "24",
 @pytest.mark.timeout(420)
 def test_demo_mission_end_to_end_then_rerun_skips(procs, tmp_path):
     out = tmp_path / "demo"
-    demo = procs.flynerf("demo", "--scene", "courtyard", "--out", str(out), "--json", *TINY, name="demo")
+    live = tmp_path / "live.rrd"
+    demo = procs.flynerf("demo", "--scene", "courtyard", "--out", str(out), "--json", "--rerun", str(live), *TINY,
+                         name="demo")
     wait_for(lambda: demo.poll() is not None, 400, "the demo to finish", poll_s=1)
     log = demo.log_path.read_text(errors="replace")
     assert demo.returncode == 0, log[-3000:]
@@ -38,6 +41,13 @@ def test_demo_mission_end_to_end_then_rerun_skips(procs, tmp_path):
     assert qgc["fileType"] == "Plan" and qgc["mission"]["items"][0]["command"] == 22
     for name in ("pointcloud_I.ply", "pointcloud_II.ply"):
         assert (m / name).read_bytes().startswith(b"ply")
+    # the live view (Rerun): both flights' frames, the quality field, the plan, the reconstructions
+    if importlib.util.find_spec("rerun") is not None:
+        r = subprocess.run([sys.executable, "-m", "rerun", "rrd", "print", str(live)], capture_output=True, text=True,
+                           timeout=60)
+        for e in ("/world/drone1/survey/camera/image", "/world/drone1/plan1/camera/image", "/world/quality/probability",
+                  "/world/plan/route", "/world/reconstruction/I", "/world/reconstruction/II"):
+            assert e in r.stdout, (e, r.stdout[-2000:], r.stderr[-1000:])
     # a rerun on the same folder skips every stage (no drone is needed for that)
     r = subprocess.run([sys.executable, "-m", "flynerf", "ground", "mission", "--out", str(m), "--sim-scene",
                         "courtyard", "--quality", "quick", "--json", "--no-multicast-scouting"],
