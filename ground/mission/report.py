@@ -193,6 +193,22 @@ def write_report(m) -> dict:
                          f"{rII['psnr']:.1f} dB, SSIM {rII['ssim']:.2f}</td></tr>")
         body.append("<h2>Before / after (the paper's Table I)</h2><table border=1><tr><th>ground truth</th>"
                     "<th>flight I</th><th>flight II</th></tr>" + "".join(cells) + "</table>")
+    rows = []
+    for name in ("I", "II", "random", "farthest"):
+        r = rec.get(f"train_{name}") or rec.get(f"baseline_{name}")
+        if not r:
+            continue
+        rej = r.get("inputs_rejected", {})
+        numbers[f"inputs_used_{name}"] = r.get("images")
+        numbers[f"inputs_rejected_{name}"] = int(sum(rej.values()))
+        why = ", ".join(f"{k}: {v}" for k, v in sorted(rej.items())) or "none"
+        rows.append(f"<tr><td>{name}</td><td>{r.get('images')}</td><td>{sum(rej.values())}</td><td>{html.escape(why)}</td></tr>")
+    if rows:
+        body.append("<h2>Input filter</h2><p>frames dropped before training (blurred: variance of the Laplacian "
+                    "below a fraction of the flight's median; exposure: mean grey level or clipped pixels out of "
+                    f"range){'' if c.input_filter else ' — the filter was off for this mission'}.</p><table border=1 "
+                    "cellpadding=4><tr><th>model</th><th>images trained on</th><th>rejected</th><th>why</th></tr>"
+                    + "".join(rows) + "</table>")
     body.append(f"<h2>Quality map and paths</h2><img src='{_map_figure(m)}'>")
     body.append(f"<h2>Point clouds</h2><img src='{_cloud_figure(m)}'>")
     body.append("<h2>Stages</h2><pre>" + html.escape(json.dumps(rec, indent=1)) + "</pre>")
@@ -201,5 +217,5 @@ def write_report(m) -> dict:
             "</style></head><body>" + "".join(body) + "</body></html>")
     (out / "report.html").write_text(page)
     (out / "report.json").write_text(json.dumps(numbers, indent=1))
-    keys = [k for k in numbers if k.startswith("psnr_")] + ["n_survey_images", "n_extra_images", "scene", "seed"]
+    keys = [k for k in numbers if k.startswith(("psnr_", "inputs_"))] + ["n_survey_images", "n_extra_images", "scene", "seed"]
     return {"report": str(out / "report.html"), **{k: numbers[k] for k in keys}}
