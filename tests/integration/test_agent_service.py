@@ -101,10 +101,14 @@ def test_agent_killed_mid_flight_restarts_lands_and_keeps_frames(procs, tmp_path
     store = CaptureStore(tmp_path / "store")
     assert store.count("survey") < 8  # killed in flight
     kept = {seq: store.get("survey", seq) for seq in store.seqs("survey")}
+    t_restart = time.monotonic()
     agent2 = start(procs, tmp_path, vport, tport, zport, name="agent2")
     with open_session(ZenohSettings.loopback(zport, listen=False)) as s, Ingest(s, tmp_path / "ground") as ing:
         wait_for(lambda: "recovering" in agent2.log_path.read_text(errors="replace") or
                  (ing.statuses.get("d1") and ing.statuses["d1"].state == "recovering"), 60, "recovery")
         wait_for(lambda: "d1" in ing.telemetry and not ing.telemetry["d1"].armed, 60, "the vehicle to land")
+    landed_s = time.monotonic() - t_restart
     for seq, raw in kept.items():
         assert store.get("survey", seq) == raw  # nothing stored before the kill was lost or changed
+    print("FAULT", json.dumps({"test": "agent SIGKILL mid-flight", "stored_before_kill": len(kept),
+                               "intact_after_restart": len(kept), "restart_to_landed_s": round(landed_s, 1)}))

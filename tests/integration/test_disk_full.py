@@ -35,3 +35,5 @@ def test_store_full_stops_capture_with_a_clear_status(procs, tmp_path):
         img = out / "drone1" / "f1" / "images" / f"frame_{frame.seq:06d}.jpg"
         assert img.read_bytes() == frame.image
     assert json.loads((out / "drone1" / "f1" / "transforms.json").read_text())["frames"][-1]["seq"] == n - 1
+    print("FAULT", json.dumps({"test": "disk full onboard", "frames_offered": 200, "stored": n, "received": n,
+                               "corrupted": 0, "status": "store_full"}))

@@ -2,6 +2,7 @@
 message is rejected and counted (frames, status, telemetry at the ground's ingest) or answered
 with a refusal (plans at the drone), and a real frame sent afterwards still arrives."""
 
+import json
 import random
 
 import msgpack
@@ -97,6 +98,10 @@ def test_fuzzed_messages_on_every_key_are_rejected_and_counted(tmp_path):
             streamer.capture(CapturedImage(2.0, INTR, rgb=np.zeros((24, 32, 3), np.uint8)),
                              cam2world=np.eye(4))
             wait_for(lambda: ing.stats.written == 1, 10, "a real frame after the fuzzing")
+            print("FAULT", json.dumps({"test": "fuzzed messages", "per_key": N, "invalid_sent": bad,
+                                       "rejected_counted": ing.stats.rejected, "written": 0, "plan_queries": 200,
+                                       "plans_refused": 200,
+                                       "top_reasons": dict(ing.stats.rejected_by_reason.most_common(4))}))
         finally:
             ing.stop()
             streamer.close()

@@ -103,8 +103,10 @@ def test_link_cut_for_10_s_mid_stream_loses_nothing(procs, tmp_path):
         (tmp_path / "fault.json").write_text(json.dumps({"sent": n, "stored_when_restored": stored_during,
                                                          "in_dataset_at_cut": at_cut, "recover_s": round(recover_s, 1),
                                                          "fetched": stats["fetched"], "duplicates": stats["duplicates"]}))
-        print(json.dumps({"recover_s": round(recover_s, 1), "fetched": stats["fetched"], "at_cut": at_cut,
-                          "duplicates": stats["duplicates"]}))
+        print("FAULT", json.dumps({"test": "link cut 10 s", "sent": n, "stored": len(list((store / "f1").glob("*.msgpack"))),
+                                   "received": stats["written"], "in_dataset_at_cut": at_cut,
+                                   "recover_s": round(recover_s, 1), "fetched": stats["fetched"],
+                                   "duplicates": stats["duplicates"]}))
         drone.terminate()
     finally:
         relay.close()

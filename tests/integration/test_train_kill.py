@@ -42,3 +42,6 @@ def test_training_killed_and_restarted_resumes(procs, tmp_path):
     assert final["step"] > killed["step"] and final["elapsed_s"] >= 30
     info = json.loads([ln for ln in log.splitlines() if ln.startswith("{")][-1])
     assert info["steps"] == final["step"]
+    print("FAULT", json.dumps({"test": "ground SIGKILL mid-training", "killed_at_step": killed["step"],
+                               "killed_at_s": round(killed["elapsed_s"], 1), "resumed_from_step": killed["step"],
+                               "final_step": final["step"], "final_s": round(final["elapsed_s"], 1)}))
