@@ -45,12 +45,14 @@ def metrics(p: np.ndarray, y: np.ndarray, psnrs: np.ndarray) -> dict:
 def cmd_dataset(argv) -> int:
     from flynerf.sim.world import SPLITS
 
-    from .dataset import add_truth_rows, generate, plan_variants
+    from .dataset import add_truth_rows, generate, plan_coverage_variants, plan_variants
 
     p = argparse.ArgumentParser(prog="flynerf evaluator dataset", description="renders of varied NeRFs, labelled")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--scenes", nargs="+", default=SPLITS["train"], help="training scenes only")
-    p.add_argument("--nerfs", type=int, default=32)
+    p.add_argument("--nerfs", type=int, default=32, help="NeRFs trained and rendered on a sphere band")
+    p.add_argument("--coverage-nerfs", type=int, default=0,
+                   help="NeRFs of the mission's survey, rendered where the mission's held-out poses are drawn")
     p.add_argument("--views-per-nerf", type=int, default=64)
     p.add_argument("--max-steps", type=int, default=1500)
     p.add_argument("--size", default="128x96")
@@ -60,7 +62,7 @@ def cmd_dataset(argv) -> int:
                         "held-out scene: accuracy 0.65 -> 0.53, ROC AUC 0.98 -> 0.95; off by default)")
     a = p.parse_args(argv)
     w, h = (int(x) for x in a.size.split("x"))
-    variants = plan_variants(a.scenes, a.nerfs, a.seed, a.max_steps)
+    variants = plan_variants(a.scenes, a.nerfs, a.seed, a.max_steps) + plan_coverage_variants(a.scenes, a.coverage_nerfs, a.seed)
     say = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
     manifest = generate(a.out, variants, a.views_per_nerf, (w, h), progress=say)
     if a.truth:

@@ -2,8 +2,16 @@
 
 Over the *training* scenes of ``sim/world`` only (test scenes are refused), NeRFs of varied
 quality are trained — few to many views, short to long training, pose noise, dark or noisy
-inputs — and rendered from poses on a sphere band around the scene that have ground truth.
-Every render is compared with the truth (PSNR, SSIM) and labelled with the paper's rule.
+inputs — and rendered from poses that have ground truth. Every render is compared with the
+truth (PSNR, SSIM) and labelled with the paper's rule. Two kinds of variant:
+
+* ``sphere`` (:func:`plan_variants`): trained and rendered on a sphere band around the scene —
+  the whole NeRF good or bad, by its settings;
+* ``survey`` (:func:`plan_coverage_variants`): trained from the mission's own first flight (a
+  rectangle survey above the scene, the region of interest as its box) and rendered from
+  poses drawn as the mission's held-out ones are (anywhere in the flight volume, facing the
+  scene, clear of it) — one NeRF, good where the survey saw and bad where it did not: the
+  poorly covered regions the evaluator must find.
 
 Layout: ``OUT/renders/<nerf>_<k>.png``, ``OUT/rows/<nerf>.jsonl`` (one row per render: scene,
 scene seed, NeRF settings, pose, PSNR, SSIM, label, path) and ``OUT/manifest.csv`` rebuilt from
@@ -28,7 +36,8 @@ from flynerf.shared.files import atomic_write
 
 from .labels import LabelRule
 
-__all__ = ["NerfVariant", "plan_variants", "generate", "add_truth_rows", "load_rows", "balanced"]
+__all__ = ["NerfVariant", "plan_variants", "plan_coverage_variants", "generate", "add_truth_rows", "load_rows",
+           "balanced"]
 
 
 @dataclass(frozen=True)
@@ -41,11 +50,12 @@ class NerfVariant:
     gain: float = 1.0
     noise_std: float = 0.0
     seed: int = 0
+    coverage: str = "sphere"  #: "sphere" or "survey" (see the module docstring)
 
     @property
     def name(self) -> str:
         return (f"{self.scene}-s{self.scene_seed}-v{self.n_views}-t{self.train_steps}-p{self.pose_noise_m:g}"
-                f"-g{self.gain:g}-n{self.noise_std:g}-r{self.seed}")
+                f"-g{self.gain:g}-n{self.noise_std:g}-r{self.seed}" + ("" if self.coverage == "sphere" else f"-c{self.coverage}"))
 
 
 def plan_variants(scenes: list[str], n_nerfs: int, seed: int = 0, max_steps: int = 1500) -> list[NerfVariant]:
@@ -69,6 +79,39 @@ def plan_variants(scenes: list[str], n_nerfs: int, seed: int = 0, max_steps: int
     return out
 
 
+def plan_coverage_variants(scenes: list[str], n_nerfs: int, seed: int = 0) -> list[NerfVariant]:
+    """NeRFs of the mission's first flight over ``scenes`` (training scenes only): survey
+    sizes and training lengths around the demo's (40 poses, ~600 steps in its 100 s)."""
+    from flynerf.sim.world import check_split
+
+    check_split(scenes, "train", "the evaluator's data")
+    rng = np.random.default_rng(10_000 + seed)
+    return [NerfVariant(scene=scenes[i % len(scenes)], scene_seed=int(rng.integers(0, 1000)),
+                        n_views=int(rng.choice([16, 28, 40, 60])), train_steps=int(rng.choice([250, 500, 800, 1200])),
+                        pose_noise_m=float(rng.choice([0.0, 0.0, 0.03])), noise_std=float(rng.choice([0.0, 0.02])),
+                        seed=1000 + i, coverage="survey")
+            for i in range(n_nerfs)]
+
+
+def _poses(v: NerfVariant, scene, eval_views: int):
+    """(training poses, evaluation poses, the NeRF's box or None) of a variant."""
+    from flynerf.sim.dataset import eval_sphere_poses, survey_poses
+
+    if v.coverage == "sphere":
+        return (eval_sphere_poses(scene, v.n_views, seed=1000 + v.seed),
+                eval_sphere_poses(scene, eval_views, seed=v.seed + 7), None)
+    if v.coverage != "survey":
+        raise ValueError(f"unknown coverage {v.coverage!r}: sphere or survey")
+    from flynerf.ground.mission.simtruth import SimTruth
+
+    train = survey_poses(scene, v.n_views)
+    captured = np.array([p.position_m for p in train])
+    held = SimTruth(scene).heldout_poses(eval_views, np.array(scene.flight_volume_array()), scene.look_at, captured,
+                                         2.0, 2.0, v.seed + 7)
+    lo, hi = scene.bounds_array()
+    return train, held, [list(map(float, lo)), list(map(float, hi))]
+
+
 def _one(v: NerfVariant, out: Path, eval_views: int, size: tuple[int, int], rule: LabelRule) -> list[dict]:
     import math
 
@@ -89,10 +132,14 @@ def _one(v: NerfVariant, out: Path, eval_views: int, size: tuple[int, int], rule
     f = 0.5 * w / math.tan(math.radians(69.4) / 2)
     intr = Intrinsics(w, h, f, f, w / 2, h / 2)
     rng = np.random.default_rng(v.seed)
-    train_poses = eval_sphere_poses(scene, v.n_views, seed=1000 + v.seed)
+    train_poses, eval_poses, box = _poses(v, scene, eval_views)
     with tempfile.TemporaryDirectory(prefix="flynerf-evds-") as tmp:
         realism = CameraRealism(gain=v.gain, noise_std=v.noise_std, seed=v.seed)
         render_dataset(scene, train_poses, Path(tmp), intr, realism=realism)
+        if box is not None:  # the mission trains on its region of interest
+            body = json.loads((Path(tmp) / "transforms.json").read_text())
+            body["scene_bounds"] = box
+            (Path(tmp) / "transforms.json").write_text(json.dumps(body))
         if v.pose_noise_m > 0:  # the NeRF is told slightly wrong poses, as from a noisy drone
             body = json.loads((Path(tmp) / "transforms.json").read_text())
             for fr in body["frames"]:
@@ -104,7 +151,7 @@ def _one(v: NerfVariant, out: Path, eval_views: int, size: tuple[int, int], rule
         tr = Trainer(ds, TrainConfig(seed=v.seed), log=lambda m: None)
         tr.fit(steps=v.train_steps, progress=False)
     rows = []
-    for k, pose in enumerate(eval_sphere_poses(scene, eval_views, seed=v.seed + 7)):
+    for k, pose in enumerate(eval_poses):
         c2w = geometry.cam2world_from_yaw_pitch(pose.position_m, pose.yaw_deg, pose.pitch_deg)
         pred = render_view(tr.model, c2w, intr).rgb
         gt = render(scene, c2w, intr).rgb

@@ -22,10 +22,11 @@ __all__ = ["SimTruth"]
 
 
 class SimTruth:
-    def __init__(self, scene_name: str):
+    def __init__(self, scene):
+        """``scene``: a scene name, or a :class:`~flynerf.sim.world.Scene` (a seeded variation)."""
         from flynerf.sim.world import get_scene
 
-        self.scene = get_scene(scene_name)
+        self.scene = get_scene(scene) if isinstance(scene, str) else scene
 
     def render(self, pose: CapturePose, intr: Intrinsics) -> np.ndarray:
         from flynerf.sim.world import render
