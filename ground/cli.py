@@ -79,22 +79,11 @@ def mission(a) -> int:
     from .evaluator import Scorer, default_model_path
     from .ingest import Ingest
     from .mission import Mission, MissionError, preset
+    from .mission.config import place
     from .mission.simtruth import SimTruth
 
-    kw = dict(drone_id=a.drone, station_id=a.station, seed=a.seed)
-    truth = None
-    if a.sim_scene:
-        truth = SimTruth(a.sim_scene)
-        lo, hi = truth.scene.flight_volume_array()
-        blo, bhi = truth.scene.bounds_array()
-        kw.update(geofence_lo=tuple(lo), geofence_hi=tuple(hi), roi_lo=tuple(blo), roi_hi=tuple(bhi),
-                  look_at=tuple(truth.scene.look_at))
-    if a.geofence:
-        kw.update(geofence_lo=a.geofence[:3], geofence_hi=a.geofence[3:])
-    if a.roi:
-        kw.update(roi_lo=a.roi[:3], roi_hi=a.roi[3:])
-    if a.look_at:
-        kw.update(look_at=a.look_at)
+    truth = SimTruth(a.sim_scene) if a.sim_scene else None
+    kw = dict(drone_id=a.drone, station_id=a.station, seed=a.seed, **place(truth, a.geofence, a.roi, a.look_at))
     try:
         cfg = preset(a.quality, **kw, **_overrides(a.set))
     except ValueError as e:

@@ -164,21 +164,10 @@ def load_config(path: str | Path) -> StationConfig:
 
 
 def _mission_config(station: StationConfig, d: DroneEntry, truth):
-    from flynerf.ground.mission.config import preset
+    from flynerf.ground.mission.config import place, preset
 
     kw = dict(drone_id=d.id, station_id=station.station_id, seed=d.seed, survey_flight=d.survey_flight,
-              plan_id=d.plan_id, plan_seq=d.plan_seq)
-    if truth is not None:
-        lo, hi = truth.scene.flight_volume_array()
-        blo, bhi = truth.scene.bounds_array()
-        kw.update(geofence_lo=tuple(lo), geofence_hi=tuple(hi), roi_lo=tuple(blo), roi_hi=tuple(bhi),
-                  look_at=tuple(truth.scene.look_at))
-    if d.geofence:
-        kw.update(geofence_lo=d.geofence[:3], geofence_hi=d.geofence[3:])
-    if d.roi:
-        kw.update(roi_lo=d.roi[:3], roi_hi=d.roi[3:])
-    if d.look_at:
-        kw.update(look_at=d.look_at)
+              plan_id=d.plan_id, plan_seq=d.plan_seq, **place(truth, d.geofence, d.roi, d.look_at))
     kw.update({k: tuple(v) if isinstance(v, list) else v for k, v in d.set.items()})
     return preset(d.quality, **kw)
 

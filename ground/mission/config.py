@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-__all__ = ["MissionConfig", "PRESETS", "preset"]
+__all__ = ["MissionConfig", "PRESETS", "preset", "place"]
 
 
 @dataclass(frozen=True)
@@ -64,3 +64,22 @@ def preset(name: str, **overrides) -> MissionConfig:
     if name not in PRESETS:
         raise ValueError(f"unknown quality preset {name!r}: choose from {', '.join(PRESETS)}")
     return dataclasses.replace(MissionConfig(), **{**PRESETS[name], **overrides})
+
+
+def place(truth=None, geofence=None, roi=None, look_at=None) -> dict:
+    """MissionConfig fields for where a mission flies: a simulated scene's volume, bounds and
+    look-at (``truth``, a SimTruth) first, then any given geofence / roi (6 numbers: the low
+    corner, then the high one) and look-at, which win."""
+    kw = {}
+    if truth is not None:
+        lo, hi = truth.scene.flight_volume_array()
+        blo, bhi = truth.scene.bounds_array()
+        kw.update(geofence_lo=tuple(lo), geofence_hi=tuple(hi), roi_lo=tuple(blo), roi_hi=tuple(bhi),
+                  look_at=tuple(truth.scene.look_at))
+    if geofence:
+        kw.update(geofence_lo=tuple(geofence[:3]), geofence_hi=tuple(geofence[3:]))
+    if roi:
+        kw.update(roi_lo=tuple(roi[:3]), roi_hi=tuple(roi[3:]))
+    if look_at:
+        kw.update(look_at=tuple(look_at))
+    return kw

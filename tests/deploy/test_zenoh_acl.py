@@ -40,29 +40,36 @@ def config(port, tmp_path, user=None):
     return c
 
 
+def check_rules(s, others, forgers, over=""):
+    """drone1 answers plan queries and publishes frames; only ground1 gets a plan answer, and
+    ``s["ground2" or "ground1"]`` hears only drone1's frame, not the ``forgers``'."""
+    frames = []
+    listener = s.get("ground2") or s["ground1"]
+    s["drone1"].declare_queryable("flynerf/drone1/plan", lambda q: q.reply("flynerf/drone1/plan", b"accepted"))
+    listener.declare_subscriber("flynerf/drone1/frame", lambda smp: frames.append(smp.payload.to_bytes()))
+    time.sleep(0.5)
+
+    def plan_replies(user):
+        return [r.ok.payload.to_bytes() for r in s[user].get("flynerf/drone1/plan", timeout=1.5) if r.ok is not None]
+
+    wait_for(lambda: plan_replies("ground1") == [b"accepted"], 10, f"the ground station's plan query {over}")
+    for other in others:
+        assert plan_replies(other) == [], other
+    s["drone1"].put("flynerf/drone1/frame", b"real")
+    for f in forgers:
+        s[f].put("flynerf/drone1/frame", f"forged by {f}".encode())
+    wait_for(lambda: b"real" in frames, 5, f"the drone's frame {over}")
+    time.sleep(0.5)
+    assert frames == [b"real"]
+
+
 @pytest.mark.timeout(60)
 def test_router_enforces_who_may_do_what(tmp_path):
     port = free_port()
     with zenoh.open(config(port, tmp_path)):
         s = {u: zenoh.open(config(port, tmp_path, u)) for u in ("drone1", "drone2", "ground1", "ground2", "stranger")}
         try:
-            frames = []
-            s["drone1"].declare_queryable("flynerf/drone1/plan", lambda q: q.reply("flynerf/drone1/plan", b"accepted"))
-            s["ground2"].declare_subscriber("flynerf/drone1/frame", lambda smp: frames.append(smp.payload.to_bytes()))
-            time.sleep(0.5)
-
-            def plan_replies(user):
-                return [r.ok.payload.to_bytes() for r in s[user].get("flynerf/drone1/plan", timeout=1.5)
-                        if r.ok is not None]
-
-            wait_for(lambda: plan_replies("ground1") == [b"accepted"], 10, "the ground station's plan query")
-            assert plan_replies("stranger") == [] and plan_replies("drone2") == []
-            s["drone1"].put("flynerf/drone1/frame", b"real")
-            s["stranger"].put("flynerf/drone1/frame", b"forged")
-            s["ground1"].put("flynerf/drone1/frame", b"from-ground")
-            wait_for(lambda: b"real" in frames, 5, "the drone's frame")
-            time.sleep(0.5)
-            assert frames == [b"real"]
+            check_rules(s, others=("stranger", "drone2"), forgers=("stranger", "ground1"))
         finally:
             for x in s.values():
                 x.close()
@@ -106,22 +113,7 @@ def test_shipped_tls_router_and_client_configs_enforce_the_rules(tmp_path):
     with zenoh.open(tls_config("router.json5", port, tmp_path, "router")):
         s = {u: zenoh.open(tls_config("client-tls.json5", port, tmp_path, u)) for u in ("drone1", "ground1", "stranger")}
         try:
-            frames = []
-            s["drone1"].declare_queryable("flynerf/drone1/plan", lambda q: q.reply("flynerf/drone1/plan", b"accepted"))
-            s["ground1"].declare_subscriber("flynerf/drone1/frame", lambda smp: frames.append(smp.payload.to_bytes()))
-            time.sleep(0.5)
-
-            def plan_replies(user):
-                return [r.ok.payload.to_bytes() for r in s[user].get("flynerf/drone1/plan", timeout=1.5)
-                        if r.ok is not None]
-
-            wait_for(lambda: plan_replies("ground1") == [b"accepted"], 10, "the ground station's plan query over TLS")
-            assert plan_replies("stranger") == []
-            s["drone1"].put("flynerf/drone1/frame", b"real")
-            s["stranger"].put("flynerf/drone1/frame", b"forged")
-            wait_for(lambda: b"real" in frames, 5, "the drone's frame over TLS")
-            time.sleep(0.5)
-            assert frames == [b"real"]
+            check_rules(s, others=("stranger",), forgers=("stranger",), over="over TLS")
         finally:
             for x in s.values():
                 x.close()
