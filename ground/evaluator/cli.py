@@ -51,7 +51,7 @@ def cmd_dataset(argv) -> int:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--scenes", nargs="+", default=SPLITS["train"], help="training scenes only")
     p.add_argument("--nerfs", type=int, default=32, help="NeRFs trained and rendered on a sphere band")
-    p.add_argument("--coverage-nerfs", type=int, default=0,
+    p.add_argument("--coverage-nerfs", type=int, default=12,
                    help="NeRFs of the mission's survey, rendered where the mission's held-out poses are drawn")
     p.add_argument("--views-per-nerf", type=int, default=64)
     p.add_argument("--max-steps", type=int, default=1500)
@@ -193,8 +193,10 @@ def cmd_ship(argv) -> int:
              "layers with ReLU and dropout 0.5, a sigmoid output), binary cross-entropy, 20 epochs, left-right flips.",
              "It scores a NeRF render: the probability that it is *high* quality (not SSIM < 0.7 and PSNR < 20 dB).", "",
              "## Data", "",
-             f"{len(rows)} renders of {nerfs} NeRFs of deliberately varied quality (views, training length, pose noise,",
-             "dark and noisy inputs) over the simulator's training scenes, 128x96, each compared with ground truth.", "",
+             f"{len(rows)} renders of {nerfs} NeRFs over the simulator's training scenes, 128x96, each compared with",
+             "ground truth: NeRFs of deliberately varied quality (views, training length, pose noise, dark and noisy",
+             "inputs) rendered on a sphere band around the scene, and NeRFs of the mission's own survey rendered where",
+             "the mission's held-out poses are drawn (good where the survey saw, bad where it did not).", "",
              "| scene | renders | low quality | role |", "|---|---|---|---|"]
     for sc in sorted(per_scene):
         role = "held out (never trained on)" if sc in rep["test_scenes"] else "training"
