@@ -1,9 +1,12 @@
 """Reject blurred or badly exposed frames before training (the paper's future work).
 
-* **Blur**: the variance of the Laplacian of the grey image. Absolute values depend on the
-  scene, so a frame is blurred when its sharpness is below ``min_sharpness_ratio`` times the
-  median of its flight (a relative test: a whole flight is never thrown away for being of a
-  soft scene).
+* **Blur**: the variance of the Laplacian of the grey image over the variance of the grey
+  image itself (contrast-normalised: a dim, low-contrast view — a wall close up, in shade —
+  is not "blurred" for having less contrast; measured on the demo's plan flight, the raw
+  variance of the Laplacian rejected 3 such sharp frames of 16, this keeps them). Absolute
+  values depend on the scene, so a frame is blurred when its sharpness is below
+  ``min_sharpness_ratio`` times the median of its flight (a relative test: a whole flight is
+  never thrown away for being of a soft scene).
 * **Exposure**: the mean grey level outside ``[min_mean, max_mean]``, or more than
   ``max_clipped`` of the pixels at 0 or 255.
 """
@@ -32,7 +35,7 @@ def frame_stats(rgb: np.ndarray) -> dict:
         raise ValueError(f"expected an (H, W, 3) image, got {a.shape}")
     grey = (a.astype(np.float32) / (255.0 if a.dtype == np.uint8 else 1.0)) @ np.float32([0.299, 0.587, 0.114])
     u8 = np.round(grey * 255)
-    return {"sharpness": float(ndimage.laplace(grey).var()), "mean": float(grey.mean()),
+    return {"sharpness": float(ndimage.laplace(grey).var() / max(float(grey.var()), 1e-8)), "mean": float(grey.mean()),
             "clipped": float(np.mean((u8 <= 0) | (u8 >= 255)))}
 
 

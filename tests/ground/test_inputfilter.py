@@ -27,3 +27,11 @@ def test_soft_scene_is_judged_against_its_own_flight():
     assert not any(filter_frames(soft, InputFilter(min_sharpness_ratio=2.0))[0])
     with pytest.raises(ValueError):
         frame_stats(np.zeros((4, 4)))
+
+
+def test_a_dim_low_contrast_view_is_not_called_blurred():
+    good = [textured(i) for i in range(6)]
+    dim = (96 + (textured(20).astype(float) - 128) * 0.08).astype(np.uint8)  # a sharp wall in shade
+    blurred = ndimage.gaussian_filter(textured(21).astype(float), (3, 3, 0)).astype(np.uint8)
+    keep, why = filter_frames(good + [dim, blurred])
+    assert keep[6] and why[7] == "blurred"
