@@ -171,7 +171,7 @@ async def _pose_source(a, flight):
     """The telemetry pose source, or a Vicon one that also feeds the autopilot."""
     import asyncio
 
-    import numpy as np
+    from flynerf.shared import geometry
 
     from .pose import PoseError, TelemetryPoseSource, ViconPoseSource
 
@@ -181,11 +181,7 @@ async def _pose_source(a, flight):
         raise SystemExit(f"flynerf onboard agent: --pose-source must be telemetry or vicon:HOST[:PORT], got {a.pose_source!r}")
     from mavsdk.asyncio.plugins.mocap import MocapAsync
 
-    x, y, z, yaw = a.mocap_to_world
-    c, s_ = np.cos(np.radians(yaw)), np.sin(np.radians(yaw))
-    m2w = np.eye(4)
-    m2w[:3, :3] = [[c, -s_, 0], [s_, c, 0], [0, 0, 1]]
-    m2w[:3, 3] = [x, y, z]
+    m2w = geometry.frame_to_world(*a.mocap_to_world)
     try:
         return ViconPoseSource(a.pose_source.removeprefix("vicon:"), a.vicon_subject or a.drone, a.vicon_segment,
                                mocap2world=m2w, forward=MocapAsync(flight.system), loop=asyncio.get_running_loop(),

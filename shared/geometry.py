@@ -138,6 +138,16 @@ def level_body2world(heading_rad: float) -> np.ndarray:
     return np.array([[s, -c, 0.0], [c, s, 0.0], [0.0, 0.0, 1.0]])
 
 
+def frame_to_world(x: float, y: float, z: float, yaw_deg: float) -> np.ndarray:
+    """4x4 taking a frame whose origin lies at (x, y, z) in the world and which is turned
+    ``yaw_deg`` about up (counter-clockwise) into the world frame (e.g. a mocap room's)."""
+    c, s = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
+    t = np.eye(4)
+    t[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    t[:3, 3] = [x, y, z]
+    return t
+
+
 def pose_matrix(position_m, quat_wxyz) -> np.ndarray:
     """4x4 homogeneous transform from a translation and a unit quaternion."""
     t = np.eye(4)

@@ -115,6 +115,8 @@ def main(argv: list[str]) -> int:
 
         import numpy as np
 
+        from flynerf.shared import geometry
+
         from .truth import TruthClient
         from .vicon import SimVicon
 
@@ -122,11 +124,7 @@ def main(argv: list[str]) -> int:
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         signal.signal(signal.SIGINT, lambda *_: stop.set())
         truth = TruthClient.parse(a.truth)
-        x, y, z, yaw = a.mocap_to_world
-        c, s_ = np.cos(np.radians(yaw)), np.sin(np.radians(yaw))
-        m2w = np.eye(4)
-        m2w[:3, :3] = [[c, -s_, 0], [s_, c, 0], [0, 0, 1]]
-        m2w[:3, 3] = [x, y, z]
+        m2w = geometry.frame_to_world(*a.mocap_to_world)
         w2m = np.linalg.inv(m2w)
 
         def pose():

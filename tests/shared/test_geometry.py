@@ -93,3 +93,10 @@ def test_slerp_midpoint():
 def test_check_quaternion_rejects(bad):
     with pytest.raises(ValueError):
         g.check_quaternion(bad)
+
+
+def test_frame_to_world_offsets_and_turns():
+    from flynerf.shared.geometry import frame_to_world
+
+    t = frame_to_world(3.0, -2.0, 0.5, 90.0)
+    assert np.allclose(t @ [1.0, 0.0, 0.0, 1.0], [3.0, -1.0, 0.5, 1.0])  # the frame's x is the world's y
