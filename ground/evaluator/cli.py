@@ -53,6 +53,10 @@ def cmd_dataset(argv) -> int:
     p.add_argument("--nerfs", type=int, default=32, help="NeRFs trained and rendered on a sphere band")
     p.add_argument("--coverage-nerfs", type=int, default=12,
                    help="NeRFs of the mission's survey, rendered where the mission's held-out poses are drawn")
+    p.add_argument("--high-survey-nerfs", type=int, default=10,
+                   help="more survey NeRFs, flown higher than the mission's survey (see --survey-alt-offsets)")
+    p.add_argument("--survey-alt-offsets", type=float, nargs="+", default=[2.0, 3.0, 4.0, 6.0],
+                   help="metres above the mission's survey altitude that the high surveys fly")
     p.add_argument("--views-per-nerf", type=int, default=64)
     p.add_argument("--max-steps", type=int, default=1500)
     p.add_argument("--size", default="128x96")
@@ -62,7 +66,8 @@ def cmd_dataset(argv) -> int:
                         "held-out scene: accuracy 0.65 -> 0.53, ROC AUC 0.98 -> 0.95; off by default)")
     a = p.parse_args(argv)
     w, h = (int(x) for x in a.size.split("x"))
-    variants = plan_variants(a.scenes, a.nerfs, a.seed, a.max_steps) + plan_coverage_variants(a.scenes, a.coverage_nerfs, a.seed)
+    variants = (plan_variants(a.scenes, a.nerfs, a.seed, a.max_steps) + plan_coverage_variants(a.scenes, a.coverage_nerfs, a.seed)
+                + plan_coverage_variants(a.scenes, a.high_survey_nerfs, a.seed, tuple(a.survey_alt_offsets)))
     say = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
     manifest = generate(a.out, variants, a.views_per_nerf, (w, h), progress=say)
     if a.truth:

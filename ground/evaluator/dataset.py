@@ -11,7 +11,11 @@ truth (PSNR, SSIM) and labelled with the paper's rule. Two kinds of variant:
   rectangle survey above the scene, the region of interest as its box) and rendered from
   poses drawn as the mission's held-out ones are (anywhere in the flight volume, facing the
   scene, clear of it) — one NeRF, good where the survey saw and bad where it did not: the
-  poorly covered regions the evaluator must find.
+  poorly covered regions the evaluator must find. The survey flies at the mission's altitude
+  (2 m above the scene) or, with ``survey_alt_offset_m``, higher: from there its steeper views
+  never see the horizon, so the NeRF's sky is a guess (flat grey) wherever a held-out view
+  looks above the horizon — a failure the default altitude over low training scenes never
+  shows, and one the mission meets over tall scenes.
 
 Layout: ``OUT/renders/<nerf>_<k>.png``, ``OUT/rows/<nerf>.jsonl`` (one row per render: scene,
 scene seed, NeRF settings, pose, PSNR, SSIM, label, path) and ``OUT/manifest.csv`` rebuilt from
@@ -51,11 +55,13 @@ class NerfVariant:
     noise_std: float = 0.0
     seed: int = 0
     coverage: str = "sphere"  #: "sphere" or "survey" (see the module docstring)
+    survey_alt_offset_m: float = 0.0  #: survey coverage: fly this much above the mission's survey altitude
 
     @property
     def name(self) -> str:
         return (f"{self.scene}-s{self.scene_seed}-v{self.n_views}-t{self.train_steps}-p{self.pose_noise_m:g}"
-                f"-g{self.gain:g}-n{self.noise_std:g}-r{self.seed}" + ("" if self.coverage == "sphere" else f"-c{self.coverage}"))
+                f"-g{self.gain:g}-n{self.noise_std:g}-r{self.seed}" + ("" if self.coverage == "sphere" else f"-c{self.coverage}")
+                + (f"-a{self.survey_alt_offset_m:g}" if self.survey_alt_offset_m else ""))
 
 
 def plan_variants(scenes: list[str], n_nerfs: int, seed: int = 0, max_steps: int = 1500) -> list[NerfVariant]:
@@ -79,18 +85,27 @@ def plan_variants(scenes: list[str], n_nerfs: int, seed: int = 0, max_steps: int
     return out
 
 
-def plan_coverage_variants(scenes: list[str], n_nerfs: int, seed: int = 0) -> list[NerfVariant]:
+def plan_coverage_variants(scenes: list[str], n_nerfs: int, seed: int = 0,
+                           alt_offsets_m: tuple[float, ...] | None = None) -> list[NerfVariant]:
     """NeRFs of the mission's first flight over ``scenes`` (training scenes only): survey
-    sizes and training lengths around the demo's (40 poses, ~600 steps in its 100 s)."""
+    sizes and training lengths around the demo's (40 poses, ~600 steps in its 100 s). With
+    ``alt_offsets_m`` each survey flies one of those heights above the mission's altitude (a
+    separate seeded set: the default-altitude set keeps its names and draws)."""
     from flynerf.sim.world import check_split
 
     check_split(scenes, "train", "the evaluator's data")
-    rng = np.random.default_rng(10_000 + seed)
-    return [NerfVariant(scene=scenes[i % len(scenes)], scene_seed=int(rng.integers(0, 1000)),
+    high = bool(alt_offsets_m)
+    rng = np.random.default_rng((20_000 if high else 10_000) + seed)
+    out = []
+    for i in range(n_nerfs):
+        v = NerfVariant(scene=scenes[i % len(scenes)], scene_seed=int(rng.integers(0, 1000)),
                         n_views=int(rng.choice([16, 28, 40, 60])), train_steps=int(rng.choice([250, 500, 800, 1200])),
                         pose_noise_m=float(rng.choice([0.0, 0.0, 0.03])), noise_std=float(rng.choice([0.0, 0.02])),
-                        seed=1000 + i, coverage="survey")
-            for i in range(n_nerfs)]
+                        seed=(2000 if high else 1000) + i, coverage="survey")
+        if high:
+            v = dataclasses.replace(v, survey_alt_offset_m=float(rng.choice(alt_offsets_m)))
+        out.append(v)
+    return out
 
 
 def _poses(v: NerfVariant, scene, eval_views: int):
@@ -104,7 +119,8 @@ def _poses(v: NerfVariant, scene, eval_views: int):
         raise ValueError(f"unknown coverage {v.coverage!r}: sphere or survey")
     from flynerf.ground.mission.simtruth import SimTruth
 
-    train = survey_poses(scene, v.n_views)
+    alt = float(scene.bounds_array()[1][2]) + 2.0 + v.survey_alt_offset_m  # the mission's: 2 m above the scene
+    train = survey_poses(scene, v.n_views, alt_m=alt)
     captured = np.array([p.position_m for p in train])
     held = SimTruth(scene).heldout_poses(eval_views, np.array(scene.flight_volume_array()), scene.look_at, captured,
                                          2.0, 2.0, v.seed + 7)

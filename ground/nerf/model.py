@@ -7,7 +7,12 @@ Pieces beyond the field, each optional:
   the contracted grid (sky).
 * **appearance**: a per-image affine colour transform (3x3 + bias, starting at identity) —
   the grid-engine counterpart of Nerfacto's appearance embeddings, absorbing exposure and
-  white-balance changes between drone frames. Novel views use the identity.
+  white-balance changes between drone frames. The transforms are centred (each image's minus
+  their mean): left free, they drift together (measured on a courtyard survey: every image's
+  transform darkened red by ~0.06) and the field's colours drift the other way, so a novel
+  view rendered with the identity came out ~15/255 too red — 1.4 dB of held-out PSNR. Centred,
+  the identity that novel views use *is* the average image's transform (nerfstudio's
+  ``use_average_appearance_embedding``, made exact).
 * **pose refinement**: a per-image rotation (axis-angle) and translation added to the camera,
   learned with the rest (drone poses are noisy).
 """
@@ -120,8 +125,12 @@ class NerfModel(torch.nn.Module):
         rot = _rotvec_to_matrix(delta[:, :3])
         return o + delta[:, 3:] / self.norm.half_size, (rot @ d[..., None])[..., 0]
 
+    def appearance_of(self, img: torch.Tensor) -> torch.Tensor:
+        """Images' colour transforms, centred on their mean (see the module docstring)."""
+        return self.appearance[img] - self.appearance.mean(0)
+
     def apply_appearance(self, rgb: torch.Tensor, img: torch.Tensor) -> torch.Tensor:
-        a = self.appearance[img]
+        a = self.appearance_of(img)
         return rgb + (a[:, :, :3] @ rgb[..., None])[..., 0] + a[:, :, 3]
 
     def step_size(self) -> float:

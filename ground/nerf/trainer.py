@@ -193,7 +193,7 @@ class Trainer:
         loss = torch.mean((out.rgb - self.rays_rgb[idx]) ** 2)
         total = loss
         if m.cfg.appearance:
-            total = total + self.cfg.appearance_reg * (m.appearance[img] ** 2).mean()
+            total = total + self.cfg.appearance_reg * (m.appearance_of(img) ** 2).mean()
         self.opt_small.zero_grad(set_to_none=True)
         self.opt_pose.zero_grad(set_to_none=True)
         total.backward()

@@ -3,7 +3,8 @@ import json
 import numpy as np
 import pytest
 
-from flynerf.ground.evaluator.dataset import NerfVariant, balanced, generate, load_rows, plan_variants
+from flynerf.ground.evaluator.dataset import (NerfVariant, _poses, balanced, generate, load_rows, plan_coverage_variants,
+                                              plan_variants)
 
 
 def test_variants_only_from_training_scenes():
@@ -13,6 +14,22 @@ def test_variants_only_from_training_scenes():
     assert vs == plan_variants(["arch_plaza", "rubble"], 6, seed=1)  # seeded
     assert {v.scene for v in vs} == {"arch_plaza", "rubble"}
     assert len({v.name for v in vs}) == 6
+
+
+def test_survey_variants_fly_the_missions_altitude_or_higher():
+    from flynerf.sim.world import get_scene
+
+    base = plan_coverage_variants(["rubble", "village"], 4)
+    high = plan_coverage_variants(["rubble", "village"], 4, alt_offsets_m=(3.0, 5.0))
+    assert all(v.survey_alt_offset_m == 0 and v.name.endswith("-csurvey") for v in base)
+    assert all(v.survey_alt_offset_m in (3.0, 5.0) and "-a" in v.name for v in high)
+    assert not {v.name for v in base} & {v.name for v in high}
+    for v in (base[0], high[0]):
+        scene = get_scene(v.scene, v.scene_seed)
+        train, held, box = _poses(v, scene, 4)
+        top = scene.bounds_array()[1][2]
+        assert {round(p.position_m[2], 6) for p in train} == {round(top + 2.0 + v.survey_alt_offset_m, 6)}
+        assert len(held) == 4 and box is not None
 
 
 def test_generate_labels_and_resumes(tmp_path):

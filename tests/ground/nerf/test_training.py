@@ -102,3 +102,19 @@ def test_fused_render_matches_the_training_path(trained):
     assert torch.allclose(slow.rgb, fast.rgb, atol=1e-4)
     assert torch.allclose(slow.acc, fast.acc, atol=1e-4)
     assert torch.allclose(slow.depth, fast.depth, atol=1e-3)
+
+
+def test_appearance_is_centred_so_novel_views_get_the_average_image():
+    # per-image colour transforms can drift together while the field drifts the other way;
+    # centred, a transform common to every image changes nothing and the identity that novel
+    # views use is the average image's transform
+    from flynerf.ground.nerf.model import NerfModel, SceneNorm
+
+    torch.manual_seed(0)
+    m = NerfModel(ModelConfig(appearance=True), SceneNorm((0.0, 0.0, 0.0), 1.0, False), 5, None, res=8)
+    m.appearance.data = 0.1 * torch.randn(5, 3, 4)
+    rgb, img = torch.rand(10, 3), torch.arange(10) % 5
+    before = m.apply_appearance(rgb, img)
+    m.appearance.data += torch.tensor([[0.2, 0.0, 0.0, -0.1], [0.0, -0.1, 0.0, 0.05], [0.0, 0.0, 0.1, 0.0]])
+    assert torch.allclose(m.apply_appearance(rgb, img), before, atol=1e-6)
+    assert torch.allclose(m.appearance_of(torch.arange(5)).mean(0), torch.zeros(3, 4), atol=1e-6)
