@@ -21,6 +21,7 @@ from typing import Awaitable, Callable
 
 import numpy as np
 
+from flynerf.shared.geodesy import origin_from_fix
 from flynerf.shared.geometry import ned_from_world, world_from_ned
 from flynerf.shared.messages import CapturePose
 
@@ -63,6 +64,9 @@ class VehicleState:
     armed: bool = False
     in_air: bool = False
     flight_mode: str = ""
+    origin_lla: tuple[float, float, float] | None = None
+    """the world origin's latitude, longitude, altitude (AMSL), from a global fix taken while the
+    vehicle is slow (so that the global and the local position describe the same moment)"""
 
 
 class Flight:
@@ -101,7 +105,8 @@ class Flight:
         self.offboard = OffboardAsync(self.system)
         self._tasks = [asyncio.create_task(c) for c in (self._watch_position(), self._watch_attitude(),
                                                         self._watch_battery(), self._watch_armed(),
-                                                        self._watch_in_air(), self._watch_mode())]
+                                                        self._watch_in_air(), self._watch_mode(),
+                                                        self._watch_global())]
 
     async def close(self) -> None:
         for t in self._tasks:
@@ -120,6 +125,18 @@ class Flight:
             self.state.position_m = world_from_ned([p.north_m, p.east_m, p.down_m])
             self.state.velocity_mps = world_from_ned([v.north_m_s, v.east_m_s, v.down_m_s])
             self.state.t_s = time.monotonic()
+
+    async def _watch_global(self) -> None:
+        async for g in self.telemetry.subscribe_position():
+            s = self.state
+            if s.position_m is None or s.velocity_mps is None or time.monotonic() - s.t_s > 0.25:
+                continue
+            if not all(math.isfinite(x) for x in (g.latitude_deg, g.longitude_deg, g.absolute_altitude_m)):
+                continue
+            if float(np.linalg.norm(s.velocity_mps)) > 1.0:
+                continue
+            n, e, d = ned_from_world(s.position_m)
+            s.origin_lla = origin_from_fix(n, e, d, g.latitude_deg, g.longitude_deg, g.absolute_altitude_m)
 
     async def _watch_attitude(self) -> None:
         async for h in self.telemetry.subscribe_heading():

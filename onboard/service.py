@@ -113,7 +113,8 @@ class AgentService:
                 vel = s.velocity_mps if s.velocity_mps is not None else (0.0, 0.0, 0.0)
                 self.link.publish_telemetry(Telemetry(
                     self.cfg.drone_id, time.time(), tuple(map(float, s.position_m)), tuple(map(float, vel)),
-                    tuple(map(float, q)), float(s.battery_pct), bool(s.armed), bool(s.in_air), s.flight_mode or "unknown"))
+                    tuple(map(float, q)), float(s.battery_pct), bool(s.armed), bool(s.in_air), s.flight_mode or "unknown",
+                    s.origin_lla))
             await asyncio.sleep(period)
 
     async def recover(self) -> bool:

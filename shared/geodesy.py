@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["EARTH_RADIUS_M", "ned_to_global", "global_to_ned"]
+__all__ = ["EARTH_RADIUS_M", "ned_to_global", "global_to_ned", "origin_from_fix"]
 
 EARTH_RADIUS_M = 6378137.0
 
@@ -19,3 +19,13 @@ def global_to_ned(lat: float, lon: float, alt: float, lat0: float, lon0: float, 
     n = math.radians(lat - lat0) * EARTH_RADIUS_M
     e = math.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
     return n, e, alt0 - alt
+
+
+def origin_from_fix(n: float, e: float, d: float, lat: float, lon: float, alt: float) -> tuple[float, float, float]:
+    """The (lat, lon, alt) of the local frame's origin, from one point known in both frames
+    (the vehicle's local NED position and its global position at the same moment)."""
+    lat0, lon0, alt0 = lat, lon, alt + d
+    for _ in range(3):  # the east scale depends on the origin's latitude: a fixed point
+        la, lo, _ = ned_to_global(n, e, d, lat0, lon0, alt0)
+        lat0, lon0 = lat0 + (lat - la), lon0 + (lon - lo)
+    return lat0, lon0, alt0

@@ -120,6 +120,15 @@ def _vec(d: dict, key: str, n: int) -> tuple[float, ...]:
     return tuple(out)
 
 
+def _lla(d: dict, key: str) -> tuple[float, float, float]:
+    lat, lon, alt = _vec(d, key, 3)
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+        raise MessageError(f"field {key!r} must be latitude in [-90, 90] and longitude in [-180, 180], got {lat}, {lon}")
+    if not -1000 <= alt <= 20000:
+        raise MessageError(f"field {key!r}: altitude {alt} m is not on this planet's surface or above it")
+    return lat, lon, alt
+
+
 def _quat(d: dict, key: str) -> tuple[float, ...]:
     q = _vec(d, key, 4)
     try:
@@ -277,11 +286,18 @@ class Telemetry(_Message):
     armed: bool
     in_air: bool
     flight_mode: str
+    origin_lla: tuple[float, float, float] | None = None
+    """latitude, longitude (degrees) and altitude (m AMSL) of the world frame's origin, once the
+    autopilot has a global fix (what a QGroundControl plan of world positions is anchored to)"""
 
     def to_wire(self) -> dict:
         d = asdict(self)
         for k in ("position_m", "velocity_mps", "quat_wxyz"):
             d[k] = list(d[k])
+        if self.origin_lla is None:
+            del d["origin_lla"]
+        else:
+            d["origin_lla"] = list(self.origin_lla)
         return d
 
     @classmethod
@@ -296,6 +312,7 @@ class Telemetry(_Message):
             armed=_bool(d, "armed"),
             in_air=_bool(d, "in_air"),
             flight_mode=_str(d, "flight_mode", max_len=32),
+            origin_lla=_lla(d, "origin_lla") if d.get("origin_lla") is not None else None,
         )
 
 

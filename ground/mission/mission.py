@@ -357,6 +357,18 @@ class Mission:
             p[2] = max(p[2], self.cfg.min_alt_m)  # it takes off straight up first
         return p
 
+    def _origin_lla(self, wait_s: float = 5.0):
+        """The world origin's (lat, lon, alt) from the drone's telemetry (None if it has no
+        global fix): what the operators' QGroundControl plan is anchored to."""
+        deadline = time.monotonic() + wait_s
+        while True:
+            t = self.ingest.telemetry.get(self.cfg.drone_id) if self.ingest is not None else None
+            if t is not None and t.origin_lla is not None:
+                return tuple(t.origin_lla)
+            if time.monotonic() > deadline:
+                return None
+            time.sleep(0.1)
+
     def _plan(self) -> dict:
         from flynerf.ground.planner import Budget, LegChecker, plan_route, select_poses, write_qgc_plan
 
@@ -380,10 +392,14 @@ class Mission:
         plan_poses = route.poses
         _json(self.out / "plan.json", {"start": start.tolist(), "poses": [p.to_dict() for p in plan_poses],
                                        "candidates": [int(sel[k]) for k in route.captures]})
-        home = (47.397742, 8.545594, 488.0)  # the sim vehicle's home; a real station reads it from telemetry
-        write_qgc_plan(self.out / "plan.plan", plan_poses, home, c.speed_mps,
-                       geofence=[c.geofence_lo, c.geofence_hi])
+        origin = self._origin_lla()
+        if origin is not None:
+            write_qgc_plan(self.out / "plan.plan", plan_poses, origin, c.speed_mps,
+                           geofence=[c.geofence_lo, c.geofence_hi])
+        else:
+            self.say("  no global position from the drone yet: plan.plan (QGroundControl) not written")
         return {"captures": len(route.captures), "waypoints": len(plan_poses), "path_m": round(route.path_m, 1),
+                "origin_lla": list(origin) if origin is not None else None,
                 "flight_s": round(route.flight_s, 1), "dropped": route.dropped, "order": c.order,
                 f"path_m_{'subsequent' if c.order == '2opt' else '2opt'}": round(other.path_m, 1)}
 

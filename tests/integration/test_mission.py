@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from ..conftest import wait_for
@@ -40,6 +41,8 @@ def test_demo_mission_end_to_end_then_rerun_skips(procs, tmp_path):
     assert result["inputs_used_I"] + result["inputs_rejected_I"] == 12 and isinstance(result["inputs_rejected_II"], int)
     qgc = json.loads((m / "plan.plan").read_text())
     assert qgc["fileType"] == "Plan" and qgc["mission"]["items"][0]["command"] == 22
+    # anchored where the vehicle's telemetry puts the world origin (the sim vehicle's home)
+    assert np.allclose(qgc["mission"]["plannedHomePosition"], [47.397742, 8.545594, 488.0], atol=[1e-6, 1e-6, 0.3])
     for name in ("pointcloud_I.ply", "pointcloud_II.ply"):
         assert (m / name).read_bytes().startswith(b"ply")
     # the live view (Rerun): both flights' frames, the quality field, the plan, the reconstructions

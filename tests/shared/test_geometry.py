@@ -100,3 +100,13 @@ def test_frame_to_world_offsets_and_turns():
 
     t = frame_to_world(3.0, -2.0, 0.5, 90.0)
     assert np.allclose(t @ [1.0, 0.0, 0.0, 1.0], [3.0, -1.0, 0.5, 1.0])  # the frame's x is the world's y
+
+
+def test_origin_from_a_fix_inverts_ned_to_global():
+    from flynerf.shared.geodesy import ned_to_global, origin_from_fix
+
+    origin = (-33.8568, 151.2153, 12.0)
+    for ned in [(0.0, 0.0, 0.0), (350.0, -1200.0, -40.0), (-80.0, 45.0, 3.0)]:
+        fix = ned_to_global(*ned, *origin)
+        got = origin_from_fix(*ned, *fix)
+        assert abs(got[0] - origin[0]) < 1e-9 and abs(got[1] - origin[1]) < 1e-9 and abs(got[2] - origin[2]) < 1e-9

@@ -50,6 +50,7 @@ def test_frame_round_trip():
 def test_all_types_round_trip():
     msgs = [
         Telemetry("d1", 1.0, (0, 0, 1), (0, 0, 0), (1, 0, 0, 0), 80.0, True, True, "OFFBOARD"),
+        Telemetry("d1", 1.0, (0, 0, 1), (0, 0, 0), (1, 0, 0, 0), 80.0, True, True, "OFFBOARD", (47.39, 8.54, 488.0)),
         CapturePlan("d1", "p1", 4, 2.0, "gs1", (CapturePose((1, 2, 3), 90.0, -10.0),), 1.5, b"sig"),
         PlanReply("d1", "p1", False, "outside geofence"),
         Status("d1", 3.0, "streaming", "f1", 10, 11, ""),
@@ -86,6 +87,16 @@ def test_frame_round_trip_property(seq, t):
 def test_frame_rejects(mutate, reason):
     d = wire(make_frame())
     mutate(d)
+    with pytest.raises(MessageError, match=reason):
+        decode(repack(d))
+
+
+@pytest.mark.parametrize("origin, reason", [([95.0, 8.0, 400.0], "latitude"), ([47.0, 8.0], "list of 3"),
+                                            ([47.0, 8.0, 1e6], "altitude"), ([47.0, math.nan, 1.0], "finite")])
+def test_telemetry_origin_checked(origin, reason):
+    d = Telemetry("d1", 1.0, (0, 0, 1), (0, 0, 0), (1, 0, 0, 0), 80.0, True, True, "OFFBOARD").to_wire()
+    assert "origin_lla" not in d  # no global fix yet: the field is left out (older stations read it)
+    d.update(v=SCHEMA_VERSION, type="telemetry", origin_lla=origin)
     with pytest.raises(MessageError, match=reason):
         decode(repack(d))
 
