@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["march", "grid_forward", "grid_density", "grid_backward", "adam_rows"]
+__all__ = ["march", "grid_forward", "grid_density", "grid_backward", "adam_rows", "render_rays",
+           "train_forward", "train_backward", "grid_backward_slots"]
 
 
 @njit(cache=True, inline="always")
@@ -191,47 +192,46 @@ def grid_backward(xg, res, bound, g_d, g_c, buf_d, buf_c, flag):
 
 
 @njit(cache=True, parallel=True)
-def adam_rows(param, buf, m, v, flag, lr, b1, b2, eps, c1, c2, clear_flag, res, tv):
-    """Adam on the flagged rows of ``param``; clears their buffer (and the flag if asked).
+def adam_rows(param, buf, m, v, rows, flag, lr, b1, b2, eps, c1, c2, clear_flag, res, tv):
+    """Adam on the given ``rows`` of ``param`` (the flagged ones: ``np.flatnonzero(flag)``,
+    found once for both tables); clears their buffer (and their flag if asked).
 
     ``tv`` > 0 then takes a plain gradient step of size ``tv`` on ``1/2 sum (p_r - p_nb)^2`` over
     each touched row's six grid neighbours: a diffusion step (stable for tv < 1/6), the grid
     engine's smoothness prior. It is kept out of Adam, whose step size ignores a gradient's scale."""
     nc = param.shape[1]
-    n_rows = 0
     rr = res * res
-    for r in prange(param.shape[0]):
-        if flag[r]:
-            n_rows += 1
-            ix, iy, iz = r // rr, (r // res) % res, r % res
-            for c in range(nc):
-                g = buf[r, c]
-                smooth = 0.0
-                if tv > 0:
-                    p0 = param[r, c]
-                    acc = 0.0
-                    if ix > 0:
-                        acc += p0 - param[r - rr, c]
-                    if ix < res - 1:
-                        acc += p0 - param[r + rr, c]
-                    if iy > 0:
-                        acc += p0 - param[r - res, c]
-                    if iy < res - 1:
-                        acc += p0 - param[r + res, c]
-                    if iz > 0:
-                        acc += p0 - param[r - 1, c]
-                    if iz < res - 1:
-                        acc += p0 - param[r + 1, c]
-                    smooth = tv * acc
-                mm = b1 * m[r, c] + (1 - b1) * g
-                vv = b2 * v[r, c] + (1 - b2) * g * g
-                m[r, c] = mm
-                v[r, c] = vv
-                param[r, c] -= lr * (mm / c1) / (np.sqrt(vv / c2) + eps) + smooth
-                buf[r, c] = 0.0
-            if clear_flag:
-                flag[r] = False
-    return n_rows
+    for j in prange(rows.shape[0]):
+        r = rows[j]
+        ix, iy, iz = r // rr, (r // res) % res, r % res
+        for c in range(nc):
+            g = buf[r, c]
+            smooth = 0.0
+            if tv > 0:
+                p0 = param[r, c]
+                acc = 0.0
+                if ix > 0:
+                    acc += p0 - param[r - rr, c]
+                if ix < res - 1:
+                    acc += p0 - param[r + rr, c]
+                if iy > 0:
+                    acc += p0 - param[r - res, c]
+                if iy < res - 1:
+                    acc += p0 - param[r + res, c]
+                if iz > 0:
+                    acc += p0 - param[r - 1, c]
+                if iz < res - 1:
+                    acc += p0 - param[r + 1, c]
+                smooth = tv * acc
+            mm = b1 * m[r, c] + (1 - b1) * g
+            vv = b2 * v[r, c] + (1 - b2) * g * g
+            m[r, c] = mm
+            v[r, c] = vv
+            param[r, c] -= lr * (mm / c1) / (np.sqrt(vv / c2) + eps) + smooth
+            buf[r, c] = 0.0
+        if clear_flag:
+            flag[r] = False
+    return rows.shape[0]
 
 
 @njit(cache=True, inline="always")
@@ -329,3 +329,124 @@ def render_rays(o, d, t0, t1, step, occ, cells, bound, contracted, n_outer, far,
             out_rgb[r, c] = rgb[c]
         out_depth[r] = depth
         out_acc[r] = 1.0 - trans
+
+
+# -- training: march, shade and composite each ray in one pass, and its exact backward
+
+
+@njit(cache=True, parallel=True)
+def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, near, inv_ext,
+                  res, dens, col, basis, n_sh, shift, min_trans, cap,
+                  out_rgb, out_acc, out_depth, counts, s_xg, s_sigma, s_delta, s_col, s_trans, s_dsp):
+    """The training forward of :meth:`NerfModel.forward` fused per ray: the same jittered
+    samples (``march``), the same stop once transmittance falls to ``min_trans`` (the samples
+    the density-only pass would drop), foreground colour, opacity and depth.
+
+    Ray ``r``'s samples are kept for the backward in slots ``r * cap ..`` (``counts[r]`` of
+    them): grid point, density, segment length, colour, transmittance in front, and the
+    softplus slope d sigma / d raw."""
+    n = o.shape[0]
+    for r in prange(n):
+        base = r * cap
+        m = 0
+        trans = 1.0
+        cr, cg, cb, depth = 0.0, 0.0, 0.0, 0.0
+        n_inner = 0
+        if t1[r] > t0[r]:
+            n_inner = int(np.ceil((t1[r] - t0[r]) / step))
+        te = _outer_start(o, r, t0, t1, near)
+        total = n_inner + (n_outer if contracted else 0)
+        tmp = np.zeros(3)
+        for k in range(total):
+            if k < n_inner:
+                t = t0[r] + (k + u[r]) * step
+                if t >= t1[r]:
+                    continue
+                seg = step
+            else:
+                t, seg = _outer(te, k - n_inner, n_outer, far)
+            x, y, z = _grid_point(o, d, r, t, inv_ext, contracted)
+            if not _occupied(x, y, z, occ, cells, bound):
+                continue
+            if m == cap:  # cannot happen (cap >= the ray's sample count), kept as a bound
+                break
+            raw = _density_at(x, y, z, res, bound, dens) + shift
+            sigma = _softplus(raw)
+            alpha = 1.0 - np.exp(-sigma * seg)
+            _shade_sample(x, y, z, res, bound, col, basis[r], n_sh, tmp)
+            w = trans * alpha
+            p = base + m
+            s_xg[p, 0], s_xg[p, 1], s_xg[p, 2] = x, y, z
+            s_sigma[p], s_delta[p], s_trans[p] = sigma, seg, trans
+            s_dsp[p] = 1.0 / (1.0 + np.exp(-raw))
+            s_col[p, 0], s_col[p, 1], s_col[p, 2] = tmp[0], tmp[1], tmp[2]
+            m += 1
+            cr += w * tmp[0]
+            cg += w * tmp[1]
+            cb += w * tmp[2]
+            depth += w * t
+            trans *= 1.0 - alpha
+            if trans <= min_trans:
+                break
+        counts[r] = m
+        out_rgb[r, 0], out_rgb[r, 1], out_rgb[r, 2] = cr, cg, cb
+        out_acc[r] = 1.0 - trans
+        out_depth[r] = depth
+
+
+@njit(cache=True, parallel=True)
+def train_backward(counts, cap, g_rgb, g_acc, out_rgb, out_acc, basis, n_sh,
+                   s_sigma, s_delta, s_col, s_trans, s_dsp, g_raw_d, g_raw_c):
+    """Per-sample gradients of the raw density and SH coefficients from the per-ray ones.
+
+    With tau_i = sigma_i delta_i, C = sum_i T_i alpha_i c_i and acc = 1 - T_end:
+    dC/dtau_i = T_{i+1} c_i - (C - C_{<=i}), dacc/dtau_i = T_end, dC/dc_i = T_i alpha_i."""
+    n = counts.shape[0]
+    for r in prange(n):
+        base = r * cap
+        t_end = 1.0 - out_acc[r]
+        c_le0, c_le1, c_le2 = 0.0, 0.0, 0.0
+        g0, g1, g2 = g_rgb[r, 0], g_rgb[r, 1], g_rgb[r, 2]
+        for i in range(counts[r]):
+            p = base + i
+            alpha = 1.0 - np.exp(-s_sigma[p] * s_delta[p])
+            w = s_trans[p] * alpha
+            t_next = s_trans[p] * (1.0 - alpha)
+            c0, c1, c2 = s_col[p, 0], s_col[p, 1], s_col[p, 2]
+            c_le0 += w * c0
+            c_le1 += w * c1
+            c_le2 += w * c2
+            d_tau = (g0 * (t_next * c0 - (out_rgb[r, 0] - c_le0)) + g1 * (t_next * c1 - (out_rgb[r, 1] - c_le1))
+                     + g2 * (t_next * c2 - (out_rgb[r, 2] - c_le2)) + g_acc[r] * t_end)
+            g_raw_d[p] = d_tau * s_delta[p] * s_dsp[p]
+            gs0 = g0 * w * c0 * (1.0 - c0)
+            gs1 = g1 * w * c1 * (1.0 - c1)
+            gs2 = g2 * w * c2 * (1.0 - c2)
+            for k in range(n_sh):
+                b = basis[r, k]
+                g_raw_c[p, k] = gs0 * b
+                g_raw_c[p, n_sh + k] = gs1 * b
+                g_raw_c[p, 2 * n_sh + k] = gs2 * b
+
+
+@njit(cache=True)
+def grid_backward_slots(xg, counts, cap, res, bound, g_d, g_c, buf_d, buf_c, flag):
+    """:func:`grid_backward` over the slotted samples of :func:`train_forward`."""
+    nc = buf_c.shape[1]
+    for r in range(counts.shape[0]):
+        for i in range(counts[r]):
+            p = r * cap + i
+            ix, fx = _cell(xg[p, 0], res, bound)
+            iy, fy = _cell(xg[p, 1], res, bound)
+            iz, fz = _cell(xg[p, 2], res, bound)
+            for a in range(2):
+                wa = fx if a else 1.0 - fx
+                for b in range(2):
+                    wb = fy if b else 1.0 - fy
+                    for e in range(2):
+                        w = wa * wb * (fz if e else 1.0 - fz)
+                        row = ((ix + a) * res + iy + b) * res + iz + e
+                        flag[row] = True
+                        buf_d[row, 0] += w * g_d[p]
+                        for c in range(nc):
+                            buf_c[row, c] += w * g_c[p, c]

@@ -177,13 +177,29 @@ class NerfModel(torch.nn.Module):
         return RenderResult(rgb_t, torch.from_numpy(depth) * self.norm.half_size, acc_t, -1)
 
     def forward(self, o_world: torch.Tensor, d_world: torch.Tensor, img: torch.Tensor | None = None,
-                jitter: torch.Generator | None = None) -> RenderResult:
-        """Render rays given in world coordinates (unit directions)."""
+                jitter: torch.Generator | None = None, fused: bool | None = None) -> RenderResult:
+        """Render rays given in world coordinates (unit directions).
+
+        ``fused`` (default: on the numba backend unless poses are refined, whose gradient
+        reaches the rays) marches, shades and composites each ray in one kernel, with its
+        exact backward (:class:`_FusedRender`); otherwise the same samples and formulas run as
+        separate torch steps."""
         o = self.norm.to_norm(o_world)
         d = d_world
-        if img is not None and self.cfg.pose_refine:
+        refine = img is not None and self.cfg.pose_refine
+        if refine:
             o, d = self.refine_rays(o, d, img)
             d = d / d.norm(dim=-1, keepdim=True)
+        if fused is None:
+            fused = self.field.backend == "numba" and not refine
+        if fused:
+            u = torch.rand(len(o), generator=jitter) if jitter is not None else torch.full((len(o),), 0.5)
+            rgb, acc, depth, n_samples = _FusedRender.apply(o.detach(), d.detach(), u, self.field.density,
+                                                            self.field.colour, self)
+            rgb = rgb + (1 - acc)[:, None] * self.background(d)
+            if img is not None and self.cfg.appearance:
+                rgb = self.apply_appearance(rgb, img)
+            return RenderResult(rgb, depth * self.norm.half_size, acc, n_samples)
         s = sample_rays(o, d, self.norm, self.occupancy, self.field.res, self.cfg.sampler, jitter,
                         backend=self.field.backend)
         n = len(o)
@@ -201,3 +217,54 @@ class NerfModel(torch.nn.Module):
         if img is not None and self.cfg.appearance:
             rgb = self.apply_appearance(rgb, img)
         return RenderResult(rgb, depth, acc, len(rid))
+
+
+class _FusedRender(torch.autograd.Function):
+    """Training rays through the fused numba kernels; the backward writes the grid's gradient
+    into the field's GradSink (consumed by :class:`.optim.GridAdam`), as the lookup does."""
+
+    @staticmethod
+    def forward(ctx, o, d, u, density, colour, model):
+        from . import _kernels
+        from .sampler import ray_box
+
+        f, occ, sc, norm = model.field, model.occupancy, model.cfg.sampler, model.norm
+        o, d = o.contiguous(), d.contiguous()
+        t0, t1 = ray_box(o, d, norm.extent)
+        t0 = t0.clamp(min=sc.near)
+        step = model.step_size()
+        n = len(o)
+        span = np.where(t1.numpy() > t0.numpy(), t1.numpy().astype(np.float64) - t0.numpy(), 0.0)
+        cap = (int(np.ceil(span.max() / step)) if n else 0) + (sc.n_outer if norm.contracted else 0) + 1
+        basis = sh_basis(d, f.cfg.sh_degree).contiguous().numpy()
+        rgb, acc, depth = np.empty((n, 3), np.float32), np.empty(n, np.float32), np.empty(n, np.float32)
+        counts = np.empty(n, np.int64)
+        slots = n * cap
+        xg, sigma, delta = np.empty((slots, 3), np.float32), np.empty(slots, np.float32), np.empty(slots, np.float32)
+        col, trans, dsp = np.empty((slots, 3), np.float32), np.empty(slots, np.float32), np.empty(slots, np.float32)
+        _kernels.train_forward(o.numpy(), d.numpy(), t0.numpy(), t1.numpy(), u.contiguous().numpy(), step,
+                               occ.occ.view(-1).numpy(), occ.res - 1, occ.bound, norm.contracted, sc.n_outer, sc.far,
+                               sc.near, 1.0 / np.asarray(norm.extent, np.float64), f.res, density.detach().numpy(),
+                               colour.detach().numpy(), basis, f.n_sh, f.cfg.density_shift, sc.min_transmittance, cap,
+                               rgb, acc, depth, counts, xg, sigma, delta, col, trans, dsp)
+        ctx.saved = (counts, cap, rgb, acc, basis, xg, sigma, delta, col, trans, dsp)
+        ctx.field = f
+        return torch.from_numpy(rgb), torch.from_numpy(acc), torch.from_numpy(depth), int(counts.sum())
+
+    @staticmethod
+    def backward(ctx, g_rgb, g_acc, g_depth, _g_n):
+        from . import _kernels
+
+        counts, cap, rgb, acc, basis, xg, sigma, delta, col, trans, dsp = ctx.saved
+        f = ctx.field
+        slots = len(sigma)
+        g_d = np.empty(slots, np.float32)  # only each ray's first counts[r] slots are written and read
+        g_c = np.empty((slots, 3 * f.n_sh), np.float32)
+        g_rgb = np.zeros((len(rgb), 3), np.float32) if g_rgb is None else g_rgb.contiguous().numpy()
+        g_acc = np.zeros(len(acc), np.float32) if g_acc is None else g_acc.contiguous().numpy()
+        _kernels.train_backward(counts, cap, g_rgb, g_acc, rgb, acc, basis, f.n_sh, sigma, delta, col, trans, dsp,
+                                g_d, g_c)
+        sink = f.ensure_grad_sink()
+        _kernels.grid_backward_slots(xg, counts, cap, f.res, f.bound, g_d, g_c, sink.density, sink.colour, sink.flag)
+        ctx.saved = None
+        return None, None, None, None, None, None

@@ -105,9 +105,10 @@ class GridAdam:
         self.t += 1
         b1, b2 = self.betas
         c1, c2 = 1 - b1**self.t, 1 - b2**self.t
-        _kernels.adam_rows(f.density.data.numpy(), sink.density, self.m_d, self.v_d, sink.flag,
+        rows = np.flatnonzero(sink.flag)
+        _kernels.adam_rows(f.density.data.numpy(), sink.density, self.m_d, self.v_d, rows, sink.flag,
                            self.lr_density, b1, b2, self.eps, c1, c2, False, f.res, self.tv_density)
-        _kernels.adam_rows(f.colour.data.numpy(), sink.colour, self.m_c, self.v_c, sink.flag,
+        _kernels.adam_rows(f.colour.data.numpy(), sink.colour, self.m_c, self.v_c, rows, sink.flag,
                            self.lr_colour, b1, b2, self.eps, c1, c2, True, f.res, self.tv_colour)
 
 

@@ -107,7 +107,7 @@ def test_adam_kernel_formula():
     buf = np.array([[1, -2], [0, 0], [0.5, 0.5]], np.float32)
     m, v = np.zeros_like(p), np.zeros_like(p)
     flag = np.array([True, False, True])
-    n = _kernels.adam_rows(p, buf, m, v, flag, 0.1, 0.9, 0.99, 1e-15, 0.1, 0.01, True, 3, 0.0)
+    n = _kernels.adam_rows(p, buf, m, v, np.flatnonzero(flag), flag, 0.1, 0.9, 0.99, 1e-15, 0.1, 0.01, True, 3, 0.0)
     # first Adam step moves every touched coordinate by lr against the gradient's sign
     assert n == 2
     assert np.allclose(p, [[-0.1, 0.1], [0, 0], [-0.1, -0.1]], atol=1e-5)

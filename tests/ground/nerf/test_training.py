@@ -118,3 +118,39 @@ def test_appearance_is_centred_so_novel_views_get_the_average_image():
     m.appearance.data += torch.tensor([[0.2, 0.0, 0.0, -0.1], [0.0, -0.1, 0.0, 0.05], [0.0, 0.0, 0.1, 0.0]])
     assert torch.allclose(m.apply_appearance(rgb, img), before, atol=1e-6)
     assert torch.allclose(m.appearance_of(torch.arange(5)).mean(0), torch.zeros(3, 4), atol=1e-6)
+
+
+@pytest.mark.parametrize("sh_degree, contracted", [(0, True), (1, True), (0, False)])
+def test_fused_training_kernel_matches_the_torch_steps(sh_degree, contracted):
+    """The fused march + shade + composite kernel and its hand-written backward against the same
+    samples through separate torch ops and autograd: outputs and every gradient."""
+    from flynerf.ground.nerf.model import NerfModel, SceneNorm
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(field=FieldConfig(res_schedule=(24,), sh_degree=sh_degree), appearance=True)
+    m = NerfModel(cfg, SceneNorm((0.0, 0.0, 0.0), 1.0, contracted, (1.0, 1.0, 0.5)), 3, None)
+    m.field.density.data = 2.0 * torch.randn_like(m.field.density) + 1.0
+    m.field.colour.data = torch.randn_like(m.field.colour)
+    m.appearance.data = 0.05 * torch.randn_like(m.appearance)
+    m.env.data = torch.randn_like(m.env)
+    m.update_occupancy()
+    n = 300
+    o = torch.randn(n, 3) * torch.tensor([0.3, 0.3, 0.2]) + torch.tensor([0.0, -2.5, 0.8])
+    d = torch.nn.functional.normalize(torch.randn(n, 3) * 0.4 + torch.tensor([0.0, 1.0, -0.3]), dim=-1)
+    img = torch.arange(n) % 3
+    target = torch.rand(n, 3)
+    got = {}
+    for fused in (False, True):
+        m.field.grad_sink = None
+        m.zero_grad()
+        out = m(o, d, img, jitter=torch.Generator().manual_seed(7), fused=fused)
+        (((out.rgb - target) ** 2).mean() + 0.3 * out.acc.mean()).backward()
+        s = m.field.grad_sink
+        got[fused] = [out.rgb.detach(), out.acc.detach(), out.depth.detach(), torch.from_numpy(s.density.copy()),
+                      torch.from_numpy(s.colour.copy()), m.appearance.grad.clone(), m.env.grad.clone()]
+        assert out.n_samples > n  # the rays do cross occupied space
+    for name, a, b in zip(["rgb", "acc", "depth", "density grad", "colour grad", "appearance grad", "env grad"],
+                          got[False], got[True]):
+        scale = float(a.abs().max())
+        assert scale > 0, name
+        assert torch.allclose(a, b, atol=1e-4 * scale, rtol=1e-3), (name, float((a - b).abs().max()), scale)
