@@ -53,8 +53,9 @@ def cmd_dataset(argv) -> int:
     p.add_argument("--nerfs", type=int, default=32, help="NeRFs trained and rendered on a sphere band")
     p.add_argument("--coverage-nerfs", type=int, default=12,
                    help="NeRFs of the mission's survey, rendered where the mission's held-out poses are drawn")
-    p.add_argument("--high-survey-nerfs", type=int, default=10,
-                   help="more survey NeRFs, flown higher than the mission's survey (see --survey-alt-offsets)")
+    p.add_argument("--high-survey-nerfs", type=int, default=0,
+                   help="more survey NeRFs, flown higher than the mission's survey (see --survey-alt-offsets); "
+                        "10 were tried for the shipped model and measured no better on the held-out scene, so 0")
     p.add_argument("--survey-alt-offsets", type=float, nargs="+", default=[2.0, 3.0, 4.0, 6.0],
                    help="metres above the mission's survey altitude that the high surveys fly")
     p.add_argument("--views-per-nerf", type=int, default=64)
