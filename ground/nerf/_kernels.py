@@ -170,25 +170,31 @@ def grid_density(xg, res, bound, dens, out_d):
         out_d[p] = _density_at(xg[p, 0], xg[p, 1], xg[p, 2], res, bound, dens)
 
 
+@njit(cache=True, inline="always")
+def _scatter(xg, p, res, bound, g_d, g_c, buf_d, buf_c, flag):
+    """Add sample ``p``'s gradient to its 8 corner rows, trilinearly weighted; flag them."""
+    nc = buf_c.shape[1]
+    ix, fx = _cell(xg[p, 0], res, bound)
+    iy, fy = _cell(xg[p, 1], res, bound)
+    iz, fz = _cell(xg[p, 2], res, bound)
+    for a in range(2):
+        wa = fx if a else 1.0 - fx
+        for b in range(2):
+            wb = fy if b else 1.0 - fy
+            for e in range(2):
+                w = wa * wb * (fz if e else 1.0 - fz)
+                row = ((ix + a) * res + iy + b) * res + iz + e
+                flag[row] = True
+                buf_d[row, 0] += w * g_d[p]
+                for c in range(nc):
+                    buf_c[row, c] += w * g_c[p, c]
+
+
 @njit(cache=True)
 def grid_backward(xg, res, bound, g_d, g_c, buf_d, buf_c, flag):
     """Accumulate the gradient of the lookups into dense buffers; flag the rows touched."""
-    nc = buf_c.shape[1]
     for p in range(xg.shape[0]):
-        ix, fx = _cell(xg[p, 0], res, bound)
-        iy, fy = _cell(xg[p, 1], res, bound)
-        iz, fz = _cell(xg[p, 2], res, bound)
-        for a in range(2):
-            wa = fx if a else 1.0 - fx
-            for b in range(2):
-                wb = fy if b else 1.0 - fy
-                for e in range(2):
-                    w = wa * wb * (fz if e else 1.0 - fz)
-                    row = ((ix + a) * res + iy + b) * res + iz + e
-                    flag[row] = True
-                    buf_d[row, 0] += w * g_d[p]
-                    for c in range(nc):
-                        buf_c[row, c] += w * g_c[p, c]
+        _scatter(xg, p, res, bound, g_d, g_c, buf_d, buf_c, flag)
 
 
 @njit(cache=True, parallel=True)
@@ -432,21 +438,6 @@ def train_backward(counts, cap, g_rgb, g_acc, out_rgb, out_acc, basis, n_sh,
 @njit(cache=True)
 def grid_backward_slots(xg, counts, cap, res, bound, g_d, g_c, buf_d, buf_c, flag):
     """:func:`grid_backward` over the slotted samples of :func:`train_forward`."""
-    nc = buf_c.shape[1]
     for r in range(counts.shape[0]):
         for i in range(counts[r]):
-            p = r * cap + i
-            ix, fx = _cell(xg[p, 0], res, bound)
-            iy, fy = _cell(xg[p, 1], res, bound)
-            iz, fz = _cell(xg[p, 2], res, bound)
-            for a in range(2):
-                wa = fx if a else 1.0 - fx
-                for b in range(2):
-                    wb = fy if b else 1.0 - fy
-                    for e in range(2):
-                        w = wa * wb * (fz if e else 1.0 - fz)
-                        row = ((ix + a) * res + iy + b) * res + iz + e
-                        flag[row] = True
-                        buf_d[row, 0] += w * g_d[p]
-                        for c in range(nc):
-                            buf_c[row, c] += w * g_c[p, c]
+            _scatter(xg, r * cap + i, res, bound, g_d, g_c, buf_d, buf_c, flag)
