@@ -180,10 +180,10 @@ class NerfModel(torch.nn.Module):
                 jitter: torch.Generator | None = None, fused: bool | None = None) -> RenderResult:
         """Render rays given in world coordinates (unit directions).
 
-        ``fused`` (default: on the numba backend unless poses are refined, whose gradient
-        reaches the rays) marches, shades and composites each ray in one kernel, with its
-        exact backward (:class:`_FusedRender`); otherwise the same samples and formulas run as
-        separate torch steps."""
+        ``fused`` (default: when training on the numba backend, unless poses are refined,
+        whose gradient reaches the rays) marches, shades and composites each ray in one kernel,
+        with its exact backward (:class:`_FusedRender`); otherwise the same samples and formulas
+        run as separate torch steps. (Inference on the numba backend: :meth:`render_fast`.)"""
         o = self.norm.to_norm(o_world)
         d = d_world
         refine = img is not None and self.cfg.pose_refine
@@ -191,7 +191,7 @@ class NerfModel(torch.nn.Module):
             o, d = self.refine_rays(o, d, img)
             d = d / d.norm(dim=-1, keepdim=True)
         if fused is None:
-            fused = self.field.backend == "numba" and not refine
+            fused = self.field.backend == "numba" and not refine and torch.is_grad_enabled()
         if fused:
             u = torch.rand(len(o), generator=jitter) if jitter is not None else torch.full((len(o),), 0.5)
             rgb, acc, depth, n_samples = _FusedRender.apply(o.detach(), d.detach(), u, self.field.density,
