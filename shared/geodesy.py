@@ -23,9 +23,8 @@ def global_to_ned(lat: float, lon: float, alt: float, lat0: float, lon0: float, 
 
 def origin_from_fix(n: float, e: float, d: float, lat: float, lon: float, alt: float) -> tuple[float, float, float]:
     """The (lat, lon, alt) of the local frame's origin, from one point known in both frames
-    (the vehicle's local NED position and its global position at the same moment)."""
-    lat0, lon0, alt0 = lat, lon, alt + d
-    for _ in range(3):  # the east scale depends on the origin's latitude: a fixed point
-        la, lo, _ = ned_to_global(n, e, d, lat0, lon0, alt0)
-        lat0, lon0 = lat0 + (lat - la), lon0 + (lon - lo)
-    return lat0, lon0, alt0
+    (the vehicle's local NED position and its global position at the same moment): the exact
+    inverse of :func:`ned_to_global` in ``lat0, lon0, alt0``."""
+    lat0 = lat - math.degrees(n / EARTH_RADIUS_M)
+    lon0 = lon - math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
+    return lat0, lon0, alt + d

@@ -19,10 +19,12 @@ from .world import Scene, get_scene
 __all__ = ["survey_poses", "eval_sphere_poses", "poses_for", "render_dataset"]
 
 
-def survey_poses(scene: Scene, n: int = 40, alt_m: float | None = None, margin_m: float = 4.0) -> list[CapturePose]:
-    """The paper's first flight: a rectangle around the scene at one altitude."""
+def survey_poses(scene: Scene, n: int = 40, alt_m: float | None = None, margin_m: float = 4.0,
+                 above_m: float = 2.0) -> list[CapturePose]:
+    """The paper's first flight: a rectangle around the scene at one altitude (``alt_m``, by
+    default ``above_m`` over the top of the scene)."""
     lo, hi = scene.bounds_array()
-    alt = alt_m if alt_m is not None else float(hi[2] + 2.0)
+    alt = alt_m if alt_m is not None else float(hi[2] + above_m)
     return rectangle_survey(lo[:2], hi[:2], alt, scene.look_at, margin_m=margin_m, n_poses=n)
 
 

@@ -96,16 +96,12 @@ def plan_coverage_variants(scenes: list[str], n_nerfs: int, seed: int = 0,
     check_split(scenes, "train", "the evaluator's data")
     high = bool(alt_offsets_m)
     rng = np.random.default_rng((20_000 if high else 10_000) + seed)
-    out = []
-    for i in range(n_nerfs):
-        v = NerfVariant(scene=scenes[i % len(scenes)], scene_seed=int(rng.integers(0, 1000)),
+    return [NerfVariant(scene=scenes[i % len(scenes)], scene_seed=int(rng.integers(0, 1000)),
                         n_views=int(rng.choice([16, 28, 40, 60])), train_steps=int(rng.choice([250, 500, 800, 1200])),
                         pose_noise_m=float(rng.choice([0.0, 0.0, 0.03])), noise_std=float(rng.choice([0.0, 0.02])),
-                        seed=(2000 if high else 1000) + i, coverage="survey")
-        if high:
-            v = dataclasses.replace(v, survey_alt_offset_m=float(rng.choice(alt_offsets_m)))
-        out.append(v)
-    return out
+                        seed=(2000 if high else 1000) + i, coverage="survey",
+                        survey_alt_offset_m=float(rng.choice(alt_offsets_m)) if high else 0.0)
+            for i in range(n_nerfs)]
 
 
 def _poses(v: NerfVariant, scene, eval_views: int):
@@ -119,8 +115,7 @@ def _poses(v: NerfVariant, scene, eval_views: int):
         raise ValueError(f"unknown coverage {v.coverage!r}: sphere or survey")
     from flynerf.ground.mission.simtruth import SimTruth
 
-    alt = float(scene.bounds_array()[1][2]) + 2.0 + v.survey_alt_offset_m  # the mission's: 2 m above the scene
-    train = survey_poses(scene, v.n_views, alt_m=alt)
+    train = survey_poses(scene, v.n_views, above_m=2.0 + v.survey_alt_offset_m)  # the mission's flies 2 m above
     captured = np.array([p.position_m for p in train])
     held = SimTruth(scene).heldout_poses(eval_views, np.array(scene.flight_volume_array()), scene.look_at, captured,
                                          2.0, 2.0, v.seed + 7)
