@@ -207,11 +207,11 @@ class Mission:
 
     def _train(self, name: str, data: Path, seconds: float, warm_from: Path | None = None) -> dict:
         from flynerf.ground.nerf.data import load_dataset
-        from flynerf.ground.nerf.trainer import TrainConfig, Trainer, resume, warm_start
+        from flynerf.ground.nerf.trainer import TrainConfig, Trainer, resume, warm_start, with_open_sky
 
         ds = load_dataset(data, holdout_every=0)
         run = self.out / "runs" / name
-        cfg = TrainConfig(seed=self.cfg.seed)
+        cfg = with_open_sky(TrainConfig(seed=self.cfg.seed), self.cfg.open_sky and self._roi() is not None)
         if (run / "config.json").is_file():  # a station killed mid-training: go on from its checkpoint
             tr = resume(run, ds, log=lambda m: None)
             self.say(f"  resuming {name} at step {tr.step} ({tr.elapsed_s:.0f} s done)")

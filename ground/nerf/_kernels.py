@@ -54,6 +54,13 @@ def _grid_point(o, d, r, t, inv_ext, contracted):
 
 
 @njit(cache=True, inline="always")
+def _above_sky(o, d, r, t, inv_ext, sky_top):
+    """Whether the point at ``t`` on ray ``r`` lies above ``sky_top`` (grid z before
+    contraction; the box top is 1): open sky, left to the environment map."""
+    return (o[r, 2] + d[r, 2] * t) * inv_ext[2] > sky_top
+
+
+@njit(cache=True, inline="always")
 def _outer_start(o, r, t0, t1, near):
     """Where a ray's outer samples begin: its box exit, or for a ray that misses the box the
     camera's own distance from the centre."""
@@ -61,7 +68,7 @@ def _outer_start(o, r, t0, t1, near):
 
 
 @njit(cache=True)
-def _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, near, inv_ext,
+def _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sky_top, near, inv_ext,
                p, rid, ts, deltas, xg, write):
     """Visit ray ``r``'s occupied samples, writing them from index ``p`` when ``write``;
     returns the index after the last one (so a first pass counts, a second fills)."""
@@ -82,6 +89,8 @@ def _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer,
         te = _outer_start(o, r, t0, t1, near)
         for m in range(n_outer):
             t, seg = _outer(te, m, n_outer, far)
+            if _above_sky(o, d, r, t, inv_ext, sky_top):
+                continue
             x, y, z = _grid_point(o, d, r, t, inv_ext, True)
             if _occupied(x, y, z, occ, cells, bound):
                 if write:
@@ -92,7 +101,7 @@ def _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer,
 
 
 @njit(cache=True, parallel=True)
-def march(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, near, inv_ext):
+def march(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sky_top, near, inv_ext):
     """Occupied samples along each ray: (ray_id, t, delta, xg) flat, grouped by ray.
 
     Points are normalised ``o + t d``; grid coordinates are them times ``inv_ext`` per axis,
@@ -101,7 +110,7 @@ def march(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, ne
     counts = np.zeros(n, np.int64)
     no_i, no_f, no_x = np.empty(0, np.int64), np.empty(0, np.float32), np.empty((0, 3), np.float32)
     for r in prange(n):
-        counts[r] = _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, near,
+        counts[r] = _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sky_top, near,
                                inv_ext, 0, no_i, no_f, no_f, no_x, False)
     offsets = np.zeros(n + 1, np.int64)
     for r in range(n):
@@ -112,7 +121,7 @@ def march(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, ne
     deltas = np.empty(total, np.float32)
     xg = np.empty((total, 3), np.float32)
     for r in prange(n):
-        _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, near, inv_ext,
+        _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sky_top, near, inv_ext,
                    offsets[r], rid, ts, deltas, xg, True)
     return rid, ts, deltas, xg
 
@@ -269,7 +278,7 @@ def _softplus(v):
 
 
 @njit(cache=True, parallel=True)
-def render_rays(o, d, t0, t1, step, occ, cells, bound, contracted, n_outer, far, near, inv_ext,
+def render_rays(o, d, t0, t1, step, occ, cells, bound, contracted, n_outer, far, sky_top, near, inv_ext,
                 res, dens, col, basis, n_sh, shift, min_trans, out_rgb, out_depth, out_acc,
                 coarse, coarse_cells, block):
     """Inference: march, shade and composite each ray in one pass, stopping once the ray is
@@ -316,6 +325,8 @@ def render_rays(o, d, t0, t1, step, occ, cells, bound, contracted, n_outer, far,
                     continue
             else:
                 t, seg = _outer(te, k - n_inner, n_outer, far)
+                if _above_sky(o, d, r, t, inv_ext, sky_top):
+                    continue
             x, y, z = _grid_point(o, d, r, t, inv_ext, contracted)
             if not _occupied(x, y, z, occ, cells, bound):
                 continue
@@ -341,7 +352,7 @@ def render_rays(o, d, t0, t1, step, occ, cells, bound, contracted, n_outer, far,
 
 
 @njit(cache=True, parallel=True)
-def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, near, inv_ext,
+def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sky_top, near, inv_ext,
                   res, dens, col, basis, n_sh, shift, min_trans, cap,
                   out_rgb, out_acc, out_depth, counts, s_xg, s_sigma, s_delta, s_col, s_trans, s_dsp):
     """The training forward of :meth:`NerfModel.forward` fused per ray: the same jittered
@@ -371,6 +382,8 @@ def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer,
                 seg = step
             else:
                 t, seg = _outer(te, k - n_inner, n_outer, far)
+                if _above_sky(o, d, r, t, inv_ext, sky_top):
+                    continue
             x, y, z = _grid_point(o, d, r, t, inv_ext, contracted)
             if not _occupied(x, y, z, occ, cells, bound):
                 continue

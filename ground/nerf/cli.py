@@ -40,6 +40,8 @@ def train_config(a):
     model = dataclasses.replace(cfg.model, pose_refine=a.pose_refine)
     if a.sh_degree is not None:
         model = dataclasses.replace(model, field=dataclasses.replace(model.field, sh_degree=a.sh_degree))
+    if a.open_sky:
+        model = dataclasses.replace(model, sampler=dataclasses.replace(model.sampler, open_sky=True))
     return dataclasses.replace(cfg, model=model)
 
 
@@ -50,6 +52,9 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--pose-refine", action="store_true", help="learn per-image camera corrections")
     p.add_argument("--sh-degree", type=int, default=None, help="view-dependent colour degree (0-3)")
+    p.add_argument("--open-sky", action="store_true",
+                   help="unbounded z-up scene: only sky above the box of interest's top, outside it "
+                        "(the environment map shows it); for drone captures with scene bounds")
 
 
 def _setup(device: str) -> None:

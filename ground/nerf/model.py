@@ -168,7 +168,7 @@ class NerfModel(torch.nn.Module):
         rgb, depth, acc = np.zeros((n, 3), np.float32), np.zeros(n, np.float32), np.zeros(n, np.float32)
         basis = sh_basis(d, f.cfg.sh_degree).contiguous().numpy()
         _kernels.render_rays(o.numpy(), d.numpy(), t0.numpy(), t1.numpy(), self.step_size(), occ.occ.view(-1).numpy(),
-                             occ.res - 1, occ.bound, self.norm.contracted, sc.n_outer, sc.far, sc.near,
+                             occ.res - 1, occ.bound, self.norm.contracted, sc.n_outer, sc.far, sc.sky_top(), sc.near,
                              1.0 / np.asarray(self.norm.extent, np.float64), f.res, f.density.detach().numpy(),
                              f.colour.detach().numpy(), basis, f.n_sh, f.cfg.density_shift, sc.min_transmittance,
                              rgb, depth, acc, *self._coarse_occupancy())
@@ -244,7 +244,7 @@ class _FusedRender(torch.autograd.Function):
         col, trans, dsp = np.empty((slots, 3), np.float32), np.empty(slots, np.float32), np.empty(slots, np.float32)
         _kernels.train_forward(o.numpy(), d.numpy(), t0.numpy(), t1.numpy(), u.contiguous().numpy(), step,
                                occ.occ.view(-1).numpy(), occ.res - 1, occ.bound, norm.contracted, sc.n_outer, sc.far,
-                               sc.near, 1.0 / np.asarray(norm.extent, np.float64), f.res, density.detach().numpy(),
+                               sc.sky_top(), sc.near, 1.0 / np.asarray(norm.extent, np.float64), f.res, density.detach().numpy(),
                                colour.detach().numpy(), basis, f.n_sh, f.cfg.density_shift, sc.min_transmittance, cap,
                                rgb, acc, depth, counts, xg, sigma, delta, col, trans, dsp)
         ctx.saved = (counts, cap, rgb, acc, basis, xg, sigma, delta, col, trans, dsp)

@@ -35,6 +35,18 @@ class SamplerConfig:
     """opacity per step above which a cell counts as occupied"""
     min_transmittance: float = 1e-4
     """samples behind this little transmittance are skipped (found by a density-only pass)"""
+    open_sky: bool = False
+    """unbounded scenes in a z-up frame (drone captures in local ENU): nothing but sky lies
+    above the box of interest's top outside the box, so no samples are taken there and the
+    environment map — a smooth function of direction — shows the sky. Without it the sky is
+    painted, vertex by vertex, on the contracted grid (rays there turn opaque long before
+    they reach the map), and sky directions no training view saw stay fog (measured on a
+    courtyard survey flown at 8 m: near-horizontal views from 3-5 m rendered a grey-white
+    noisy sky). Wrong where tall things stand outside the box: they become part of the sky."""
+
+    def sky_top(self) -> float:
+        """Grid z (before contraction; the box top is 1) above which outer samples are skipped."""
+        return 1.0 if self.open_sky else float("inf")
 
 
 @dataclass
@@ -102,7 +114,7 @@ def sample_rays(o: torch.Tensor, d: torch.Tensor, norm, occ: OccupancyGrid, res:
         ext = np.asarray(norm.extent, np.float64)
         out = _kernels.march(o.contiguous().numpy(), d.contiguous().numpy(), t0.numpy(), t1.numpy(), u.numpy(),
                              step, occ.occ.view(-1).numpy(), occ.res - 1, occ.bound, contracted, cfg.n_outer,
-                             cfg.far, cfg.near, 1.0 / ext)
+                             cfg.far, cfg.sky_top(), cfg.near, 1.0 / ext)
         return Samples(*(torch.from_numpy(a) for a in out))
     counts = ((t1 - t0) / step).ceil().clamp(min=0).long()
     rid = torch.repeat_interleave(torch.arange(n), counts)
@@ -118,9 +130,12 @@ def sample_rays(o: torch.Tensor, d: torch.Tensor, norm, occ: OccupancyGrid, res:
         t_exit = torch.where(t1 > t0, t1, o.norm(dim=-1)).clamp(min=cfg.near)[:, None]
         s = (torch.arange(cfg.n_outer + 1, dtype=torch.float32) / cfg.n_outer)[None] * (1 - t_exit / cfg.far)
         edges = t_exit / (1 - s)
-        rid = torch.cat([rid, torch.arange(n).repeat_interleave(cfg.n_outer)])
-        t = torch.cat([t, (0.5 * (edges[:, 1:] + edges[:, :-1])).reshape(-1)])
-        delta = torch.cat([delta, (edges[:, 1:] - edges[:, :-1]).reshape(-1)])
+        t_out = 0.5 * (edges[:, 1:] + edges[:, :-1])
+        seg = edges[:, 1:] - edges[:, :-1]
+        keep = (o[:, 2:3] + d[:, 2:3] * t_out) / norm.extent[2] <= cfg.sky_top()  # open sky: none above
+        rid = torch.cat([rid, torch.arange(n)[:, None].expand(-1, cfg.n_outer)[keep]])
+        t = torch.cat([t, t_out[keep]])
+        delta = torch.cat([delta, seg[keep]])
         order = torch.argsort(rid, stable=True)
         rid, t, delta = rid[order], t[order], delta[order]
     xg = norm.norm_to_grid(o[rid] + d[rid] * t[:, None])

@@ -27,7 +27,7 @@ from .optim import GridAdam
 from .rays import image_rays
 from .sampler import SamplerConfig
 
-__all__ = ["TrainConfig", "Trainer", "apply_preset", "scene_norm_for", "save_run", "load_run", "resume", "warm_start"]
+__all__ = ["TrainConfig", "Trainer", "apply_preset", "with_open_sky", "scene_norm_for", "save_run", "load_run", "resume", "warm_start"]
 
 
 @dataclass(frozen=True)
@@ -77,6 +77,13 @@ def apply_preset(cfg: TrainConfig, ds: NerfDataset) -> TrainConfig:
     step, tv_d, tv_c = (1.0, 0.0, 0.0) if kind == "object" else (2.0, 0.02, 0.005)
     model = dataclasses.replace(cfg.model, sampler=dataclasses.replace(cfg.model.sampler, step_ratio=step))
     return dataclasses.replace(cfg, model=model, tv_density=tv_d, tv_colour=tv_c, preset="none")
+
+
+def with_open_sky(cfg: TrainConfig, on: bool = True) -> TrainConfig:
+    """``cfg`` with the sampler's ``open_sky`` set (see :class:`.sampler.SamplerConfig`): for
+    drone captures in a z-up frame whose region of interest reaches above everything in it."""
+    sampler = dataclasses.replace(cfg.model.sampler, open_sky=on)
+    return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, sampler=sampler))
 
 
 def scene_norm_for(ds: NerfDataset) -> SceneNorm:

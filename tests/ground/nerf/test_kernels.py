@@ -1,6 +1,7 @@
 """The fast paths agree with slow, obvious references."""
 
 import numpy as np
+import pytest
 import torch
 
 from flynerf.ground.nerf import _kernels
@@ -67,13 +68,14 @@ def test_grid_adam_backends_agree():
     assert torch.allclose(a.colour, b.colour, atol=1e-4)
 
 
-def test_march_matches_torch_sampler():
+@pytest.mark.parametrize("open_sky", [False, True])
+def test_march_matches_torch_sampler(open_sky):
     torch.manual_seed(2)
     occ = OccupancyGrid(20, 2.0)
     occ.occ = torch.rand(19, 19, 19) > 0.6
     o = torch.rand(64, 3) * 1.6 - 0.8
     d = torch.nn.functional.normalize(torch.randn(64, 3), dim=-1)
-    cfg = SamplerConfig(n_outer=8)
+    cfg = SamplerConfig(n_outer=8, open_sky=open_sky)
     norm = SceneNorm((0.0, 0.0, 0.0), 1.0, True, (1.0, 1.0, 0.5))
     gen_a, gen_b = torch.Generator().manual_seed(5), torch.Generator().manual_seed(5)
     s_torch = sample_rays(o, d, norm, occ, 20, cfg, gen_a, backend="torch")
@@ -90,6 +92,11 @@ def test_march_matches_torch_sampler():
             assert torch.allclose(s_torch.delta[a], s_numba.delta[b], rtol=1e-4)
             assert torch.allclose(s_torch.xg[a], s_numba.xg[b], atol=1e-4)
     assert same >= 60
+    if open_sky:  # outside the box, nothing above its top (z = 0.5 here)
+        for smp in (s_torch, s_numba):
+            x = o[smp.ray_id] + d[smp.ray_id] * smp.t[:, None]
+            outside = (x.abs() > torch.tensor([1.0, 1.0, 0.5]) + 1e-6).any(1)
+            assert outside.any() and not (x[outside, 2] > 0.5 + 1e-4).any()
 
 
 def test_ragged_composite_matches_dense_reference():

@@ -11,6 +11,7 @@ from flynerf.ground.nerf.export import mesh, point_cloud, write_mesh, write_poin
 from flynerf.ground.nerf.field import FieldConfig
 from flynerf.ground.nerf.model import ModelConfig
 from flynerf.ground.nerf.render import render_view
+from flynerf.ground.nerf.sampler import SamplerConfig
 from flynerf.ground.nerf.trainer import TrainConfig, Trainer, load_run, resume, save_run
 
 CFG = TrainConfig(rays_per_step=2048, model=ModelConfig(field=FieldConfig(res_schedule=(24, 48), upsample_at=(0.4,))))
@@ -120,14 +121,16 @@ def test_appearance_is_centred_so_novel_views_get_the_average_image():
     assert torch.allclose(m.appearance_of(torch.arange(5)).mean(0), torch.zeros(3, 4), atol=1e-6)
 
 
-@pytest.mark.parametrize("sh_degree, contracted", [(0, True), (1, True), (0, False)])
-def test_fused_training_kernel_matches_the_torch_steps(sh_degree, contracted):
+@pytest.mark.parametrize("sh_degree, contracted, open_sky", [(0, True, False), (1, True, False), (0, False, False),
+                                                        (0, True, True)])
+def test_fused_training_kernel_matches_the_torch_steps(sh_degree, contracted, open_sky):
     """The fused march + shade + composite kernel and its hand-written backward against the same
     samples through separate torch ops and autograd: outputs and every gradient."""
     from flynerf.ground.nerf.model import NerfModel, SceneNorm
 
     torch.manual_seed(0)
-    cfg = ModelConfig(field=FieldConfig(res_schedule=(24,), sh_degree=sh_degree), appearance=True)
+    cfg = ModelConfig(field=FieldConfig(res_schedule=(24,), sh_degree=sh_degree), appearance=True,
+                      sampler=SamplerConfig(open_sky=open_sky))
     m = NerfModel(cfg, SceneNorm((0.0, 0.0, 0.0), 1.0, contracted, (1.0, 1.0, 0.5)), 3, None)
     m.field.density.data = 2.0 * torch.randn_like(m.field.density) + 1.0
     m.field.colour.data = torch.randn_like(m.field.colour)
@@ -154,3 +157,30 @@ def test_fused_training_kernel_matches_the_torch_steps(sh_degree, contracted):
         scale = float(a.abs().max())
         assert scale > 0, name
         assert torch.allclose(a, b, atol=1e-4 * scale, rtol=1e-3), (name, float((a - b).abs().max()), scale)
+
+
+def test_open_sky_leaves_what_is_above_the_box_to_the_environment_map():
+    """With ``open_sky`` a ray that leaves the box upwards meets no density, however dense the
+    grid, and shows the environment map; a ray going down still meets the grid."""
+    from flynerf.ground.nerf.model import NerfModel, SceneNorm
+
+    norm = SceneNorm((0.0, 0.0, 0.0), 1.0, True, (1.0, 1.0, 0.5))
+    o = torch.tensor([[0.0, 0.0, 0.8], [0.0, 0.0, 0.8]])  # above the box top (z = 0.5)
+    d = torch.tensor([[0.3, 0.0, 1.0], [0.0, 0.3, -1.0]])
+    d = d / d.norm(dim=1, keepdim=True)
+    acc = {}
+    for open_sky in (False, True):
+        cfg = ModelConfig(field=FieldConfig(res_schedule=(16,)), appearance=False, sampler=SamplerConfig(open_sky=open_sky))
+        m = NerfModel(cfg, norm, 1, None)
+        m.field.density.data.fill_(5.0)
+        m.env.data = torch.randn_like(m.env)
+        m.update_occupancy()
+        with torch.no_grad():
+            for fast in (False, True):
+                out = m.render_fast(o, d) if fast else m(o, d)
+                acc[open_sky, fast] = out.acc
+                if open_sky:
+                    assert torch.allclose(out.rgb[0], m.background(d[:1])[0], atol=1e-5)
+    for fast in (False, True):
+        assert acc[False, fast][0] > 0.99 and acc[True, fast][0] < 1e-6  # up: fog without, sky with
+        assert acc[True, fast][1] > 0.99  # down: the grid either way
