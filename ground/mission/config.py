@@ -27,13 +27,13 @@ class MissionConfig:
     open_sky: bool = False
     """with a region of interest: nothing but sky above its top outside it, so the NeRF's
     environment map shows the sky (SamplerConfig.open_sky; the world frame is z-up ENU).
-    Off by default while the shipped evaluator is one trained on renders without it. Measured
-    on courtyard (flight I retrained on the same survey, same held-out poses): held-out 10%
-    PSNR 17.82 -> 18.65 dB, mean 21.96 -> 22.37 dB; candidate renders took 34 s instead of
-    83 s. But in the demos (default preset, seeds 0/1/2) the evaluator's ranking of clean-sky
-    renders sent the plan elsewhere and its lead over the random and farthest-point
-    baselines went (courtyard II 18.92 vs random 19.66 dB; monument 16.89 vs 16.56 and
-    17.16 dB). Turn it on (``--set open_sky=true``) with an evaluator trained on open-sky renders."""
+    Off by default while the shipped evaluator is one trained on renders without it.
+    Measured on courtyard (flight I retrained on the same survey, same held-out poses):
+    held-out 10% PSNR 17.82 -> 18.65 dB, mean 21.96 -> 22.37 dB. But in the demos (default
+    preset, seeds 0/1/2) the evaluator's ranking of clean-sky renders sent the plan
+    elsewhere and its lead over the random and farthest-point baselines went (courtyard II
+    18.92 vs random 19.66 dB; monument 16.89 vs 16.56 and 17.16 dB). Turn it on
+    (``--set open_sky=true``) with an evaluator trained on open-sky renders."""
     seed: int = 0
     input_filter: bool = True  #: drop blurred / badly exposed frames before training (counts in the report)
     # candidates, quality map and filter

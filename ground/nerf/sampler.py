@@ -42,7 +42,9 @@ class SamplerConfig:
     painted, vertex by vertex, on the contracted grid (rays there turn opaque long before
     they reach the map), and sky directions no training view saw stay fog (measured on a
     courtyard survey flown at 8 m: near-horizontal views from 3-5 m rendered a grey-white
-    noisy sky). Wrong where tall things stand outside the box: they become part of the sky."""
+    noisy sky; with it, a smooth blue one). ``flynerf bench nerf --data courtyard --seconds
+    180``, run side by side: 28.75 dB without, 29.06 dB with. Wrong where tall things stand
+    outside the box: they become part of the sky."""
 
     def sky_top(self) -> float:
         """Grid z (before contraction; the box top is 1) above which outer samples are skipped."""
