@@ -34,15 +34,13 @@ def load_data(a):
 def train_config(a):
     import dataclasses
 
-    from .trainer import TrainConfig
+    from .trainer import TrainConfig, with_open_sky
 
     cfg = TrainConfig(device=a.device, seed=a.seed)
     model = dataclasses.replace(cfg.model, pose_refine=a.pose_refine)
     if a.sh_degree is not None:
         model = dataclasses.replace(model, field=dataclasses.replace(model.field, sh_degree=a.sh_degree))
-    if a.open_sky:
-        model = dataclasses.replace(model, sampler=dataclasses.replace(model.sampler, open_sky=True))
-    return dataclasses.replace(cfg, model=model)
+    return with_open_sky(dataclasses.replace(cfg, model=model), a.open_sky)
 
 
 def add_train_args(p: argparse.ArgumentParser) -> None:
