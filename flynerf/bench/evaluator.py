@@ -1,9 +1,10 @@
 """``flynerf bench evaluator``: the shipped ONNX evaluator on scenes it never saw in training.
 
 The held-out scenes are the ones its model card names. Their renders come from ``--data``
-(a folder made by ``flynerf evaluator dataset``, e.g. the one the model was trained from);
-when it holds none for those scenes, a small held-out set is generated first into the cache
-(six NeRFs of varied quality per scene — minutes on a 2-core CPU, once). Scoring speed is
+(a folder made by ``flynerf evaluator dataset``, with ``--heldout`` for the simulator's test
+scenes); when it holds none for those scenes, a small held-out set is generated first into the
+cache (``--nerfs-per-scene`` NeRFs of varied quality per scene, once: about two minutes a NeRF on
+a 2-core CPU). Scoring speed is
 onnxruntime batch scoring including preprocessing, best of three passes.
 """
 
@@ -23,7 +24,7 @@ __all__ = ["main"]
 def main(argv: list[str]) -> int:
     from flynerf.ground.evaluator import Scorer, default_model_path
     from flynerf.ground.evaluator.cli import _load_images, metrics
-    from flynerf.ground.evaluator.dataset import generate, load_rows, plan_variants
+    from flynerf.ground.evaluator.dataset import generate, load_rows, plan_heldout_variants, plan_variants
 
     p = argparse.ArgumentParser(prog="flynerf bench evaluator", description=__doc__.split("\n\n")[0])
     p.add_argument("--model", type=Path, default=None, help="ONNX model (default: the shipped one)")
@@ -39,8 +40,11 @@ def main(argv: list[str]) -> int:
     rows = [r for r in (load_rows(a.data) if a.data.is_dir() else []) if r["scene"] in test_scenes and not r.get("truth")]
     if not rows:
         print(f"no held-out renders in {a.data}: generating them (once)", file=sys.stderr)
-        generate(a.data, plan_variants(test_scenes, a.nerfs_per_scene * len(test_scenes), seed=4242),
-                 progress=lambda m: print(m, file=sys.stderr, flush=True))
+        from flynerf.sim.world import SPLITS
+
+        variants = (plan_heldout_variants(test_scenes, a.nerfs_per_scene) if set(test_scenes) <= set(SPLITS["test"])
+                    else plan_variants(test_scenes, a.nerfs_per_scene * len(test_scenes), seed=4242))
+        generate(a.data, variants, progress=lambda m: print(m, file=sys.stderr, flush=True))
         rows = [r for r in load_rows(a.data) if r["scene"] in test_scenes and not r.get("truth")]
     scorer = Scorer(path)
     images = _load_images(a.data, rows)

@@ -45,11 +45,15 @@ def metrics(p: np.ndarray, y: np.ndarray, psnrs: np.ndarray) -> dict:
 def cmd_dataset(argv) -> int:
     from flynerf.sim.world import SPLITS
 
-    from .dataset import add_truth_rows, generate, plan_coverage_variants, plan_variants
+    from .dataset import add_truth_rows, generate, plan_coverage_variants, plan_heldout_variants, plan_variants
 
     p = argparse.ArgumentParser(prog="flynerf evaluator dataset", description="renders of varied NeRFs, labelled")
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--scenes", nargs="+", default=SPLITS["train"], help="training scenes only")
+    p.add_argument("--scenes", nargs="+", default=None, help="training scenes only (default: all of them); with "
+                   "--heldout, test scenes (default: all of them)")
+    p.add_argument("--heldout", type=int, default=0, metavar="NERFS_PER_SCENE",
+                   help="instead: evaluation data on the simulator's test scenes, this many NeRFs per scene (half "
+                        "sphere, half survey), for 'flynerf evaluator train --test-data'; never trained on")
     p.add_argument("--nerfs", type=int, default=32, help="NeRFs trained and rendered on a sphere band")
     p.add_argument("--coverage-nerfs", type=int, default=12,
                    help="NeRFs of the mission's survey, rendered where the mission's held-out poses are drawn")
@@ -67,9 +71,19 @@ def cmd_dataset(argv) -> int:
                         "held-out scene: accuracy 0.65 -> 0.53, ROC AUC 0.98 -> 0.95; off by default)")
     a = p.parse_args(argv)
     w, h = (int(x) for x in a.size.split("x"))
+    say = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
+    if a.heldout:
+        if a.truth:
+            raise SystemExit("flynerf evaluator dataset: --truth is for training data, not with --heldout")
+        try:
+            variants = plan_heldout_variants(a.scenes, a.heldout, a.seed + 4242)
+        except ValueError as e:
+            raise SystemExit(f"flynerf evaluator dataset --heldout: {e}") from None
+        print(generate(a.out, variants, a.views_per_nerf, (w, h), progress=say))
+        return 0
+    a.scenes = a.scenes or SPLITS["train"]
     variants = (plan_variants(a.scenes, a.nerfs, a.seed, a.max_steps) + plan_coverage_variants(a.scenes, a.coverage_nerfs, a.seed)
                 + plan_coverage_variants(a.scenes, a.high_survey_nerfs, a.seed, tuple(a.survey_alt_offsets)))
-    say = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
     manifest = generate(a.out, variants, a.views_per_nerf, (w, h), progress=say)
     if a.truth:
         add_truth_rows(a.out, (w, h), progress=say)
@@ -89,20 +103,42 @@ def cmd_train(argv) -> int:
     p = argparse.ArgumentParser(prog="flynerf evaluator train", description="train the CNN, split by scene")
     p.add_argument("data", type=Path)
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--test-scenes", nargs="+", default=None, help="held-out scenes (default: the last one)")
+    p.add_argument("--test-scenes", nargs="+", default=None,
+                   help="held-out scenes of DATA (default: the last one; not with --test-data)")
+    p.add_argument("--test-data", type=Path, default=None,
+                   help="held-out renders from 'flynerf evaluator dataset --heldout' (the simulator's test scenes): "
+                        "then every scene of DATA is trained on")
     p.add_argument("--epochs", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args(argv)
+    from flynerf.sim.world import check_split
+
     rows = load_rows(a.data)
     test_rows_of = lambda rs: [r for r in rs if not r.get("truth")]  # noqa: E731  (held-out: NeRF renders only)
     if not rows:
         raise SystemExit(f"flynerf evaluator train: no rows in {a.data}/rows")
     scenes = sorted({r["scene"] for r in rows})
-    test = set(a.test_scenes or scenes[-1:])
-    if not test < set(scenes):
-        raise SystemExit(f"--test-scenes must be some, not all, of {scenes}")
-    train_rows = balanced([r for r in rows if r["scene"] not in test], a.seed)
-    test_rows = test_rows_of([r for r in rows if r["scene"] in test])
+    try:
+        check_split(scenes, "train", "the evaluator's training data")
+    except ValueError as e:
+        raise SystemExit(f"flynerf evaluator train: {e}") from None
+    if a.test_data is not None:
+        if a.test_scenes:
+            raise SystemExit("flynerf evaluator train: --test-scenes or --test-data, not both")
+        test_rows = test_rows_of(load_rows(a.test_data))
+        if not test_rows:
+            raise SystemExit(f"flynerf evaluator train: no rows in {a.test_data}/rows")
+        test = {r["scene"] for r in test_rows}
+        if test & set(scenes):
+            raise SystemExit(f"flynerf evaluator train: {sorted(test & set(scenes))} in both DATA and --test-data")
+        train_rows = balanced(rows, a.seed)
+    else:
+        test = set(a.test_scenes or scenes[-1:])
+        if not test < set(scenes):
+            raise SystemExit(f"--test-scenes must be some, not all, of {scenes}")
+        train_rows = balanced([r for r in rows if r["scene"] not in test], a.seed)
+        test_rows = test_rows_of([r for r in rows if r["scene"] in test])
+    test_root = a.test_data if a.test_data is not None else a.data
     if not train_rows:
         raise SystemExit("no balanced training data (one class is missing)")
     cfg = EvaluatorConfig()
@@ -110,10 +146,11 @@ def cmd_train(argv) -> int:
     model, losses = train_evaluator(_load_images(a.data, train_rows), [r["label"] for r in train_rows], cfg, prep,
                                     epochs=a.epochs, seed=a.seed, log=lambda m: print(m, file=sys.stderr))
     with torch.no_grad():
-        x = torch.from_numpy(prep(_load_images(a.data, test_rows)))
+        x = torch.from_numpy(prep(_load_images(test_root, test_rows)))
         score = torch.cat([model(x[i : i + 64]) for i in range(0, len(x), 64)]).numpy()
     report = metrics(score, np.array([r["label"] for r in test_rows]), np.array([r["psnr"] for r in test_rows]))
-    report.update(test_scenes=sorted(test), n_train=len(train_rows), params=count_params(model), losses=losses)
+    report.update(test_scenes=sorted(test), n_train=len(train_rows), params=count_params(model), losses=losses,
+                  test_data=None if a.test_data is None else str(a.test_data))
     a.out.mkdir(parents=True, exist_ok=True)
     torch.save(model.state_dict(), a.out / "model.pt")
     (a.out / "config.json").write_text(json.dumps({"model": {"input_hw": cfg.input_hw, "channels": cfg.channels,
@@ -185,6 +222,8 @@ def cmd_ship(argv) -> int:
     body = json.loads((a.model / "config.json").read_text())
     rep = body["report"]
     rows = load_rows(a.data)
+    if rep.get("test_data"):  # held out in a dataset of its own (the simulator's test scenes)
+        rows += [r for r in load_rows(rep["test_data"]) if not r.get("truth")]
     per_scene = Counter(r["scene"] for r in rows)
     lows = Counter(r["scene"] for r in rows if r["label"] == 0)
     nerfs = len({r["nerf"] for r in rows})

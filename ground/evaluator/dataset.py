@@ -40,7 +40,7 @@ from flynerf.shared.files import atomic_write
 
 from .labels import LabelRule
 
-__all__ = ["NerfVariant", "plan_variants", "plan_coverage_variants", "generate", "add_truth_rows", "load_rows",
+__all__ = ["NerfVariant", "plan_variants", "plan_coverage_variants", "plan_heldout_variants", "generate", "add_truth_rows", "load_rows",
            "balanced"]
 
 
@@ -64,11 +64,13 @@ class NerfVariant:
                 + (f"-a{self.survey_alt_offset_m:g}" if self.survey_alt_offset_m else ""))
 
 
-def plan_variants(scenes: list[str], n_nerfs: int, seed: int = 0, max_steps: int = 1500) -> list[NerfVariant]:
-    """A seeded spread of NeRF settings over ``scenes`` (training scenes only)."""
+def plan_variants(scenes: list[str], n_nerfs: int, seed: int = 0, max_steps: int = 1500,
+                  split: str = "train") -> list[NerfVariant]:
+    """A seeded spread of NeRF settings over ``scenes`` (training scenes only, unless
+    ``split="test"`` asks for held-out evaluation data: see :func:`plan_heldout_variants`)."""
     from flynerf.sim.world import check_split
 
-    check_split(scenes, "train", "the evaluator's data")
+    check_split(scenes, split, "the evaluator's data" if split == "train" else "the evaluator's held-out data")
     rng = np.random.default_rng(seed)
     out = []
     for i in range(n_nerfs):
@@ -86,14 +88,14 @@ def plan_variants(scenes: list[str], n_nerfs: int, seed: int = 0, max_steps: int
 
 
 def plan_coverage_variants(scenes: list[str], n_nerfs: int, seed: int = 0,
-                           alt_offsets_m: tuple[float, ...] | None = None) -> list[NerfVariant]:
+                           alt_offsets_m: tuple[float, ...] | None = None, split: str = "train") -> list[NerfVariant]:
     """NeRFs of the mission's first flight over ``scenes`` (training scenes only): survey
     sizes and training lengths around the demo's (40 poses, ~600 steps in its 100 s). With
     ``alt_offsets_m`` each survey flies one of those heights above the mission's altitude (a
     separate seeded set: the default-altitude set keeps its names and draws)."""
     from flynerf.sim.world import check_split
 
-    check_split(scenes, "train", "the evaluator's data")
+    check_split(scenes, split, "the evaluator's data" if split == "train" else "the evaluator's held-out data")
     high = bool(alt_offsets_m)
     rng = np.random.default_rng((20_000 if high else 10_000) + seed)
     return [NerfVariant(scene=scenes[i % len(scenes)], scene_seed=int(rng.integers(0, 1000)),
@@ -102,6 +104,20 @@ def plan_coverage_variants(scenes: list[str], n_nerfs: int, seed: int = 0,
                         seed=(2000 if high else 1000) + i, coverage="survey",
                         survey_alt_offset_m=float(rng.choice(alt_offsets_m)) if high else 0.0)
             for i in range(n_nerfs)]
+
+
+def plan_heldout_variants(scenes: list[str] | None = None, nerfs_per_scene: int = 4, seed: int = 4242) -> list[NerfVariant]:
+    """Evaluation data on the simulator's *test* scenes (the ones the mission is demonstrated
+    on), never for training: half sphere NeRFs, half NeRFs of the mission's survey, per scene.
+    ``flynerf evaluator train --test-data`` measures a model on them, so a model trained on every
+    training scene is still judged on scenes it never saw — the scenes the planner meets."""
+    from flynerf.sim.world import SPLITS
+
+    scenes = list(SPLITS["test"]) if scenes is None else scenes
+    n_sphere = (nerfs_per_scene + 1) // 2 * len(scenes)
+    n_survey = nerfs_per_scene // 2 * len(scenes)
+    return (plan_variants(scenes, n_sphere, seed, split="test")
+            + plan_coverage_variants(scenes, n_survey, seed, split="test"))
 
 
 def _poses(v: NerfVariant, scene, eval_views: int):

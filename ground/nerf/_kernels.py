@@ -354,14 +354,16 @@ def render_rays(o, d, t0, t1, step, occ, cells, bound, contracted, n_outer, far,
 @njit(cache=True, parallel=True)
 def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sky_top, near, inv_ext,
                   res, dens, col, basis, n_sh, shift, min_trans, cap,
-                  out_rgb, out_acc, out_depth, counts, s_xg, s_sigma, s_delta, s_col, s_trans, s_dsp):
+                  out_rgb, out_acc, out_depth, out_dist, counts, s_xg, s_sigma, s_delta, s_col, s_trans, s_dsp, s_t):
     """The training forward of :meth:`NerfModel.forward` fused per ray: the same jittered
     samples (``march``), the same stop once transmittance falls to ``min_trans`` (the samples
     the density-only pass would drop), foreground colour, opacity and depth.
 
     Ray ``r``'s samples are kept for the backward in slots ``r * cap ..`` (``counts[r]`` of
-    them): grid point, density, segment length, colour, transmittance in front, and the
-    softplus slope d sigma / d raw."""
+    them): grid point, density, segment length, colour, transmittance in front, the
+    softplus slope d sigma / d raw, and the distance along the ray (-1 outside the box).
+    ``out_dist``: each ray's distortion over its samples inside the box (see
+    :func:`.volume.distortion`)."""
     n = o.shape[0]
     for r in prange(n):
         base = r * cap
@@ -399,6 +401,7 @@ def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer,
             s_sigma[p], s_delta[p], s_trans[p] = sigma, seg, trans
             s_dsp[p] = 1.0 / (1.0 + np.exp(-raw))
             s_col[p, 0], s_col[p, 1], s_col[p, 2] = tmp[0], tmp[1], tmp[2]
+            s_t[p] = t if k < n_inner else -1.0
             m += 1
             cr += w * tmp[0]
             cg += w * tmp[1]
@@ -411,21 +414,55 @@ def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer,
         out_rgb[r, 0], out_rgb[r, 1], out_rgb[r, 2] = cr, cg, cb
         out_acc[r] = 1.0 - trans
         out_depth[r] = depth
+        # distortion: sum_i w_i (2 (t_i W_<i - S_<i) + w_i delta_i / 3) over the inner samples
+        dist, w_lt, s_lt = 0.0, 0.0, 0.0
+        for i in range(m):
+            p = base + i
+            if s_t[p] < 0.0:
+                continue
+            w = s_trans[p] * (1.0 - np.exp(-s_sigma[p] * s_delta[p]))
+            dist += w * (2.0 * (s_t[p] * w_lt - s_lt) + w * s_delta[p] / 3.0)
+            w_lt += w
+            s_lt += w * s_t[p]
+        out_dist[r] = dist
 
 
 @njit(cache=True, parallel=True)
-def train_backward(counts, cap, g_rgb, g_acc, out_rgb, out_acc, basis, n_sh,
-                   s_sigma, s_delta, s_col, s_trans, s_dsp, g_raw_d, g_raw_c):
+def train_backward(counts, cap, g_rgb, g_acc, g_dist, out_rgb, out_acc, basis, n_sh,
+                   s_sigma, s_delta, s_col, s_trans, s_dsp, s_t, g_raw_d, g_raw_c):
     """Per-sample gradients of the raw density and SH coefficients from the per-ray ones.
 
-    With tau_i = sigma_i delta_i, C = sum_i T_i alpha_i c_i and acc = 1 - T_end:
-    dC/dtau_i = T_{i+1} c_i - (C - C_{<=i}), dacc/dtau_i = T_end, dC/dc_i = T_i alpha_i."""
+    With tau_i = sigma_i delta_i, w_i = T_i alpha_i, C = sum_i w_i c_i and acc = 1 - T_end:
+    dw_i/dtau_i = T_{i+1}, dw_j/dtau_i = -w_j for j > i; so dC/dtau_i = T_{i+1} c_i - (C - C_{<=i}),
+    dacc/dtau_i = T_end, dC/dc_i = w_i; and for the distortion D, whose dD/dw_i = g_i =
+    2 sum_j w_j |t_i - t_j| + 2 w_i delta_i / 3 (inner samples), dD/dtau_i = g_i T_{i+1} - sum_{j>i} g_j w_j."""
     n = counts.shape[0]
     for r in prange(n):
         base = r * cap
         t_end = 1.0 - out_acc[r]
         c_le0, c_le1, c_le2 = 0.0, 0.0, 0.0
         g0, g1, g2 = g_rgb[r, 0], g_rgb[r, 1], g_rgb[r, 2]
+        gd = g_dist[r]
+        w_tot, s_tot, gw_tot = 0.0, 0.0, 0.0
+        if gd != 0.0:  # totals of the inner weights, then of g_j w_j
+            for i in range(counts[r]):
+                p = base + i
+                if s_t[p] >= 0.0:
+                    w = s_trans[p] * (1.0 - np.exp(-s_sigma[p] * s_delta[p]))
+                    w_tot += w
+                    s_tot += w * s_t[p]
+            w_lt, s_lt = 0.0, 0.0
+            for i in range(counts[r]):
+                p = base + i
+                if s_t[p] >= 0.0:
+                    w = s_trans[p] * (1.0 - np.exp(-s_sigma[p] * s_delta[p]))
+                    tp = s_t[p]
+                    g = 2.0 * (tp * w_lt - s_lt + (s_tot - s_lt - w * tp) - tp * (w_tot - w_lt - w)) \
+                        + 2.0 * w * s_delta[p] / 3.0
+                    gw_tot += g * w
+                    w_lt += w
+                    s_lt += w * tp
+        w_lt, s_lt, gw_le = 0.0, 0.0, 0.0
         for i in range(counts[r]):
             p = base + i
             alpha = 1.0 - np.exp(-s_sigma[p] * s_delta[p])
@@ -437,6 +474,16 @@ def train_backward(counts, cap, g_rgb, g_acc, out_rgb, out_acc, basis, n_sh,
             c_le2 += w * c2
             d_tau = (g0 * (t_next * c0 - (out_rgb[r, 0] - c_le0)) + g1 * (t_next * c1 - (out_rgb[r, 1] - c_le1))
                      + g2 * (t_next * c2 - (out_rgb[r, 2] - c_le2)) + g_acc[r] * t_end)
+            if gd != 0.0:
+                g = 0.0
+                if s_t[p] >= 0.0:
+                    tp = s_t[p]
+                    g = 2.0 * (tp * w_lt - s_lt + (s_tot - s_lt - w * tp) - tp * (w_tot - w_lt - w)) \
+                        + 2.0 * w * s_delta[p] / 3.0
+                    w_lt += w
+                    s_lt += w * tp
+                gw_le += g * w
+                d_tau += gd * (g * t_next - (gw_tot - gw_le))
             g_raw_d[p] = d_tau * s_delta[p] * s_dsp[p]
             gs0 = g0 * w * c0 * (1.0 - c0)
             gs1 = g1 * w * c1 * (1.0 - c1)

@@ -27,7 +27,7 @@ import torch
 from .field import FieldConfig, GridField, contract
 from .sampler import OccupancyGrid, SamplerConfig, sample_rays, step_size
 from .sh import sh_basis
-from .volume import composite, composite_transmittance
+from .volume import composite, composite_transmittance, distortion
 
 __all__ = ["SceneNorm", "ModelConfig", "NerfModel", "RenderResult"]
 
@@ -87,6 +87,7 @@ class RenderResult:
     depth: torch.Tensor  #: (R,) expected distance along the ray, world units
     acc: torch.Tensor  #: (R,) accumulated opacity
     n_samples: int
+    distortion: torch.Tensor | None = None  #: (R,) training only: see :func:`.volume.distortion`
 
 
 def _rotvec_to_matrix(r: torch.Tensor) -> torch.Tensor:
@@ -194,12 +195,12 @@ class NerfModel(torch.nn.Module):
             fused = self.field.backend == "numba" and not refine and torch.is_grad_enabled()
         if fused:
             u = torch.rand(len(o), generator=jitter) if jitter is not None else torch.full((len(o),), 0.5)
-            rgb, acc, depth, n_samples = _FusedRender.apply(o.detach(), d.detach(), u, self.field.density,
-                                                            self.field.colour, self)
+            rgb, acc, depth, dist, n_samples = _FusedRender.apply(o.detach(), d.detach(), u, self.field.density,
+                                                                  self.field.colour, self)
             rgb = rgb + (1 - acc)[:, None] * self.background(d)
             if img is not None and self.cfg.appearance:
                 rgb = self.apply_appearance(rgb, img)
-            return RenderResult(rgb, depth * self.norm.half_size, acc, n_samples)
+            return RenderResult(rgb, depth * self.norm.half_size, acc, n_samples, dist)
         s = sample_rays(o, d, self.norm, self.occupancy, self.field.res, self.cfg.sampler, jitter,
                         backend=self.field.backend)
         n = len(o)
@@ -210,13 +211,19 @@ class NerfModel(torch.nn.Module):
         rid, t, delta = s.ray_id[keep], s.t[keep], s.delta[keep]
         sigma, colour = self.field.query(s.xg[keep], d[rid])
         w = composite(sigma, delta, rid, n)
+        dist = None
+        if torch.is_grad_enabled():
+            from .sampler import ray_box
+
+            t0, t1 = ray_box(o, d, self.norm.extent)
+            dist = distortion(w, t, delta, rid, n, (t < t1[rid]) & (t1 > t0.clamp(min=self.cfg.sampler.near))[rid])
         rgb = torch.zeros(n, 3).index_add(0, rid, w[:, None] * colour)
         acc = torch.zeros(n).index_add(0, rid, w)
         depth = torch.zeros(n).index_add(0, rid, w * t) * self.norm.half_size
         rgb = rgb + (1 - acc)[:, None] * self.background(d)
         if img is not None and self.cfg.appearance:
             rgb = self.apply_appearance(rgb, img)
-        return RenderResult(rgb, depth, acc, len(rid))
+        return RenderResult(rgb, depth, acc, len(rid), dist)
 
 
 class _FusedRender(torch.autograd.Function):
@@ -242,28 +249,31 @@ class _FusedRender(torch.autograd.Function):
         slots = n * cap
         xg, sigma, delta = np.empty((slots, 3), np.float32), np.empty(slots, np.float32), np.empty(slots, np.float32)
         col, trans, dsp = np.empty((slots, 3), np.float32), np.empty(slots, np.float32), np.empty(slots, np.float32)
+        ts, dist = np.empty(slots, np.float32), np.empty(n, np.float32)
         _kernels.train_forward(o.numpy(), d.numpy(), t0.numpy(), t1.numpy(), u.contiguous().numpy(), step,
                                occ.occ.view(-1).numpy(), occ.res - 1, occ.bound, norm.contracted, sc.n_outer, sc.far,
                                sc.sky_top(), sc.near, 1.0 / np.asarray(norm.extent, np.float64), f.res, density.detach().numpy(),
                                colour.detach().numpy(), basis, f.n_sh, f.cfg.density_shift, sc.min_transmittance, cap,
-                               rgb, acc, depth, counts, xg, sigma, delta, col, trans, dsp)
-        ctx.saved = (counts, cap, rgb, acc, basis, xg, sigma, delta, col, trans, dsp)
+                               rgb, acc, depth, dist, counts, xg, sigma, delta, col, trans, dsp, ts)
+        ctx.saved = (counts, cap, rgb, acc, basis, xg, sigma, delta, col, trans, dsp, ts)
         ctx.field = f
-        return torch.from_numpy(rgb), torch.from_numpy(acc), torch.from_numpy(depth), int(counts.sum())
+        return (torch.from_numpy(rgb), torch.from_numpy(acc), torch.from_numpy(depth), torch.from_numpy(dist),
+                int(counts.sum()))
 
     @staticmethod
-    def backward(ctx, g_rgb, g_acc, g_depth, _g_n):
+    def backward(ctx, g_rgb, g_acc, g_depth, g_dist, _g_n):
         from . import _kernels
 
-        counts, cap, rgb, acc, basis, xg, sigma, delta, col, trans, dsp = ctx.saved
+        counts, cap, rgb, acc, basis, xg, sigma, delta, col, trans, dsp, ts = ctx.saved
         f = ctx.field
         slots = len(sigma)
         g_d = np.empty(slots, np.float32)  # only each ray's first counts[r] slots are written and read
         g_c = np.empty((slots, 3 * f.n_sh), np.float32)
         g_rgb = np.zeros((len(rgb), 3), np.float32) if g_rgb is None else g_rgb.contiguous().numpy()
         g_acc = np.zeros(len(acc), np.float32) if g_acc is None else g_acc.contiguous().numpy()
-        _kernels.train_backward(counts, cap, g_rgb, g_acc, rgb, acc, basis, f.n_sh, sigma, delta, col, trans, dsp,
-                                g_d, g_c)
+        g_dist = np.zeros(len(acc), np.float32) if g_dist is None else g_dist.contiguous().numpy()
+        _kernels.train_backward(counts, cap, g_rgb, g_acc, g_dist, rgb, acc, basis, f.n_sh, sigma, delta, col, trans,
+                                dsp, ts, g_d, g_c)
         sink = f.ensure_grad_sink()
         _kernels.grid_backward_slots(xg, counts, cap, f.res, f.bound, g_d, g_c, sink.density, sink.colour, sink.flag)
         ctx.saved = None

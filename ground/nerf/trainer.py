@@ -44,6 +44,9 @@ class TrainConfig:
     """total-variation diffusion step on the touched density vertices (0 = off, < 1/6)"""
     tv_colour: float = 0.005
     """total-variation diffusion step on the touched colour vertices"""
+    distortion: float = 0.0
+    """weight of the distortion loss (mip-NeRF 360's; :func:`.volume.distortion`, distances in
+    normalised units, inside the box of interest); 0 = off"""
     lr_small: float = 0.01
     """learning rate of the environment map and appearance terms"""
     lr_pose: float = 5e-4
@@ -199,6 +202,8 @@ class Trainer:
         out = m(self.rays_o[idx], self.rays_d[idx], img, jitter=self.gen)
         loss = torch.mean((out.rgb - self.rays_rgb[idx]) ** 2)
         total = loss
+        if self.cfg.distortion > 0 and out.distortion is not None:
+            total = total + self.cfg.distortion * out.distortion.mean()
         if m.cfg.appearance:
             total = total + self.cfg.appearance_reg * (m.appearance_of(img) ** 2).mean()
         self.opt_small.zero_grad(set_to_none=True)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from flynerf.ground.evaluator.dataset import (NerfVariant, _poses, balanced, generate, load_rows, plan_coverage_variants,
-                                              plan_variants)
+                                              plan_heldout_variants, plan_variants)
 
 
 def test_variants_only_from_training_scenes():
@@ -14,6 +14,18 @@ def test_variants_only_from_training_scenes():
     assert vs == plan_variants(["arch_plaza", "rubble"], 6, seed=1)  # seeded
     assert {v.scene for v in vs} == {"arch_plaza", "rubble"}
     assert len({v.name for v in vs}) == 6
+
+
+def test_heldout_variants_only_from_test_scenes():
+    from flynerf.sim.world import SPLITS
+
+    with pytest.raises(ValueError, match="only use test scenes"):
+        plan_heldout_variants(["courtyard", "village"])
+    vs = plan_heldout_variants(None, 4)
+    assert {v.scene for v in vs} == set(SPLITS["test"]) and len(vs) == 4 * len(SPLITS["test"])
+    assert sum(v.coverage == "survey" for v in vs) == 2 * len(SPLITS["test"])
+    assert not {v.name for v in vs} & {v.name for v in plan_variants(SPLITS["train"], 40) + plan_coverage_variants(
+        SPLITS["train"], 40)}
 
 
 def test_survey_variants_fly_the_missions_altitude_or_higher():
@@ -74,3 +86,16 @@ def test_cli_train_export_score(tmp_path):
     assert r.returncode == 0, r.stderr
     scores = json.loads(r.stdout)
     assert len(scores) == 3 and all(0 <= s["probability"] <= 1 for s in scores)
+    # held out in a dataset of its own (a test scene): every scene of DATA is trained on
+    held = tmp_path / "held"
+    generate(held, [NerfVariant("courtyard", 3, 6, 5, seed=4), NerfVariant("courtyard", 3, 20, 80, seed=5)],
+             eval_views=3, size=(48, 36), progress=lambda m: None)
+    r = run("train", str(data), "--out", str(tmp_path / "m2"), "--epochs", "1", "--test-data", str(held))
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout.strip().splitlines()[-1])
+    assert rep["test_scenes"] == ["courtyard"] and rep["n"] == 6 and rep["test_data"] == str(held)
+    # a test scene is never trained on, and the same scene cannot be on both sides
+    r = run("train", str(held), "--out", str(tmp_path / "m3"), "--epochs", "1")
+    assert r.returncode != 0 and "courtyard" in r.stderr and "train scenes" in r.stderr
+    r = run("train", str(data), "--out", str(tmp_path / "m3"), "--epochs", "1", "--test-data", str(data))
+    assert r.returncode != 0 and "both DATA and --test-data" in r.stderr

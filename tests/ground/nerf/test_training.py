@@ -147,16 +147,42 @@ def test_fused_training_kernel_matches_the_torch_steps(sh_degree, contracted, op
         m.field.grad_sink = None
         m.zero_grad()
         out = m(o, d, img, jitter=torch.Generator().manual_seed(7), fused=fused)
-        (((out.rgb - target) ** 2).mean() + 0.3 * out.acc.mean()).backward()
+        (((out.rgb - target) ** 2).mean() + 0.3 * out.acc.mean() + 0.5 * out.distortion.mean()).backward()
         s = m.field.grad_sink
-        got[fused] = [out.rgb.detach(), out.acc.detach(), out.depth.detach(), torch.from_numpy(s.density.copy()),
-                      torch.from_numpy(s.colour.copy()), m.appearance.grad.clone(), m.env.grad.clone()]
+        got[fused] = [out.rgb.detach(), out.acc.detach(), out.depth.detach(), out.distortion.detach(),
+                      torch.from_numpy(s.density.copy()), torch.from_numpy(s.colour.copy()), m.appearance.grad.clone(),
+                      m.env.grad.clone()]
         assert out.n_samples > n  # the rays do cross occupied space
-    for name, a, b in zip(["rgb", "acc", "depth", "density grad", "colour grad", "appearance grad", "env grad"],
+    for name, a, b in zip(["rgb", "acc", "depth", "distortion", "density grad", "colour grad", "appearance grad",
+                           "env grad"],
                           got[False], got[True]):
         scale = float(a.abs().max())
         assert scale > 0, name
         assert torch.allclose(a, b, atol=1e-4 * scale, rtol=1e-3), (name, float((a - b).abs().max()), scale)
+
+
+def test_distortion_is_the_double_sum_and_prefers_one_thin_surface():
+    """The per-ray distortion against its definition, sum_ij w_i w_j |t_i - t_j| + 1/3 sum w_i^2
+    delta_i, over the inner samples only; and one thin surface costs less than two layers."""
+    from flynerf.ground.nerf.volume import distortion
+
+    g = torch.Generator().manual_seed(3)
+    counts = [5, 0, 9, 1]
+    rid = torch.repeat_interleave(torch.arange(4), torch.tensor(counts))
+    t = torch.cat([torch.sort(torch.rand(c, generator=g) * 3)[0] for c in counts])
+    w, delta = torch.rand(len(t), generator=g) * 0.3, torch.rand(len(t), generator=g) * 0.1
+    inner = torch.rand(len(t), generator=g) > 0.3
+    got = distortion(w, t, delta, rid, 4, inner)
+    for r in range(4):
+        m = (rid == r) & inner
+        wi, ti, di = w[m].double(), t[m].double(), delta[m].double()
+        want = (wi[:, None] * wi[None] * (ti[:, None] - ti[None]).abs()).sum() + (wi**2 * di).sum() / 3
+        assert abs(float(got[r]) - float(want)) < 1e-5, (r, float(got[r]), float(want))
+    one = distortion(torch.tensor([0.9]), torch.tensor([1.0]), torch.tensor([0.05]), torch.zeros(1, dtype=torch.long),
+                     1, torch.tensor([True]))
+    two = distortion(torch.tensor([0.45, 0.45]), torch.tensor([1.0, 1.5]), torch.tensor([0.05, 0.05]),
+                     torch.zeros(2, dtype=torch.long), 1, torch.tensor([True, True]))
+    assert float(one) < float(two)
 
 
 def test_open_sky_leaves_what_is_above_the_box_to_the_environment_map():
