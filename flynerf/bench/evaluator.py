@@ -29,7 +29,7 @@ def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="flynerf bench evaluator", description=__doc__.split("\n\n")[0])
     p.add_argument("--model", type=Path, default=None, help="ONNX model (default: the shipped one)")
     p.add_argument("--data", type=Path, default=Path.home() / ".cache" / "flynerf" / "evaluator-heldout")
-    p.add_argument("--nerfs-per-scene", type=int, default=6)
+    p.add_argument("--nerfs-per-scene", type=int, default=4)
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
     path = a.model or default_model_path()
@@ -42,8 +42,10 @@ def main(argv: list[str]) -> int:
         print(f"no held-out renders in {a.data}: generating them (once)", file=sys.stderr)
         from flynerf.sim.world import SPLITS
 
-        variants = (plan_heldout_variants(test_scenes, a.nerfs_per_scene) if set(test_scenes) <= set(SPLITS["test"])
-                    else plan_variants(test_scenes, a.nerfs_per_scene * len(test_scenes), seed=4242))
+        if set(test_scenes) <= set(SPLITS["test"]):  # the same set 'flynerf evaluator dataset --heldout N' makes
+            variants = plan_heldout_variants([s for s in SPLITS["test"] if s in test_scenes], a.nerfs_per_scene)
+        else:
+            variants = plan_variants(test_scenes, a.nerfs_per_scene * len(test_scenes), seed=4242)
         generate(a.data, variants, progress=lambda m: print(m, file=sys.stderr, flush=True))
         rows = [r for r in load_rows(a.data) if r["scene"] in test_scenes and not r.get("truth")]
     scorer = Scorer(path)

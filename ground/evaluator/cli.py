@@ -238,10 +238,13 @@ def cmd_ship(argv) -> int:
              "layers with ReLU and dropout 0.5, a sigmoid output), binary cross-entropy, 20 epochs, left-right flips.",
              "It scores a NeRF render: the probability that it is *high* quality (not SSIM < 0.7 and PSNR < 20 dB).", "",
              "## Data", "",
-             f"{len(rows)} renders of {nerfs} NeRFs over the simulator's training scenes, 128x96, each compared with",
+             f"{len(rows)} renders of {nerfs} NeRFs, 128x96, each compared with",
              "ground truth: NeRFs of deliberately varied quality (views, training length, pose noise, dark and noisy",
              "inputs) rendered on a sphere band around the scene, and NeRFs of the mission's own survey rendered where",
-             "the mission's held-out poses are drawn (good where the survey saw, bad where it did not).", "",
+             "the mission's held-out poses are drawn (good where the survey saw, bad where it did not).",
+             *([f"The held-out scenes' renders are a dataset of their own (`{Path(rep['test_data']).name}/`, made by",
+                "`flynerf evaluator dataset --heldout`): the simulator's test scenes, the ones the mission is",
+                "demonstrated on; every training scene was trained on."] if rep.get("test_data") else []), "",
              "| scene | renders | low quality | role |", "|---|---|---|---|"]
     for sc in sorted(per_scene):
         role = "held out (never trained on)" if sc in rep["test_scenes"] else "training"

@@ -37,6 +37,10 @@ def train_config(a):
     from .trainer import TrainConfig, with_open_sky
 
     cfg = TrainConfig(device=a.device, seed=a.seed)
+    if a.distortion is not None:
+        if a.distortion < 0:
+            raise SystemExit(f"--distortion must be >= 0, got {a.distortion}")
+        cfg = dataclasses.replace(cfg, distortion=a.distortion)
     model = dataclasses.replace(cfg.model, pose_refine=a.pose_refine)
     if a.sh_degree is not None:
         model = dataclasses.replace(model, field=dataclasses.replace(model.field, sh_degree=a.sh_degree))
@@ -50,6 +54,8 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--pose-refine", action="store_true", help="learn per-image camera corrections")
     p.add_argument("--sh-degree", type=int, default=None, help="view-dependent colour degree (0-3)")
+    p.add_argument("--distortion", type=float, default=None,
+                   help="weight of the distortion loss (mip-NeRF 360's; default: TrainConfig's)")
     p.add_argument("--open-sky", action="store_true",
                    help="unbounded z-up scene: only sky above the box of interest's top, outside it "
                         "(the environment map shows it); for drone captures with scene bounds")
