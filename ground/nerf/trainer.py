@@ -46,7 +46,10 @@ class TrainConfig:
     """total-variation diffusion step on the touched colour vertices"""
     distortion: float = 0.0
     """weight of the distortion loss (mip-NeRF 360's; :func:`.volume.distortion`, distances in
-    normalised units, inside the box of interest); 0 = off"""
+    normalised units, inside the box of interest); 0 = off. Off by default: no clear gain measured
+    (``flynerf bench nerf --seconds 180``, 2-core CPU whose speed varied ~2x between runs): totem
+    30.17 / 30.14 dB without, 30.25 at 0.01, 30.18 at 0.001; courtyard 24.93 dB at 0.01 against
+    28.75 without (session 5), so not for scenes at that weight"""
     lr_small: float = 0.01
     """learning rate of the environment map and appearance terms"""
     lr_pose: float = 5e-4

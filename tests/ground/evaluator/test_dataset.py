@@ -86,10 +86,22 @@ def test_cli_train_export_score(tmp_path):
     assert r.returncode == 0, r.stderr
     scores = json.loads(r.stdout)
     assert len(scores) == 3 and all(0 <= s["probability"] <= 1 for s in scores)
-    # held out in a dataset of its own (a test scene): every scene of DATA is trained on
-    held = tmp_path / "held"
+
+
+@pytest.mark.timeout(300)
+def test_cli_train_on_every_scene_judged_on_test_scene_data(tmp_path):
+    """``train --test-data``: every scene of DATA trained on, the held-out set reported; a test
+    scene is never trained on, and no scene may be on both sides."""
+    import subprocess
+    import sys
+
+    data, held = tmp_path / "data", tmp_path / "held"
+    generate(data, [NerfVariant("rubble", 1, 6, 5, seed=0), NerfVariant("rubble", 1, 20, 80, seed=1)],
+             eval_views=3, size=(48, 36), progress=lambda m: None)
     generate(held, [NerfVariant("courtyard", 3, 6, 5, seed=4), NerfVariant("courtyard", 3, 20, 80, seed=5)],
              eval_views=3, size=(48, 36), progress=lambda m: None)
+    run = lambda *a: subprocess.run([sys.executable, "-m", "flynerf", "evaluator", *a], capture_output=True,
+                                    text=True, timeout=240)
     r = run("train", str(data), "--out", str(tmp_path / "m2"), "--epochs", "1", "--test-data", str(held))
     assert r.returncode == 0, r.stderr
     rep = json.loads(r.stdout.strip().splitlines()[-1])
