@@ -370,6 +370,7 @@ def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer,
         m = 0
         trans = 1.0
         cr, cg, cb, depth = 0.0, 0.0, 0.0, 0.0
+        dist, w_lt, s_lt = 0.0, 0.0, 0.0  # distortion and the inner weights' running sums
         n_inner = 0
         if t1[r] > t0[r]:
             n_inner = int(np.ceil((t1[r] - t0[r]) / step))
@@ -402,6 +403,10 @@ def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer,
             s_dsp[p] = 1.0 / (1.0 + np.exp(-raw))
             s_col[p, 0], s_col[p, 1], s_col[p, 2] = tmp[0], tmp[1], tmp[2]
             s_t[p] = t if k < n_inner else -1.0
+            if k < n_inner:  # distortion: sum_i w_i (2 (t_i W_<i - S_<i) + w_i delta_i / 3), inner samples
+                dist += w * (2.0 * (t * w_lt - s_lt) + w * seg / 3.0)
+                w_lt += w
+                s_lt += w * t
             m += 1
             cr += w * tmp[0]
             cg += w * tmp[1]
@@ -414,16 +419,6 @@ def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer,
         out_rgb[r, 0], out_rgb[r, 1], out_rgb[r, 2] = cr, cg, cb
         out_acc[r] = 1.0 - trans
         out_depth[r] = depth
-        # distortion: sum_i w_i (2 (t_i W_<i - S_<i) + w_i delta_i / 3) over the inner samples
-        dist, w_lt, s_lt = 0.0, 0.0, 0.0
-        for i in range(m):
-            p = base + i
-            if s_t[p] < 0.0:
-                continue
-            w = s_trans[p] * (1.0 - np.exp(-s_sigma[p] * s_delta[p]))
-            dist += w * (2.0 * (s_t[p] * w_lt - s_lt) + w * s_delta[p] / 3.0)
-            w_lt += w
-            s_lt += w * s_t[p]
         out_dist[r] = dist
 
 
