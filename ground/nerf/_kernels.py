@@ -422,6 +422,14 @@ def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer,
         out_dist[r] = dist
 
 
+@njit(cache=True, inline="always")
+def _dist_dw(t, w, delta, w_lt, s_lt, w_tot, s_tot):
+    """d distortion / d w_i for an inner sample at ``t`` of weight ``w``, from the sums of the
+    inner weights (and weight x distance) in front of it and over the whole ray:
+    2 sum_j w_j |t - t_j| + 2 w delta / 3."""
+    return 2.0 * (t * w_lt - s_lt + (s_tot - s_lt - w * t) - t * (w_tot - w_lt - w)) + 2.0 * w * delta / 3.0
+
+
 @njit(cache=True, parallel=True)
 def train_backward(counts, cap, g_rgb, g_acc, g_dist, out_rgb, out_acc, basis, n_sh,
                    s_sigma, s_delta, s_col, s_trans, s_dsp, s_t, g_raw_d, g_raw_c):
@@ -452,8 +460,7 @@ def train_backward(counts, cap, g_rgb, g_acc, g_dist, out_rgb, out_acc, basis, n
                 if s_t[p] >= 0.0:
                     w = s_trans[p] * (1.0 - np.exp(-s_sigma[p] * s_delta[p]))
                     tp = s_t[p]
-                    g = 2.0 * (tp * w_lt - s_lt + (s_tot - s_lt - w * tp) - tp * (w_tot - w_lt - w)) \
-                        + 2.0 * w * s_delta[p] / 3.0
+                    g = _dist_dw(tp, w, s_delta[p], w_lt, s_lt, w_tot, s_tot)
                     gw_tot += g * w
                     w_lt += w
                     s_lt += w * tp
@@ -473,8 +480,7 @@ def train_backward(counts, cap, g_rgb, g_acc, g_dist, out_rgb, out_acc, basis, n
                 g = 0.0
                 if s_t[p] >= 0.0:
                     tp = s_t[p]
-                    g = 2.0 * (tp * w_lt - s_lt + (s_tot - s_lt - w * tp) - tp * (w_tot - w_lt - w)) \
-                        + 2.0 * w * s_delta[p] / 3.0
+                    g = _dist_dw(tp, w, s_delta[p], w_lt, s_lt, w_tot, s_tot)
                     w_lt += w
                     s_lt += w * tp
                 gw_le += g * w
