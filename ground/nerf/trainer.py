@@ -44,12 +44,10 @@ class TrainConfig:
     """total-variation diffusion step on the touched density vertices (0 = off, < 1/6)"""
     tv_colour: float = 0.005
     """total-variation diffusion step on the touched colour vertices"""
-    distortion: float = 0.0
+    distortion: float | None = None
     """weight of the distortion loss (mip-NeRF 360's; :func:`.volume.distortion`, distances in
-    normalised units, inside the box of interest); 0 = off. Off by default: no clear gain measured
-    (``flynerf bench nerf --seconds 180``, 2-core CPU whose speed varied ~2x between runs): totem
-    30.17 / 30.14 dB without, 30.25 at 0.01, 30.18 at 0.001; courtyard 24.93 dB at 0.01 against
-    28.75 without (session 5), so not for scenes at that weight"""
+    normalised units, inside the box of interest); 0 = off, None = by preset (see
+    :func:`apply_preset`: 0.01 for objects, off for scenes)"""
     lr_small: float = 0.01
     """learning rate of the environment map and appearance terms"""
     lr_pose: float = 5e-4
@@ -72,6 +70,12 @@ def apply_preset(cfg: TrainConfig, ds: NerfDataset) -> TrainConfig:
       removes the ambiguity (totem, Blender format: 30.1 dB vs 25.2 dB with the scene preset);
     * **scene** (unknown background, contracted, few views): 2-voxel steps and TV diffusion
       against floaters (courtyard, 60 views at 128x96: 25.2 dB vs 15.5 dB without them).
+
+    The distortion loss (unless ``distortion`` is set) is 0.01 for objects and off for scenes
+    (``flynerf bench nerf``, 2-core CPU): totem 600 s 30.15 dB and 31.3 views/s with it against
+    29.78 dB and 15.1 views/s without (its weights gather on one surface, so renders stop early);
+    180 s 30.25 against 30.14-30.17. On courtyard at 180 s it cost 3.8 dB (24.93 against 28.75):
+    over a contracted background it pulls the sky's density onto the nearest surface.
     """
     kind = cfg.preset
     if kind == "none":
@@ -80,9 +84,10 @@ def apply_preset(cfg: TrainConfig, ds: NerfDataset) -> TrainConfig:
         kind = "object" if ds.background is not None else "scene"
     if kind not in ("object", "scene"):
         raise ValueError(f"preset must be auto, object, scene or none, got {cfg.preset!r}")
-    step, tv_d, tv_c = (1.0, 0.0, 0.0) if kind == "object" else (2.0, 0.02, 0.005)
+    step, tv_d, tv_c, dist = (1.0, 0.0, 0.0, 0.01) if kind == "object" else (2.0, 0.02, 0.005, 0.0)
     model = dataclasses.replace(cfg.model, sampler=dataclasses.replace(cfg.model.sampler, step_ratio=step))
-    return dataclasses.replace(cfg, model=model, tv_density=tv_d, tv_colour=tv_c, preset="none")
+    return dataclasses.replace(cfg, model=model, tv_density=tv_d, tv_colour=tv_c, preset="none",
+                               distortion=dist if cfg.distortion is None else cfg.distortion)
 
 
 def with_open_sky(cfg: TrainConfig, on: bool = True) -> TrainConfig:
@@ -205,7 +210,7 @@ class Trainer:
         out = m(self.rays_o[idx], self.rays_d[idx], img, jitter=self.gen)
         loss = torch.mean((out.rgb - self.rays_rgb[idx]) ** 2)
         total = loss
-        if self.cfg.distortion > 0 and out.distortion is not None:
+        if (self.cfg.distortion or 0.0) > 0 and out.distortion is not None:
             total = total + self.cfg.distortion * out.distortion.mean()
         if m.cfg.appearance:
             total = total + self.cfg.appearance_reg * (m.appearance_of(img) ** 2).mean()
