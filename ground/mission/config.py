@@ -43,6 +43,13 @@ class MissionConfig:
     occupancy_cell_m: float = 0.5
     occupancy_alpha: float = 0.5
     occupancy_margin_m: float = 1.0  #: obstacles are looked for in the region of interest grown by this
+    coverage_weight: float = 0.5
+    """a candidate's quality is ``(1 - w) * evaluator probability + w * view coverage`` (the
+    fraction of its render that two of flight I's views saw: :mod:`flynerf.ground.planner.coverage`);
+    0 = the paper's map, the evaluator alone. Half and half: on the three demo missions'
+    flight-I candidates (Spearman with the true PSNR at 60 of them) the evaluator alone gave
+    courtyard 0.75, tower_yard 0.10, monument 0.74; coverage alone 0.55 / 0.82 / 0.73; the
+    blend 0.68 / 0.56 / 0.80 — no scene left to a judge that cannot see its failure"""
     threshold: float = 0.7
     max_jump: float = 0.4
     min_region: int = 2

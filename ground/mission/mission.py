@@ -320,11 +320,25 @@ class Mission:
         if self.scorer is None:
             raise MissionError("the quality map needs an evaluator model (Scorer)")
         t = time.perf_counter()
-        probs = score_candidates(self.model("I"), self.scorer, self.candidates(), self.intrinsics(), self.out / "quality",
-                                 progress=lambda i, n: self.say(f"  rendered {i}/{n} candidates") if i % 50 == 0 else None)
-        return {"scored": len(probs), "low": int((probs < self.cfg.threshold).sum()),
-                "mean_probability": float(np.mean(probs)) if len(probs) else None,
-                "render_and_score_s": round(time.perf_counter() - t, 1)}
+        w = self.cfg.coverage_weight
+        coverage = None
+        if w > 0:
+            from flynerf.ground.nerf.data import load_dataset
+            from flynerf.ground.planner.coverage import ViewCoverage
+
+            ds = load_dataset(self.out / "train" / "I", holdout_every=0)
+            coverage = ViewCoverage.from_model(self.model("I"), ds.cam2world, ds.intrinsics)
+        quality = score_candidates(self.model("I"), self.scorer, self.candidates(), self.intrinsics(), self.out / "quality",
+                                   progress=lambda i, n: self.say(f"  rendered {i}/{n} candidates") if i % 50 == 0 else None,
+                                   coverage=coverage, coverage_weight=w)
+        rows = json.loads((self.out / "quality" / "quality.json").read_text())["candidates"]
+        probs = np.array([r["probability"] for r in rows], float)
+        out = {"scored": len(quality), "low": int((quality < self.cfg.threshold).sum()),
+               "mean_probability": float(np.mean(probs)) if len(probs) else None, "coverage_weight": w}
+        if coverage is not None and rows:
+            out["mean_coverage"] = round(float(np.mean([r["coverage"] for r in rows])), 4)
+            out["mean_quality"] = round(float(np.mean(quality)), 4)
+        return {**out, "render_and_score_s": round(time.perf_counter() - t, 1)}
 
     def quality(self):
         from flynerf.ground.planner.quality import load_quality

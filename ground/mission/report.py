@@ -188,8 +188,8 @@ def write_report(m) -> dict:
             pred = m.scorer.score(imgs) if m.scorer is not None else [np.nan, np.nan]
             rI, rII = ev["views"]["heldout/I"][k], ev["views"]["heldout/II"][k]
             cells.append(f"<tr><td><img src='{_img(paths[0])}' width=200></td>"
-                         f"<td><img src='{_img(paths[1])}' width=200><br>quality {pred[0]:.2f}, {rI['psnr']:.1f} dB, "
-                         f"SSIM {rI['ssim']:.2f}</td><td><img src='{_img(paths[2])}' width=200><br>quality {pred[1]:.2f}, "
+                         f"<td><img src='{_img(paths[1])}' width=200><br>evaluator {pred[0]:.2f}, {rI['psnr']:.1f} dB, "
+                         f"SSIM {rI['ssim']:.2f}</td><td><img src='{_img(paths[2])}' width=200><br>evaluator {pred[1]:.2f}, "
                          f"{rII['psnr']:.1f} dB, SSIM {rII['ssim']:.2f}</td></tr>")
         body.append("<h2>Before / after (the paper's Table I)</h2><table border=1><tr><th>ground truth</th>"
                     "<th>flight I</th><th>flight II</th></tr>" + "".join(cells) + "</table>")
@@ -209,7 +209,12 @@ def write_report(m) -> dict:
                     f"range){'' if c.input_filter else ' — the filter was off for this mission'}.</p><table border=1 "
                     "cellpadding=4><tr><th>model</th><th>images trained on</th><th>rejected</th><th>why</th></tr>"
                     + "".join(rows) + "</table>")
-    body.append(f"<h2>Quality map and paths</h2><img src='{_map_figure(m)}'>")
+    w = c.coverage_weight
+    what = ("the evaluator's probability" if w == 0 else
+            f"{1 - w:g} x the evaluator's probability + {w:g} x the view coverage (the fraction of the candidate's "
+            "render that at least two of flight I's views saw)")
+    body.append(f"<h2>Quality map and paths</h2><p>a candidate's quality: {what}; below {c.threshold:g} it is low."
+                f"</p><img src='{_map_figure(m)}'>")
     body.append(f"<h2>Point clouds</h2><img src='{_cloud_figure(m)}'>")
     body.append("<h2>Stages</h2><pre>" + html.escape(json.dumps(rec, indent=1)) + "</pre>")
     page = ("<!doctype html><html><head><meta charset='utf-8'><title>FlyNeRF mission report</title>"

@@ -1,0 +1,117 @@
+"""View coverage: how much of what a candidate would see the NeRF's training views saw.
+
+The evaluator judges a render by its look alone, and on scenes unlike its training data it
+misses whole kinds of failure: on the simulator's ``tower_yard`` test scene it scored sharp,
+correct top-down views of flat ground (30 dB) near 0 and foggy horizon views (12 dB) near 1
+(Spearman of its probability with the true PSNR at the demo's candidates: 0.10). The NeRF
+itself knows where it was shown. Every pixel of a candidate's render lands on a surface point
+(at the rendered depth); that point is **covered** when at least ``min_views`` training
+cameras see it:
+
+* inside their frame (projected through their pinhole and, if given, Brown-Conrady distortion);
+* not hidden: the training view's own rendered depth at that pixel agrees with the point's
+  distance within ``depth_tol`` (relative);
+* from no farther than ``max_distance_ratio`` times the candidate's distance: a view from
+  much farther never resolved the detail a closer one shows.
+
+A candidate's coverage is the fraction of its pixels covered. Measured on the three demo
+missions' flight-I NeRFs (Spearman with the true PSNR, 60 candidates / 40 held-out poses each):
+courtyard 0.55 / 0.75, tower_yard 0.82 / 0.85, monument 0.73 / 0.48.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from flynerf.shared.messages import Intrinsics
+
+__all__ = ["CoverageConfig", "ViewCoverage"]
+
+
+@dataclass(frozen=True)
+class CoverageConfig:
+    min_views: int = 2
+    depth_tol: float = 0.1
+    max_distance_ratio: float = 2.0
+    max_width: int = 160
+    """training views' depth maps are rendered at most this wide (the test is per pixel of the
+    candidate; the training depth only needs to say what is in front)"""
+
+
+def _scaled(k: Intrinsics, width: int) -> Intrinsics:
+    if k.width <= width:
+        return k
+    s = width / k.width
+    h = max(1, round(k.height * s))
+    return Intrinsics(width, h, k.fx * s, k.fy * h / k.height, k.cx * s, k.cy * h / k.height, k.distortion)
+
+
+def _project(points: np.ndarray, c2w: np.ndarray, k: Intrinsics):
+    """Pixel coordinates (u, v), distance and camera-z of world ``points`` in OpenCV camera ``c2w``."""
+    xc = (points - c2w[:3, 3]) @ c2w[:3, :3]
+    z = xc[:, 2]
+    zs = np.where(z > 1e-6, z, 1e-6)
+    x, y = xc[:, 0] / zs, xc[:, 1] / zs
+    if k.distortion is not None:
+        k1, k2, p1, p2 = k.distortion
+        r2 = x * x + y * y
+        radial = 1 + k1 * r2 + k2 * r2 * r2
+        x, y = (x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
+                y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y)
+    return k.fx * x + k.cx, k.fy * y + k.cy, np.linalg.norm(xc, axis=1), z
+
+
+class ViewCoverage:
+    """The training views (OpenCV camera-to-world, intrinsics) and their rendered depth maps
+    (distance along each pixel's ray, as :func:`flynerf.ground.nerf.render.render_view` gives)."""
+
+    def __init__(self, cam2worlds, intrinsics: list[Intrinsics], depths: list[np.ndarray],
+                 cfg: CoverageConfig = CoverageConfig()):
+        if not (len(cam2worlds) == len(intrinsics) == len(depths)):
+            raise ValueError(f"need one intrinsics and one depth map per view: got {len(cam2worlds)} poses, "
+                             f"{len(intrinsics)} intrinsics, {len(depths)} depth maps")
+        for i, (k, d) in enumerate(zip(intrinsics, depths)):
+            if np.shape(d) != (k.height, k.width):
+                raise ValueError(f"view {i}: depth map of shape {np.shape(d)}, its camera is {k.width}x{k.height}")
+        self.cams = [np.asarray(c, float) for c in cam2worlds]
+        self.intrinsics = list(intrinsics)
+        self.depths = [np.asarray(d, float) for d in depths]
+        self.cfg = cfg
+
+    @classmethod
+    def from_model(cls, model, cam2worlds, intrinsics: list[Intrinsics], cfg: CoverageConfig = CoverageConfig()):
+        """Render each training view's depth with ``model`` (at most ``cfg.max_width`` wide)."""
+        from flynerf.ground.nerf.render import render_view
+
+        ks = [_scaled(k, cfg.max_width) for k in intrinsics]
+        depths = [render_view(model, np.asarray(c, float), k).depth.reshape(k.height, k.width)
+                  for c, k in zip(cam2worlds, ks)]
+        return cls(cam2worlds, ks, depths, cfg)
+
+    def views_seeing(self, points: np.ndarray, distance: np.ndarray) -> np.ndarray:
+        """How many training views see each world point (P, 3), ``distance`` (P,) being how far
+        the candidate is from it."""
+        points = np.asarray(points, float).reshape(-1, 3)
+        distance = np.asarray(distance, float).reshape(-1)
+        c = self.cfg
+        n = np.zeros(len(points), np.int32)
+        for c2w, k, depth in zip(self.cams, self.intrinsics, self.depths):
+            u, v, r, z = _project(points, c2w, k)
+            inside = (z > 1e-3) & (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
+            ui = np.clip(u, 0, k.width - 1).astype(np.int64)
+            vi = np.clip(v, 0, k.height - 1).astype(np.int64)
+            n += inside & (np.abs(depth[vi, ui] - r) <= c.depth_tol * r) & (r <= c.max_distance_ratio * distance)
+        return n
+
+    def fraction(self, cam2world: np.ndarray, intr: Intrinsics, depth: np.ndarray) -> float:
+        """Covered fraction of a candidate's pixels, from its rendered ``depth`` (H*W or H, W)."""
+        from flynerf.ground.nerf.rays import image_rays
+
+        depth = np.asarray(depth, float).reshape(-1)
+        if depth.size != intr.width * intr.height:
+            raise ValueError(f"depth of {depth.size} values for a {intr.width}x{intr.height} camera")
+        o, d = image_rays(np.asarray(cam2world, float), intr)
+        points = o.astype(float) + d.astype(float) * depth[:, None]
+        return float(np.mean(self.views_seeing(points, depth) >= self.cfg.min_views))
