@@ -6,7 +6,7 @@ import numpy as np
 
 from flynerf.shared.messages import Intrinsics
 
-__all__ = ["undistort", "camera_dirs", "image_rays"]
+__all__ = ["undistort", "camera_dirs", "image_rays", "project"]
 
 
 def undistort(x: np.ndarray, y: np.ndarray, dist, iters: int = 10) -> tuple[np.ndarray, np.ndarray]:
@@ -41,3 +41,19 @@ def image_rays(c2w: np.ndarray, intr: Intrinsics) -> tuple[np.ndarray, np.ndarra
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
     o = np.broadcast_to(np.asarray(c2w, np.float64)[:3, 3], d.shape)
     return o.astype(np.float32), d.astype(np.float32)
+
+
+def project(points: np.ndarray, c2w: np.ndarray, k: Intrinsics):
+    """World ``points`` (P, 3) in OpenCV camera ``c2w``: pixel coordinates (u, v; pixel centres at
+    +0.5, the inverse of :func:`image_rays`, distortion included), distance and camera-frame z."""
+    xc = (points - c2w[:3, 3]) @ c2w[:3, :3]
+    z = xc[:, 2]
+    zs = np.where(z > 1e-6, z, 1e-6)
+    x, y = xc[:, 0] / zs, xc[:, 1] / zs
+    if k.distortion is not None:
+        k1, k2, p1, p2 = k.distortion
+        r2 = x * x + y * y
+        radial = 1 + k1 * r2 + k2 * r2 * r2
+        x, y = (x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
+                y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y)
+    return k.fx * x + k.cx, k.fy * y + k.cy, np.linalg.norm(xc, axis=1), z

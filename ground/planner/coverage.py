@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flynerf.ground.nerf.rays import image_rays, project
 from flynerf.shared.messages import Intrinsics
 
 __all__ = ["CoverageConfig", "ViewCoverage"]
@@ -46,21 +47,6 @@ def _scaled(k: Intrinsics, width: int) -> Intrinsics:
     s = width / k.width
     h = max(1, round(k.height * s))
     return Intrinsics(width, h, k.fx * s, k.fy * h / k.height, k.cx * s, k.cy * h / k.height, k.distortion)
-
-
-def _project(points: np.ndarray, c2w: np.ndarray, k: Intrinsics):
-    """Pixel coordinates (u, v), distance and camera-z of world ``points`` in OpenCV camera ``c2w``."""
-    xc = (points - c2w[:3, 3]) @ c2w[:3, :3]
-    z = xc[:, 2]
-    zs = np.where(z > 1e-6, z, 1e-6)
-    x, y = xc[:, 0] / zs, xc[:, 1] / zs
-    if k.distortion is not None:
-        k1, k2, p1, p2 = k.distortion
-        r2 = x * x + y * y
-        radial = 1 + k1 * r2 + k2 * r2 * r2
-        x, y = (x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
-                y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y)
-    return k.fx * x + k.cx, k.fy * y + k.cy, np.linalg.norm(xc, axis=1), z
 
 
 class ViewCoverage:
@@ -98,7 +84,7 @@ class ViewCoverage:
         c = self.cfg
         n = np.zeros(len(points), np.int32)
         for c2w, k, depth in zip(self.cams, self.intrinsics, self.depths):
-            u, v, r, z = _project(points, c2w, k)
+            u, v, r, z = project(points, c2w, k)
             inside = (z > 1e-3) & (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
             ui = np.clip(u, 0, k.width - 1).astype(np.int64)
             vi = np.clip(v, 0, k.height - 1).astype(np.int64)
@@ -107,8 +93,6 @@ class ViewCoverage:
 
     def fraction(self, cam2world: np.ndarray, intr: Intrinsics, depth: np.ndarray) -> float:
         """Covered fraction of a candidate's pixels, from its rendered ``depth`` (H*W or H, W)."""
-        from flynerf.ground.nerf.rays import image_rays
-
         depth = np.asarray(depth, float).reshape(-1)
         if depth.size != intr.width * intr.height:
             raise ValueError(f"depth of {depth.size} values for a {intr.width}x{intr.height} camera")

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from flynerf.ground.nerf.rays import image_rays
-from flynerf.ground.planner.coverage import CoverageConfig, ViewCoverage, _project
+from flynerf.ground.nerf.rays import project
+from flynerf.ground.planner.coverage import CoverageConfig, ViewCoverage
 from flynerf.shared.geometry import cam2world_from_yaw_pitch
 from flynerf.shared.messages import Intrinsics
 
@@ -69,7 +70,7 @@ def test_projection_inverts_the_rays_with_distortion():
     c2w = cam2world_from_yaw_pitch((1.0, -2.0, 5.0), 30.0, -40.0)
     o, d = image_rays(c2w, k)
     pts = o.astype(float) + d.astype(float) * 7.0
-    u, v, r, z = _project(pts, c2w, k)
+    u, v, r, z = project(pts, c2w, k)
     yy, xx = np.mgrid[0 : k.height, 0 : k.width]
     np.testing.assert_allclose(u, xx.reshape(-1) + 0.5, atol=1e-3)
     np.testing.assert_allclose(v, yy.reshape(-1) + 0.5, atol=1e-3)
