@@ -41,9 +41,6 @@ def train_config(a):
         if a.distortion < 0:
             raise SystemExit(f"--distortion must be >= 0, got {a.distortion}")
         cfg = dataclasses.replace(cfg, distortion=a.distortion)
-    if a.supersample < 1:
-        raise SystemExit(f"--supersample must be >= 1, got {a.supersample}")
-    cfg = dataclasses.replace(cfg, supersample=a.supersample)
     model = dataclasses.replace(cfg.model, pose_refine=a.pose_refine)
     if a.sh_degree is not None:
         model = dataclasses.replace(model, field=dataclasses.replace(model.field, sh_degree=a.sh_degree))
@@ -59,8 +56,6 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sh-degree", type=int, default=None, help="view-dependent colour degree (0-3)")
     p.add_argument("--distortion", type=float, default=None,
                    help="weight of the distortion loss (mip-NeRF 360's; default: TrainConfig's)")
-    p.add_argument("--supersample", type=int, default=1,
-                   help="rays per training pixel, averaged (stratified over the pixel; default 1)")
     p.add_argument("--open-sky", action="store_true",
                    help="unbounded z-up scene: only sky above the box of interest's top, outside it "
                         "(the environment map shows it); for drone captures with scene bounds")

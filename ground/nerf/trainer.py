@@ -48,10 +48,6 @@ class TrainConfig:
     """weight of the distortion loss (mip-NeRF 360's; :func:`.volume.distortion`, distances in
     normalised units, inside the box of interest); 0 = off, None = by preset (see
     :func:`apply_preset`: 0.01 for objects, off for scenes)"""
-    supersample: int = 1
-    """render each training pixel as the mean of this many sub-pixel rays (stratified over the
-    pixel), as a camera's pixel integrates its footprint; ``rays_per_step`` counts rays, so a
-    step sees ``rays_per_step // supersample`` pixels"""
     lr_small: float = 0.01
     """learning rate of the environment map and appearance terms"""
     lr_pose: float = 5e-4
@@ -168,29 +164,6 @@ class Trainer:
         self.rays_d = torch.from_numpy(np.concatenate(ds_))
         self.rays_rgb = torch.from_numpy(np.concatenate(rgbs).astype(np.float32))
         self.rays_img = torch.from_numpy(np.concatenate(ids))
-        tr = self.ds.train_idx
-        self.img_axes = torch.from_numpy(np.stack([self.ds.cam2world[i][:3, :3] for i in tr]).astype(np.float32))
-        self.img_focal = torch.tensor([[self.ds.intrinsics[i].fx, self.ds.intrinsics[i].fy] for i in tr], dtype=torch.float32)
-
-    def _sub_rays(self, idx: torch.Tensor, s: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``s`` rays through each pixel ``idx``, one in each of ``s`` strata of the pixel (a
-        k x k grid for s = k^2, else horizontal bands), jittered: (origins, directions, image)
-        of ``len(idx) * s`` rays, the pixel's rays together. The lens distortion's change across
-        one pixel is left out."""
-        n = len(idx)
-        idx = idx.repeat_interleave(s)
-        img = self.rays_img[idx]
-        axes, focal = self.img_axes[img], self.img_focal[img]
-        k = int(round(s ** 0.5))
-        cols, rows = (k, k) if k * k == s else (1, s)
-        cell = torch.arange(s).repeat(n)
-        jit = torch.rand(len(idx), 2, generator=self.gen)
-        du = ((cell % cols).float() + jit[:, 0]) / cols - 0.5
-        dv = ((cell // cols).float() + jit[:, 1]) / rows - 0.5
-        d = self.rays_d[idx]
-        d = d / (d * axes[:, :, 2]).sum(-1, keepdim=True)  # back to z = 1 in the camera
-        d = d + axes[:, :, 0] * (du / focal[:, 0])[:, None] + axes[:, :, 1] * (dv / focal[:, 1])[:, None]
-        return self.rays_o[idx], d / d.norm(dim=-1, keepdim=True), img
 
     def _make_optim(self) -> None:
         m = self.model
@@ -232,17 +205,10 @@ class Trainer:
     def train_step(self, frac: float) -> tuple[float, int]:
         m = self.model
         m.train()
-        s = max(1, int(self.cfg.supersample))
-        idx = torch.randint(0, len(self.rays_o), (max(1, self.cfg.rays_per_step // s),), generator=self.gen)
-        if s == 1:
-            img = self.rays_img[idx]
-            out = m(self.rays_o[idx], self.rays_d[idx], img, jitter=self.gen)
-            rgb = out.rgb
-        else:
-            o, d, img = self._sub_rays(idx, s)
-            out = m(o, d, img, jitter=self.gen)
-            rgb = out.rgb.view(len(idx), s, 3).mean(1)
-        loss = torch.mean((rgb - self.rays_rgb[idx]) ** 2)
+        idx = torch.randint(0, len(self.rays_o), (self.cfg.rays_per_step,), generator=self.gen)
+        img = self.rays_img[idx]
+        out = m(self.rays_o[idx], self.rays_d[idx], img, jitter=self.gen)
+        loss = torch.mean((out.rgb - self.rays_rgb[idx]) ** 2)
         total = loss
         if (self.cfg.distortion or 0.0) > 0 and out.distortion is not None:
             total = total + self.cfg.distortion * out.distortion.mean()

@@ -210,30 +210,3 @@ def test_open_sky_leaves_what_is_above_the_box_to_the_environment_map():
     for fast in (False, True):
         assert acc[False, fast][0] > 0.99 and acc[True, fast][0] < 1e-6  # up: fog without, sky with
         assert acc[True, fast][1] > 0.99  # down: the grid either way
-
-
-def test_supersampled_rays_cover_their_own_pixel(tiny_blender):
-    """Each pixel's sub-rays project back inside that pixel, one per stratum, and a step with
-    them trains (the pixel's colour is the mean of its rays)."""
-    import dataclasses
-
-    ds = load_dataset(tiny_blender)
-    tr = Trainer(ds, dataclasses.replace(CFG, supersample=4), log=lambda m: None)
-    idx = torch.randint(0, len(tr.rays_o), (64,), generator=torch.Generator().manual_seed(1))
-    o, d, img = tr._sub_rays(idx, 4)
-    assert o.shape == d.shape == (256, 3) and torch.equal(img, tr.rays_img[idx].repeat_interleave(4))
-    for r in range(len(d)):
-        j = int(img[r])
-        i = ds.train_idx[j]
-        k = ds.intrinsics[i]
-        c2w = ds.cam2world[i]
-        xc = c2w[:3, :3].T @ d[r].double().numpy()
-        u, v = k.fx * xc[0] / xc[2] + k.cx, k.fy * xc[1] / xc[2] + k.cy
-        pix = int(idx[r // 4]) - int((tr.rays_img == j).nonzero()[0])
-        pu, pv = pix % k.width, pix // k.width
-        assert pu <= u <= pu + 1 and pv <= v <= pv + 1, (r, u, v, pu, pv)
-        # the stratum: sub-ray s of a pixel lies in quadrant s of it
-        s = r % 4
-        assert (u - pu >= 0.5) == bool(s % 2) and (v - pv >= 0.5) == bool(s // 2)
-    loss, _ = tr.train_step(0.0)
-    assert np.isfinite(loss)
