@@ -111,6 +111,10 @@ def _drone(i: int, body) -> DroneEntry:
         d = fields[k]
         if d is not None and not isinstance(d, tuple) and not (isinstance(v, type(d)) or (isinstance(d, float) and isinstance(v, int))):
             raise ConfigError(f"{where}.set.{k} must be {type(d).__name__}, got {v!r}")
+    try:
+        MissionConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in sets.items()})
+    except ValueError as e:
+        raise ConfigError(f"{where}.set: {e}") from None
     return DroneEntry(id=body["id"], quality=body.get("quality", "default"), seed=int(body.get("seed", 0)),
                       survey_flight=str(body.get("survey_flight", "survey")), plan_id=str(body.get("plan_id", "plan1")),
                       plan_seq=int(body.get("plan_seq", 1)), geofence=_vec(f"{where}.geofence", body.get("geofence"), 6),

@@ -67,6 +67,12 @@ class MissionConfig:
     # waiting on the drone
     flight_timeout_s: float = 900.0
 
+    def __post_init__(self):
+        if not 0.0 <= self.coverage_weight <= 1.0:
+            raise ValueError(f"coverage_weight must lie in [0, 1] (0 = the evaluator alone), got {self.coverage_weight}")
+        if not 0.0 < self.threshold < 1.0:
+            raise ValueError(f"threshold is a probability in (0, 1), got {self.threshold}")
+
 
 PRESETS = {
     "quick": dict(train_s_I=40.0, train_s_II=25.0, candidate_increment_m=5.0, max_extra=10, eval_poses=24,

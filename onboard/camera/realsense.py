@@ -5,8 +5,10 @@ asked, at a configurable resolution and rate — from the live camera, from a re
 
 The same sensor-level path serves all three: the colour (and depth) sensor is opened on the
 matching stream profile and started into its own ``rs.frame_queue``; a reader thread pairs
-each colour frame with the depth frame of the same moment (within half a frame period; a
-colour frame whose depth does not come within two periods goes on without it), aligns the
+each colour frame with the depth frame of the same moment (within half a frame period; from a
+live camera a colour frame whose depth does not come within two periods goes on without it,
+from a recording only once a later depth frame has come or the recording has ended — a
+recording is paused until every sensor listens, so its first frames keep their depth), aligns the
 depth to the colour camera (:func:`align_depth_to_colour`: librealsense's ``rs.align`` needs
 frame sets its syncer builds, and its syncer does not pair frames of software devices or of
 their recordings) and turns them into a :class:`CapturedImage`, kept in a short queue: from
@@ -207,6 +209,8 @@ class RealSenseCamera:
         for s, prof, fq in self._streams:
             by_sensor.setdefault(s, []).append((prof, fq))
         self._open = []
+        if self._playback is not None:  # a recording plays from its first sensor's start: hold it until all listen
+            self._playback.pause()
         for s, items in by_sensor.items():
             profiles = [prof for prof, _ in items]
             s.open(profiles if len(profiles) > 1 else profiles[0])
@@ -216,6 +220,8 @@ class RealSenseCamera:
                 qs = {prof.stream_type(): fq for prof, fq in items}
                 s.start(lambda f, qs=qs: qs[f.get_profile().stream_type()].enqueue(f))
             self._open.append(s)
+        if self._playback is not None:
+            self._playback.resume()
         self._thread = threading.Thread(target=self._run, name="realsense", daemon=True)
         self._thread.start()
 
@@ -320,8 +326,9 @@ class RealSenseCamera:
                     later = any(dt > dev_ms + period_ms / 2 for dt, _ in depths)
                     if match:
                         depth_m = align_depth_to_colour(match[0], self._depth_intr, self.intrinsics, self._depth2colour)
-                    elif not (later or ended or time.monotonic() - since > 2 * period_ms / 1000 + 0.05):
-                        break  # its depth may still come
+                    elif not (later or ended or (self._playback is None
+                                                 and time.monotonic() - since > 2 * period_ms / 1000 + 0.05)):
+                        break  # its depth may still come (a recording's does, however late it is read)
                     else:
                         self.without_depth += 1
                 pending.pop(0)

@@ -45,6 +45,7 @@ def test_relative_paths_are_from_the_config_folder(tmp_path):
     ({**GOOD, "drones": [{"id": "a", "quality": "best"}]}, "quality must be one of"),
     ({**GOOD, "drones": [{"id": "a", "set": {"nope": 1}}]}, r"set\.nope: not a mission setting"),
     ({**GOOD, "drones": [{"id": "a", "set": {"max_extra": "many"}}]}, r"set\.max_extra must be int"),
+    ({**GOOD, "drones": [{"id": "a", "set": {"coverage_weight": 2.0}}]}, r"set: coverage_weight must lie in \[0, 1\]"),
     ({**GOOD, "drones": [{"id": "a", "colour": "red"}]}, r"unknown key\(s\) colour"),
     ({**GOOD, "zenoh": {"port": 1}}, "zenoh takes only"),
     ({**GOOD, "parallel_jobs": 0}, "parallel_jobs"),

@@ -118,3 +118,13 @@ def test_quality_map_blends_coverage_into_the_evaluators_probability(tmp_path):
     np.testing.assert_allclose(loaded, q, atol=1e-6)
     alone = score_candidates(model, scorer, cands, k, tmp_path / "p")  # the paper's map
     np.testing.assert_allclose(alone, [r["probability"] for r in rows], atol=1e-5)
+
+
+def test_mission_refuses_a_coverage_weight_outside_0_1():
+    from flynerf.ground.mission.config import MissionConfig, preset
+
+    with pytest.raises(ValueError, match=r"coverage_weight must lie in \[0, 1\]"):
+        MissionConfig(coverage_weight=1.5)
+    with pytest.raises(ValueError, match=r"threshold is a probability"):
+        preset("quick", threshold=7)
+    assert preset("default", coverage_weight=0.0).coverage_weight == 0.0
