@@ -49,7 +49,9 @@ class MissionConfig:
     0 = the paper's map, the evaluator alone. Half and half: on the three demo missions'
     flight-I candidates (Spearman with the true PSNR at 60 of them) the evaluator alone gave
     courtyard 0.75, tower_yard 0.10, monument 0.74; coverage alone 0.55 / 0.82 / 0.73; the
-    blend 0.68 / 0.56 / 0.80 — no scene left to a judge that cannot see its failure"""
+    blend 0.68 / 0.56 / 0.80. As a map the blend is the better one where the evaluator is weak;
+    whether the *missions* gain is not settled: tower_yard seed 1 rose 2.75 dB with it against
+    1.25 without, seed 4 2.89 against 3.80 (one run each)"""
     threshold: float = 0.7
     max_jump: float = 0.4
     min_region: int = 2
