@@ -17,7 +17,10 @@ recovery) is :mod:`.service`.
 
 from __future__ import annotations
 
+import asyncio
 import logging
+import math
+import time
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -49,7 +52,8 @@ class CaptureReport:
 
 class Agent:
     def __init__(self, flight: Flight, poses: PoseBuffer, camera: CameraFn, intrinsics: Intrinsics,
-                 streamer: FrameStreamer, mount_offset_m=(0.0, 0.0, 0.0), pose_source_name: str = "telemetry"):
+                 streamer: FrameStreamer, mount_offset_m=(0.0, 0.0, 0.0), pose_source_name: str = "telemetry",
+                 pose_wait_s: float = 2.0):
         self.flight = flight
         self.poses = poses
         self.camera = camera
@@ -57,14 +61,24 @@ class Agent:
         self.streamer = streamer
         self.mount_offset_m = tuple(mount_offset_m)
         self.pose_source_name = pose_source_name
+        self.pose_wait_s = pose_wait_s
 
     def _state(self, state: str, message: str = "") -> None:
+        if state != self.streamer.state or message != self.streamer.message:
+            log.info("state %s%s", state, f": {message}" if message else "")
         self.streamer.state, self.streamer.message = state, message
         self.streamer.publish_status()
 
     async def capture_here(self, pitch_deg: float) -> None:
+        """Trigger the camera (on a worker thread: telemetry and setpoints go on meanwhile),
+        then tag the frame with the pose at its capture time. Pose samples arrive late (the
+        link's latency, a busy CPU), so the tag waits up to ``pose_wait_s`` for a sample at or
+        after the capture time before interpolating; without one it is a PoseError."""
         mount = CameraMount(self.mount_offset_m, pitch_deg)
-        rgb, t, *depth = self.camera(mount)
+        rgb, t, *depth = await asyncio.to_thread(self.camera, mount)
+        deadline = time.monotonic() + self.pose_wait_s
+        while (self.poses.newest_s() or -math.inf) < t and time.monotonic() < deadline:
+            await asyncio.sleep(0.01)  # (an empty buffer waits too, then says "no pose yet")
         c2w = self.poses.camera_at(t, mount)
         self.streamer.capture(CapturedImage(t, self.intrinsics, rgb=rgb, depth_m=depth[0] if depth else None), cam2world=c2w,
                               pose_source=self.pose_source_name)
@@ -77,6 +91,7 @@ class Agent:
 
         async def at(i, pose):
             rep.reached += 1
+            log.info("pose %d/%d reached at %s", i + 1, len(poses), np.round(pose.position_m, 2).tolist())
             if pose.capture:
                 try:
                     await self.capture_here(pose.pitch_deg)

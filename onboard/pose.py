@@ -89,6 +89,11 @@ class PoseBuffer:
     def __len__(self) -> int:
         return len(self._t)
 
+    def newest_s(self) -> float | None:
+        """The time of the newest sample (None when empty)."""
+        with self._lock:
+            return self._t[-1] if self._t else None
+
     def at(self, t_s: float) -> np.ndarray:
         """Body-to-world 4x4 at ``t_s``; PoseError if no sample lies within ``max_gap_s``."""
         with self._lock:

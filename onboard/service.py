@@ -93,8 +93,7 @@ class AgentService:
     # -- the flight loop
 
     def _state(self, state: str, message: str = "") -> None:
-        self.streamer.state, self.streamer.message = state, message
-        self.streamer.publish_status()
+        self.agent._state(state, message)  # published and logged
         sdnotify.notify(STATUS=f"{state} {message}".strip())
 
     async def _watchdog(self, period_s: float) -> None:

@@ -2,8 +2,10 @@
 
 Layout: ``ROOT/<flight_id>/<seq:08d>.msgpack`` holds the exact encoded :class:`Frame` message
 that was (or will be) published, so a re-send is byte-identical. Writes are atomic (temporary
-file, fsync, rename); a half-written temporary file left by a crash is removed on open, and the
-index is rebuilt from the files, so the store survives restarts. A disk quota, and the disk
+file, fsync, rename); the temporary file is named after the writing process, and opening the
+store removes only those whose process is gone (a crash's half-written leftovers), never one
+that a live writer is still filling — any process may open the store to read it while the agent
+writes. The index is rebuilt from the files, so the store survives restarts. A disk quota, and the disk
 really filling up, both refuse the write with :class:`StoreFullError` and leave what is stored
 untouched.
 """
@@ -26,6 +28,20 @@ class StoreFullError(OSError):
     """The store's quota or the disk is full; nothing was written."""
 
 
+def _writer_alive(tmp_name: str) -> bool:
+    """Whether the process that named this temporary file (``.tmpSEQ-PID``) still runs."""
+    pid = tmp_name.rpartition("-")[2]
+    if not pid.isdigit():
+        return False
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, someone else's
+        return True
+    return True
+
+
 class CaptureStore:
     """Frames on disk, keyed by (flight_id, seq); safe to use from several threads."""
 
@@ -44,7 +60,8 @@ class CaptureStore:
             seqs: dict[int, int] = {}
             for f in flight_dir.iterdir():
                 if f.name.startswith(".tmp"):
-                    f.unlink(missing_ok=True)  # a write that a crash interrupted
+                    if not _writer_alive(f.name):
+                        f.unlink(missing_ok=True)  # a write that a crash interrupted
                 elif f.suffix == _SUFFIX and f.stem.isdigit():
                     size = f.stat().st_size
                     seqs[int(f.stem)] = size
@@ -67,7 +84,7 @@ class CaptureStore:
                     f"({self.used_bytes} used, frame needs {len(data)})",
                 )
             path.parent.mkdir(exist_ok=True)
-            tmp = path.parent / f".tmp{seq:08d}"
+            tmp = path.parent / f".tmp{seq:08d}-{os.getpid()}"
             try:
                 with open(tmp, "wb") as f:
                     f.write(data)

@@ -48,6 +48,23 @@ class Procs:
                 p.kill()
                 p.wait(timeout=5)
 
+    def log_tails(self, chars: int = 3000) -> str:
+        out = []
+        for p in self.started:
+            text = p.log_path.read_text(errors="replace") if p.log_path.exists() else ""
+            out.append(f"----- {p.log_path.name} (pid {p.pid}, exit {p.poll()}) -----\n{text[-chars:]}")
+        return "\n".join(out)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """A failed test that started processes shows the tail of each one's log in its report."""
+    outcome = yield
+    rep = outcome.get_result()
+    ps = getattr(item, "funcargs", {}).get("procs")
+    if rep.when == "call" and rep.failed and isinstance(ps, Procs):
+        rep.sections.append(("child process logs", ps.log_tails()))
+
 
 @pytest.fixture
 def procs(tmp_path):

@@ -1,3 +1,7 @@
+import os
+import subprocess
+import sys
+
 import pytest
 
 from flynerf.onboard.store import CaptureStore, StoreFullError
@@ -9,13 +13,16 @@ def test_put_get_and_restart(tmp_path):
         assert s.next_seq("f1") == i
         s.put("f1", i, b"frame%d" % i)
     # a crash mid-write leaves a temporary file: the next open removes it and ignores it
-    (tmp_path / "f1" / ".tmp00000005").write_bytes(b"half")
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    (tmp_path / "f1" / f".tmp00000005-{int(dead.stdout)}").write_bytes(b"half")
+    # ... but a write still in progress (a live process's) is left alone
+    (tmp_path / "f1" / f".tmp00000006-{os.getpid()}").write_bytes(b"being written")
     s2 = CaptureStore(tmp_path)
     assert s2.seqs("f1") == [0, 1, 2, 3, 4]
     assert s2.next_seq("f1") == 5
     assert s2.get("f1", 3) == b"frame3"
     assert s2.get("f1", 9) is None
-    assert not (tmp_path / "f1" / ".tmp00000005").exists()
+    assert [f.name for f in (tmp_path / "f1").glob(".tmp*")] == [f".tmp00000006-{os.getpid()}"]
     assert s2.used_bytes == sum(len(b"frame%d" % i) for i in range(5))
 
 
