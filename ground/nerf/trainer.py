@@ -56,6 +56,9 @@ class TrainConfig:
     """carve empty space where views see the declared background (only if one is declared)"""
     carve_min_views: int = 2
     appearance_reg: float = 1e-2
+    new_ray_fraction: float = 0.0
+    """in a warm-started run (:func:`warm_start`), this share of each step's rays is drawn from
+    the images the earlier run did not have (the rest from all images); 0 = uniform over all"""
     seed: int = 0
     device: str = "cpu"
     preset: str = "auto"
@@ -164,6 +167,20 @@ class Trainer:
         self.rays_d = torch.from_numpy(np.concatenate(ds_))
         self.rays_rgb = torch.from_numpy(np.concatenate(rgbs).astype(np.float32))
         self.rays_img = torch.from_numpy(np.concatenate(ids))
+        self.new_images: list[int] = []  #: the images a warm start added (train-set positions)
+        self.new_rays: torch.Tensor | None = None  #: their rays' indices
+
+    def mark_new(self, images: list[int]) -> None:
+        self.new_images = [int(j) for j in images]
+        self.new_rays = torch.nonzero(torch.isin(self.rays_img, torch.tensor(self.new_images, dtype=torch.int64)))[:, 0]
+
+    def _ray_batch(self) -> torch.Tensor:
+        n, g = self.cfg.rays_per_step, self.gen
+        k = int(round(self.cfg.new_ray_fraction * n)) if self.new_rays is not None and len(self.new_rays) else 0
+        idx = torch.randint(0, len(self.rays_o), (n - k,), generator=g)
+        if k:
+            idx = torch.cat([idx, self.new_rays[torch.randint(0, len(self.new_rays), (k,), generator=g)]])
+        return idx
 
     def _make_optim(self) -> None:
         m = self.model
@@ -205,7 +222,7 @@ class Trainer:
     def train_step(self, frac: float) -> tuple[float, int]:
         m = self.model
         m.train()
-        idx = torch.randint(0, len(self.rays_o), (self.cfg.rays_per_step,), generator=self.gen)
+        idx = self._ray_batch()
         img = self.rays_img[idx]
         out = m(self.rays_o[idx], self.rays_d[idx], img, jitter=self.gen)
         loss = torch.mean((out.rgb - self.rays_rgb[idx]) ** 2)
@@ -326,6 +343,8 @@ def save_run(run: Path, tr: Trainer) -> None:
         "step": tr.step,
         "elapsed_s": tr.elapsed_s,
         "n_images": len(tr.ds.train_idx),
+        "images": [tr.ds.names[i] for i in tr.ds.train_idx] if tr.ds.names else [],
+        "new_images": list(tr.new_images),
         "background": None if tr.ds.background is None else [float(x) for x in tr.ds.background],
         "appearance": m.cfg.appearance,
         "dataset": str(tr.ds.root),
@@ -379,24 +398,40 @@ def resume(run: Path, ds: NerfDataset, log=None) -> Trainer:
     state = torch.load(Path(run) / "checkpoint.pt", weights_only=True)
     tr.carved_vertices = state.get("carved_vertices")
     tr.level, tr.step, tr.elapsed_s = body["level"], body["step"], body["elapsed_s"]
+    tr.mark_new(body.get("new_images", []))
     tr._make_optim()
     return tr
 
 
-def warm_start(run: Path, ds: NerfDataset, cfg: TrainConfig | None = None, log=None) -> Trainer:
+def warm_start(run: Path, ds: NerfDataset, cfg: TrainConfig | None = None, log=None,
+               keep_image_terms: bool = True, **overrides) -> Trainer:
     """A trainer on a *new* dataset (say, the survey plus extra images) that starts from the
-    field of ``run``: same scene box and grid, fresh optimisers and budget, per-image terms
-    (appearance, pose refinement) starting at zero for every image."""
+    field of ``run``: same scene box and grid, fresh optimisers and budget. An image the run
+    was trained on (same ``file_path``) keeps its per-image terms (appearance, pose
+    refinement) with ``keep_image_terms``; the others start at zero, and their rays are the
+    ones :attr:`TrainConfig.new_ray_fraction` favours. (A run saved before image names were
+    recorded has every image counted new.) ``overrides`` replace fields of the run's own
+    :class:`TrainConfig` (or of ``cfg``)."""
     body = json.loads((Path(run) / "config.json").read_text())
-    cfg = cfg or _cfg_from_json(body["train"])
+    cfg = dataclasses.replace(cfg or _cfg_from_json(body["train"]), **overrides)
     tr = Trainer(ds, cfg, SceneNorm.from_dict(body["norm"]), log=log)
     model, _ = load_run(run)
     if tr.model.field.res != body["res"]:
         tr.model.field.upsample(body["res"])
+    old = {name: j for j, name in enumerate(body.get("images", []))}
+    new = []
     with torch.no_grad():
         tr.model.field.density.data = model.field.density.data.clone()
         tr.model.field.colour.data = model.field.colour.data.clone()
         tr.model.env.data = model.env.data.clone()
+        for j, i in enumerate(ds.train_idx):
+            k = old.get(ds.names[i]) if ds.names else None
+            if k is None:
+                new.append(j)
+            elif keep_image_terms:
+                tr.model.appearance.data[j] = model.appearance.data[k]
+                tr.model.pose_delta.data[j] = model.pose_delta.data[k]
+    tr.mark_new(new)
     tr.model.occupancy = model.occupancy
     sched = tr.model.cfg.field.res_schedule
     tr.level = sched.index(body["res"]) if body["res"] in sched else len(sched) - 1  # the schedule goes on from here

@@ -55,7 +55,7 @@ def test_frames_sent_equal_frames_stored_equal_dataset(procs, tmp_path):
     store, out, n = tmp_path / "store", tmp_path / "ground", 40
     ground = procs.flynerf(*ground_args(out, port_d, "--listen", f"tcp/127.0.0.1:{port_g}",
                                         "--until-frames", str(n), "--timeout", "60"), name="ground")
-    drone = procs.flynerf(*onboard_args(store, port_d, n, 20, "--skip", "0,5,17,39", "--wait-ground", "10",
+    drone = procs.flynerf(*onboard_args(store, port_d, n, 10, "--skip", "0,5,17,39", "--wait-ground", "10",
                                         "--linger", "30"), name="drone")
     # a third peer injects bad messages on the frame key while the stream runs
     with zenoh.open(ZenohSettings.loopback(port_g, listen=False).to_config()) as s:
@@ -70,10 +70,13 @@ def test_frames_sent_equal_frames_stored_equal_dataset(procs, tmp_path):
             msgpack.packb({**good, "image": b"\xff\xd8" + bytes(25 * 2**20)}, use_bin_type=True),  # oversized
         ]
         pub = s.declare_publisher(keys.frame("drone1"), congestion_control=zenoh.CongestionControl.BLOCK)
+        other = s.declare_publisher(keys.frame("drone2"), congestion_control=zenoh.CongestionControl.BLOCK)
+        # (a put before the ground's subscription has reached this peer goes nowhere)
+        wait_for(lambda: pub.matching_status.matching and other.matching_status.matching, 20, "the ground's subscriber")
         for raw in bad:
             pub.put(raw)
         # a frame of drone1 published on drone2's key is refused too (ground follows all drones)
-        s.put(keys.frame("drone2"), (store / "f1" / "00000002.msgpack").read_bytes())
+        other.put((store / "f1" / "00000002.msgpack").read_bytes())
         assert ground.wait(timeout=60) == 0, ground.log_path.read_text()
     stats = json.loads((out / "ingest_stats.json").read_text())
     assert stats["rejected"] == len(bad) + 1, stats
