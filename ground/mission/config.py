@@ -24,9 +24,6 @@ class MissionConfig:
     # NeRF
     train_s_I: float = 100.0
     train_s_II: float = 60.0  #: flight II (and each baseline) continues from flight I's model this long
-    new_ray_fraction: float = 0.0
-    """flight II's (and each baseline's) training draws this share of its rays from the extra
-    images (flight I's model has seen the rest); 0 = uniform over all images"""
     open_sky: bool = False
     """with a region of interest: nothing but sky above its top outside it, so the NeRF's
     environment map shows the sky (SamplerConfig.open_sky; the world frame is z-up ENU).
@@ -77,8 +74,6 @@ class MissionConfig:
             raise ValueError(f"coverage_weight must lie in [0, 1] (0 = the evaluator alone), got {self.coverage_weight}")
         if not 0.0 < self.threshold < 1.0:
             raise ValueError(f"threshold is a probability in (0, 1), got {self.threshold}")
-        if not 0.0 <= self.new_ray_fraction < 1.0:
-            raise ValueError(f"new_ray_fraction is a share of the rays in [0, 1), got {self.new_ray_fraction}")
 
 
 PRESETS = {

@@ -216,7 +216,7 @@ class Mission:
             tr = resume(run, ds, log=lambda m: None)
             self.say(f"  resuming {name} at step {tr.step} ({tr.elapsed_s:.0f} s done)")
         elif warm_from:
-            tr = warm_start(warm_from, ds, log=lambda m: None, new_ray_fraction=self.cfg.new_ray_fraction)
+            tr = warm_start(warm_from, ds, log=lambda m: None)
         else:
             tr = Trainer(ds, cfg, log=lambda m: None)
         info = tr.fit(seconds=seconds, progress=False, checkpoint_dir=run, checkpoint_every_s=30,

@@ -56,9 +56,6 @@ class TrainConfig:
     """carve empty space where views see the declared background (only if one is declared)"""
     carve_min_views: int = 2
     appearance_reg: float = 1e-2
-    new_ray_fraction: float = 0.0
-    """in a warm-started run (:func:`warm_start`), this share of each step's rays is drawn from
-    the images the earlier run did not have (the rest from all images); 0 = uniform over all"""
     seed: int = 0
     device: str = "cpu"
     preset: str = "auto"
@@ -168,19 +165,6 @@ class Trainer:
         self.rays_rgb = torch.from_numpy(np.concatenate(rgbs).astype(np.float32))
         self.rays_img = torch.from_numpy(np.concatenate(ids))
         self.new_images: list[int] = []  #: the images a warm start added (train-set positions)
-        self.new_rays: torch.Tensor | None = None  #: their rays' indices
-
-    def mark_new(self, images: list[int]) -> None:
-        self.new_images = [int(j) for j in images]
-        self.new_rays = torch.nonzero(torch.isin(self.rays_img, torch.tensor(self.new_images, dtype=torch.int64)))[:, 0]
-
-    def _ray_batch(self) -> torch.Tensor:
-        n, g = self.cfg.rays_per_step, self.gen
-        k = int(round(self.cfg.new_ray_fraction * n)) if self.new_rays is not None and len(self.new_rays) else 0
-        idx = torch.randint(0, len(self.rays_o), (n - k,), generator=g)
-        if k:
-            idx = torch.cat([idx, self.new_rays[torch.randint(0, len(self.new_rays), (k,), generator=g)]])
-        return idx
 
     def _make_optim(self) -> None:
         m = self.model
@@ -222,7 +206,7 @@ class Trainer:
     def train_step(self, frac: float) -> tuple[float, int]:
         m = self.model
         m.train()
-        idx = self._ray_batch()
+        idx = torch.randint(0, len(self.rays_o), (self.cfg.rays_per_step,), generator=self.gen)
         img = self.rays_img[idx]
         out = m(self.rays_o[idx], self.rays_d[idx], img, jitter=self.gen)
         loss = torch.mean((out.rgb - self.rays_rgb[idx]) ** 2)
@@ -398,7 +382,7 @@ def resume(run: Path, ds: NerfDataset, log=None) -> Trainer:
     state = torch.load(Path(run) / "checkpoint.pt", weights_only=True)
     tr.carved_vertices = state.get("carved_vertices")
     tr.level, tr.step, tr.elapsed_s = body["level"], body["step"], body["elapsed_s"]
-    tr.mark_new(body.get("new_images", []))
+    tr.new_images = list(body.get("new_images", []))
     tr._make_optim()
     return tr
 
@@ -408,9 +392,11 @@ def warm_start(run: Path, ds: NerfDataset, cfg: TrainConfig | None = None, log=N
     """A trainer on a *new* dataset (say, the survey plus extra images) that starts from the
     field of ``run``: same scene box and grid, fresh optimisers and budget. An image the run
     was trained on (same ``file_path``) keeps its per-image terms (appearance, pose
-    refinement) with ``keep_image_terms``; the others start at zero, and their rays are the
-    ones :attr:`TrainConfig.new_ray_fraction` favours. (A run saved before image names were
-    recorded has every image counted new.) ``overrides`` replace fields of the run's own
+    refinement) with ``keep_image_terms``; the others (``new_images``) start at zero. (A run
+    saved before image names were recorded has every image counted new.) Measured on the
+    courtyard demo's flight II (seed 0, 280 steps): keeping them, held-out 10% PSNR 19.43 dB
+    against 19.32 reset; drawing half of each step's rays from the new images instead of
+    uniformly gave nothing (19.48, mean 22.61 against 22.99) and was not kept. ``overrides`` replace fields of the run's own
     :class:`TrainConfig` (or of ``cfg``)."""
     body = json.loads((Path(run) / "config.json").read_text())
     cfg = dataclasses.replace(cfg or _cfg_from_json(body["train"]), **overrides)
@@ -431,7 +417,7 @@ def warm_start(run: Path, ds: NerfDataset, cfg: TrainConfig | None = None, log=N
             elif keep_image_terms:
                 tr.model.appearance.data[j] = model.appearance.data[k]
                 tr.model.pose_delta.data[j] = model.pose_delta.data[k]
-    tr.mark_new(new)
+    tr.new_images = new
     tr.model.occupancy = model.occupancy
     sched = tr.model.cfg.field.res_schedule
     tr.level = sched.index(body["res"]) if body["res"] in sched else len(sched) - 1  # the schedule goes on from here

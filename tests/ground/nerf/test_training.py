@@ -62,7 +62,7 @@ def test_checkpoint_round_trip_and_resume(trained, tmp_path):
     assert tr2.step == 320
 
 
-def test_warm_start_keeps_the_images_it_knows_and_favours_the_new(trained, tmp_path):
+def test_warm_start_keeps_the_images_it_knows(trained, tmp_path):
     ds, tr = trained
     saved = tr.model.pose_delta.detach().clone()
     known = torch.randn_like(saved) * 1e-3  # recognisable per-image terms
@@ -74,14 +74,11 @@ def test_warm_start_keeps_the_images_it_knows_and_favours_the_new(trained, tmp_p
     # flight II: the same images in another order, plus one the run never saw
     order = list(ds.train_idx[::-1]) + [int(ds.test_idx[0])]
     ds2 = ds.subset(order)
-    tr2 = warm_start(tmp_path / "run", ds2, log=lambda m: None, new_ray_fraction=0.5)
+    tr2 = warm_start(tmp_path / "run", ds2, log=lambda m: None)
     assert tr2.new_images == [len(order) - 1]
     for j, i in enumerate(ds.train_idx[::-1]):
         assert torch.equal(tr2.model.pose_delta[j], known[list(ds.train_idx).index(i)])
     assert torch.equal(tr2.model.pose_delta[-1], torch.zeros(6))
-    new_share = float((tr2.rays_img[tr2._ray_batch()] == len(order) - 1).float().mean())
-    assert 0.5 <= new_share < 0.6  # half drawn from it, and its share of the uniform half
-    assert float((tr.rays_img[tr._ray_batch()] == 0).float().mean()) < 0.2  # a fresh run draws uniformly
     tr2.fit(steps=5, progress=False)
     save_run(tmp_path / "run2", tr2)
     assert resume(tmp_path / "run2", ds2, log=lambda m: None).new_images == [len(order) - 1]
