@@ -54,10 +54,11 @@ def _grid_point(o, d, r, t, inv_ext, contracted):
 
 
 @njit(cache=True, inline="always")
-def _above_sky(o, d, r, t, inv_ext, sky_top):
-    """Whether the point at ``t`` on ray ``r`` lies above ``sky_top`` (grid z before
-    contraction; the box top is 1): open sky, left to the environment map."""
-    return (o[r, 2] + d[r, 2] * t) * inv_ext[2] > sky_top
+def _above_sky(o, d, r, t, inv_ext, sky):
+    """Whether the point at ``t`` on ray ``r`` is open sky, left to the environment map: above
+    ``sky[0]`` (grid z before contraction; the box top is 1), or on a ray rising at least
+    ``sky[1]`` (its direction's z). Only asked of samples beyond the box."""
+    return (o[r, 2] + d[r, 2] * t) * inv_ext[2] > sky[0] or d[r, 2] >= sky[1]
 
 
 @njit(cache=True, inline="always")
@@ -68,7 +69,7 @@ def _outer_start(o, r, t0, t1, near):
 
 
 @njit(cache=True)
-def _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sky_top, near, inv_ext,
+def _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sky, near, inv_ext,
                p, rid, ts, deltas, xg, write):
     """Visit ray ``r``'s occupied samples, writing them from index ``p`` when ``write``;
     returns the index after the last one (so a first pass counts, a second fills)."""
@@ -89,7 +90,7 @@ def _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer,
         te = _outer_start(o, r, t0, t1, near)
         for m in range(n_outer):
             t, seg = _outer(te, m, n_outer, far)
-            if _above_sky(o, d, r, t, inv_ext, sky_top):
+            if _above_sky(o, d, r, t, inv_ext, sky):
                 continue
             x, y, z = _grid_point(o, d, r, t, inv_ext, True)
             if _occupied(x, y, z, occ, cells, bound):
@@ -101,7 +102,7 @@ def _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer,
 
 
 @njit(cache=True, parallel=True)
-def march(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sky_top, near, inv_ext):
+def march(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sky, near, inv_ext):
     """Occupied samples along each ray: (ray_id, t, delta, xg) flat, grouped by ray.
 
     Points are normalised ``o + t d``; grid coordinates are them times ``inv_ext`` per axis,
@@ -110,7 +111,7 @@ def march(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sk
     counts = np.zeros(n, np.int64)
     no_i, no_f, no_x = np.empty(0, np.int64), np.empty(0, np.float32), np.empty((0, 3), np.float32)
     for r in prange(n):
-        counts[r] = _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sky_top, near,
+        counts[r] = _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sky, near,
                                inv_ext, 0, no_i, no_f, no_f, no_x, False)
     offsets = np.zeros(n + 1, np.int64)
     for r in range(n):
@@ -121,7 +122,7 @@ def march(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sk
     deltas = np.empty(total, np.float32)
     xg = np.empty((total, 3), np.float32)
     for r in prange(n):
-        _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sky_top, near, inv_ext,
+        _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sky, near, inv_ext,
                    offsets[r], rid, ts, deltas, xg, True)
     return rid, ts, deltas, xg
 
@@ -278,7 +279,7 @@ def _softplus(v):
 
 
 @njit(cache=True, parallel=True)
-def render_rays(o, d, t0, t1, step, occ, cells, bound, contracted, n_outer, far, sky_top, near, inv_ext,
+def render_rays(o, d, t0, t1, step, occ, cells, bound, contracted, n_outer, far, sky, near, inv_ext,
                 res, dens, col, basis, n_sh, shift, min_trans, out_rgb, out_depth, out_acc,
                 coarse, coarse_cells, block):
     """Inference: march, shade and composite each ray in one pass, stopping once the ray is
@@ -325,7 +326,7 @@ def render_rays(o, d, t0, t1, step, occ, cells, bound, contracted, n_outer, far,
                     continue
             else:
                 t, seg = _outer(te, k - n_inner, n_outer, far)
-                if _above_sky(o, d, r, t, inv_ext, sky_top):
+                if _above_sky(o, d, r, t, inv_ext, sky):
                     continue
             x, y, z = _grid_point(o, d, r, t, inv_ext, contracted)
             if not _occupied(x, y, z, occ, cells, bound):
@@ -352,7 +353,7 @@ def render_rays(o, d, t0, t1, step, occ, cells, bound, contracted, n_outer, far,
 
 
 @njit(cache=True, parallel=True)
-def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sky_top, near, inv_ext,
+def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sky, near, inv_ext,
                   res, dens, col, basis, n_sh, shift, min_trans, cap,
                   out_rgb, out_acc, out_depth, out_dist, counts, s_xg, s_sigma, s_delta, s_col, s_trans, s_dsp, s_t):
     """The training forward of :meth:`NerfModel.forward` fused per ray: the same jittered
@@ -385,7 +386,7 @@ def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer,
                 seg = step
             else:
                 t, seg = _outer(te, k - n_inner, n_outer, far)
-                if _above_sky(o, d, r, t, inv_ext, sky_top):
+                if _above_sky(o, d, r, t, inv_ext, sky):
                     continue
             x, y, z = _grid_point(o, d, r, t, inv_ext, contracted)
             if not _occupied(x, y, z, occ, cells, bound):

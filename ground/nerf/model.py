@@ -169,7 +169,7 @@ class NerfModel(torch.nn.Module):
         rgb, depth, acc = np.zeros((n, 3), np.float32), np.zeros(n, np.float32), np.zeros(n, np.float32)
         basis = sh_basis(d, f.cfg.sh_degree).contiguous().numpy()
         _kernels.render_rays(o.numpy(), d.numpy(), t0.numpy(), t1.numpy(), self.step_size(), occ.occ.view(-1).numpy(),
-                             occ.res - 1, occ.bound, self.norm.contracted, sc.n_outer, sc.far, sc.sky_top(), sc.near,
+                             occ.res - 1, occ.bound, self.norm.contracted, sc.n_outer, sc.far, sc.sky(), sc.near,
                              1.0 / np.asarray(self.norm.extent, np.float64), f.res, f.density.detach().numpy(),
                              f.colour.detach().numpy(), basis, f.n_sh, f.cfg.density_shift, sc.min_transmittance,
                              rgb, depth, acc, *self._coarse_occupancy())
@@ -252,7 +252,7 @@ class _FusedRender(torch.autograd.Function):
         ts, dist = np.empty(slots, np.float32), np.empty(n, np.float32)
         _kernels.train_forward(o.numpy(), d.numpy(), t0.numpy(), t1.numpy(), u.contiguous().numpy(), step,
                                occ.occ.view(-1).numpy(), occ.res - 1, occ.bound, norm.contracted, sc.n_outer, sc.far,
-                               sc.sky_top(), sc.near, 1.0 / np.asarray(norm.extent, np.float64), f.res, density.detach().numpy(),
+                               sc.sky(), sc.near, 1.0 / np.asarray(norm.extent, np.float64), f.res, density.detach().numpy(),
                                colour.detach().numpy(), basis, f.n_sh, f.cfg.density_shift, sc.min_transmittance, cap,
                                rgb, acc, depth, dist, counts, xg, sigma, delta, col, trans, dsp, ts)
         ctx.saved = (counts, cap, rgb, acc, basis, xg, sigma, delta, col, trans, dsp, ts)

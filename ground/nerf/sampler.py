@@ -46,9 +46,20 @@ class SamplerConfig:
     180``, run side by side: 28.75 dB without, 29.06 dB with. Wrong where tall things stand
     outside the box: they become part of the sky."""
 
-    def sky_top(self) -> float:
-        """Grid z (before contraction; the box top is 1) above which outer samples are skipped."""
-        return 1.0 if self.open_sky else float("inf")
+    sky_from_horizon: bool = True
+    """with ``open_sky``, also nothing but sky beyond the box at or above the horizon: a rising
+    ray takes no samples once it has left the box. The box's top alone leaves the sky near
+    the horizon to the grid — a ray from 3 m climbing at a few degrees stays below a 10 m top
+    for a hundred metres of contracted space — and there it was painted opaque fog (low
+    near-horizontal views of the simulator's scenes: the sky was 75-88 % of the squared error
+    of the worst held-out views). Wrong for things outside the box that rise above the
+    camera: they are drawn by the environment map, as if infinitely far."""
+
+    def sky(self) -> np.ndarray:
+        """(grid z above which, direction z from which) samples beyond the box are skipped."""
+        top = 1.0 if self.open_sky else np.inf
+        rising = 0.0 if self.open_sky and self.sky_from_horizon else np.inf
+        return np.array([top, rising], np.float64)
 
 
 @dataclass
@@ -116,7 +127,7 @@ def sample_rays(o: torch.Tensor, d: torch.Tensor, norm, occ: OccupancyGrid, res:
         ext = np.asarray(norm.extent, np.float64)
         out = _kernels.march(o.contiguous().numpy(), d.contiguous().numpy(), t0.numpy(), t1.numpy(), u.numpy(),
                              step, occ.occ.view(-1).numpy(), occ.res - 1, occ.bound, contracted, cfg.n_outer,
-                             cfg.far, cfg.sky_top(), cfg.near, 1.0 / ext)
+                             cfg.far, cfg.sky(), cfg.near, 1.0 / ext)
         return Samples(*(torch.from_numpy(a) for a in out))
     counts = ((t1 - t0) / step).ceil().clamp(min=0).long()
     rid = torch.repeat_interleave(torch.arange(n), counts)
@@ -134,7 +145,8 @@ def sample_rays(o: torch.Tensor, d: torch.Tensor, norm, occ: OccupancyGrid, res:
         edges = t_exit / (1 - s)
         t_out = 0.5 * (edges[:, 1:] + edges[:, :-1])
         seg = edges[:, 1:] - edges[:, :-1]
-        keep = (o[:, 2:3] + d[:, 2:3] * t_out) / norm.extent[2] <= cfg.sky_top()  # open sky: none above
+        top, rising = cfg.sky()
+        keep = ((o[:, 2:3] + d[:, 2:3] * t_out) / norm.extent[2] <= top) & (d[:, 2:3] < rising)  # open sky: none there
         rid = torch.cat([rid, torch.arange(n)[:, None].expand(-1, cfg.n_outer)[keep]])
         t = torch.cat([t, t_out[keep]])
         delta = torch.cat([delta, seg[keep]])

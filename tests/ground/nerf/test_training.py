@@ -232,3 +232,28 @@ def test_open_sky_leaves_what_is_above_the_box_to_the_environment_map():
     for fast in (False, True):
         assert acc[False, fast][0] > 0.99 and acc[True, fast][0] < 1e-6  # up: fog without, sky with
         assert acc[True, fast][1] > 0.99  # down: the grid either way
+
+
+def test_open_sky_from_the_horizon_up():
+    """A rising ray that leaves the box through its side is sky too (``sky_from_horizon``); a
+    falling one still meets the grid; with the top alone the rising one is fog."""
+    from flynerf.ground.nerf.model import NerfModel, SceneNorm
+
+    norm = SceneNorm((0.0, 0.0, 0.0), 1.0, True, (1.0, 1.0, 0.5))
+    o = torch.tensor([[1.2, 0.0, 0.0], [1.2, 0.0, 0.0]])  # beside the box, below its top
+    d = torch.tensor([[1.0, 0.0, 0.05], [1.0, 0.0, -0.05]])
+    d = d / d.norm(dim=1, keepdim=True)
+    for horizon in (False, True):
+        cfg = ModelConfig(field=FieldConfig(res_schedule=(16,)), appearance=False,
+                          sampler=SamplerConfig(open_sky=True, sky_from_horizon=horizon))
+        m = NerfModel(cfg, norm, 1, None)
+        m.field.density.data.fill_(5.0)
+        m.update_occupancy()
+        with torch.no_grad():
+            for fast in (False, True):
+                acc = (m.render_fast(o, d) if fast else m(o, d)).acc
+                if horizon:
+                    assert acc[0] < 1e-6, (fast, acc)  # sky
+                else:
+                    assert acc[0] > 0.99, (fast, acc)  # fog until it climbs past the top
+                assert acc[1] > 0.99, (horizon, fast, acc)
