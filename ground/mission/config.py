@@ -33,7 +33,16 @@ class MissionConfig:
     preset, seeds 0/1/2) the evaluator's ranking of clean-sky renders sent the plan
     elsewhere and its lead over the random and farthest-point baselines went (courtyard II
     18.92 vs random 19.66 dB; monument 16.89 vs 16.56 and 17.16 dB). Turn it on
-    (``--set open_sky=true``) with an evaluator trained on open-sky renders."""
+    (``--set open_sky=true``) with an evaluator trained on open-sky renders.
+    Measured again with the sky from the horizon up (SamplerConfig.sky_from_horizon; before
+    it, the sky near the horizon was still fog, and was 75-88 % of the squared error of the
+    worst held-out views) and the coverage blend, same seeds, held-out 10% PSNR on / off:
+    tower_yard s1 I 14.29 / 12.98, II 15.91 / 15.73, random 15.51 / 14.03, farthest
+    15.99 / 15.24; courtyard s0 I 19.09 / 17.76, II 20.22 / 19.33, random 20.29 / 18.16,
+    farthest 19.46 / 17.62; monument s2 I 13.38 / 14.34, II 17.03 / 17.10, random 16.19 /
+    16.22, farthest 15.71 / 17.02. Every baseline gains, flight II little (its low captures
+    had taught the grid that sky already): the plan's lead over the baselines shrinks, and
+    the flight-II map itself is better on two scenes of three. Still off by default."""
     seed: int = 0
     input_filter: bool = True  #: drop blurred / badly exposed frames before training (counts in the report)
     # candidates, quality map and filter

@@ -57,8 +57,8 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--distortion", type=float, default=None,
                    help="weight of the distortion loss (mip-NeRF 360's; default: TrainConfig's)")
     p.add_argument("--open-sky", action="store_true",
-                   help="unbounded z-up scene: only sky above the box of interest's top, outside it "
-                        "(the environment map shows it); for drone captures with scene bounds")
+                   help="unbounded z-up scene: only sky outside the box of interest above its top or "
+                        "the horizon (the environment map shows it); for drone captures with scene bounds")
 
 
 def _setup(device: str) -> None:
