@@ -164,7 +164,6 @@ class Trainer:
         self.rays_d = torch.from_numpy(np.concatenate(ds_))
         self.rays_rgb = torch.from_numpy(np.concatenate(rgbs).astype(np.float32))
         self.rays_img = torch.from_numpy(np.concatenate(ids))
-        self.new_images: list[int] = []  #: the images a warm start added (train-set positions)
 
     def _make_optim(self) -> None:
         m = self.model
@@ -328,7 +327,6 @@ def save_run(run: Path, tr: Trainer) -> None:
         "elapsed_s": tr.elapsed_s,
         "n_images": len(tr.ds.train_idx),
         "images": [tr.ds.names[i] for i in tr.ds.train_idx] if tr.ds.names else [],
-        "new_images": list(tr.new_images),
         "background": None if tr.ds.background is None else [float(x) for x in tr.ds.background],
         "appearance": m.cfg.appearance,
         "dataset": str(tr.ds.root),
@@ -382,42 +380,36 @@ def resume(run: Path, ds: NerfDataset, log=None) -> Trainer:
     state = torch.load(Path(run) / "checkpoint.pt", weights_only=True)
     tr.carved_vertices = state.get("carved_vertices")
     tr.level, tr.step, tr.elapsed_s = body["level"], body["step"], body["elapsed_s"]
-    tr.new_images = list(body.get("new_images", []))
     tr._make_optim()
     return tr
 
 
 def warm_start(run: Path, ds: NerfDataset, cfg: TrainConfig | None = None, log=None,
-               keep_image_terms: bool = True, **overrides) -> Trainer:
+               keep_image_terms: bool = True) -> Trainer:
     """A trainer on a *new* dataset (say, the survey plus extra images) that starts from the
     field of ``run``: same scene box and grid, fresh optimisers and budget. An image the run
     was trained on (same ``file_path``) keeps its per-image terms (appearance, pose
-    refinement) with ``keep_image_terms``; the others (``new_images``) start at zero. (A run
-    saved before image names were recorded has every image counted new.) Measured on the
-    courtyard demo's flight II (seed 0, 280 steps): keeping them, held-out 10% PSNR 19.43 dB
-    against 19.32 reset; drawing half of each step's rays from the new images instead of
-    uniformly gave nothing (19.48, mean 22.61 against 22.99) and was not kept. ``overrides`` replace fields of the run's own
-    :class:`TrainConfig` (or of ``cfg``)."""
+    refinement) with ``keep_image_terms``; the others start at zero (as every image does for a
+    run saved before image names were recorded). Measured on the courtyard demo's flight II
+    (seed 0, 280 steps): keeping them, held-out 10% PSNR 19.43 dB against 19.32 reset; drawing
+    half of each step's rays from the new images instead of uniformly gave nothing (19.48,
+    mean 22.61 against 22.99) and was not kept."""
     body = json.loads((Path(run) / "config.json").read_text())
-    cfg = dataclasses.replace(cfg or _cfg_from_json(body["train"]), **overrides)
+    cfg = cfg or _cfg_from_json(body["train"])
     tr = Trainer(ds, cfg, SceneNorm.from_dict(body["norm"]), log=log)
     model, _ = load_run(run)
     if tr.model.field.res != body["res"]:
         tr.model.field.upsample(body["res"])
     old = {name: j for j, name in enumerate(body.get("images", []))}
-    new = []
     with torch.no_grad():
         tr.model.field.density.data = model.field.density.data.clone()
         tr.model.field.colour.data = model.field.colour.data.clone()
         tr.model.env.data = model.env.data.clone()
         for j, i in enumerate(ds.train_idx):
-            k = old.get(ds.names[i]) if ds.names else None
-            if k is None:
-                new.append(j)
-            elif keep_image_terms:
+            k = old.get(ds.names[i]) if ds.names and keep_image_terms else None
+            if k is not None:
                 tr.model.appearance.data[j] = model.appearance.data[k]
                 tr.model.pose_delta.data[j] = model.pose_delta.data[k]
-    tr.new_images = new
     tr.model.occupancy = model.occupancy
     sched = tr.model.cfg.field.res_schedule
     tr.level = sched.index(body["res"]) if body["res"] in sched else len(sched) - 1  # the schedule goes on from here

@@ -75,13 +75,10 @@ def test_warm_start_keeps_the_images_it_knows(trained, tmp_path):
     order = list(ds.train_idx[::-1]) + [int(ds.test_idx[0])]
     ds2 = ds.subset(order)
     tr2 = warm_start(tmp_path / "run", ds2, log=lambda m: None)
-    assert tr2.new_images == [len(order) - 1]
     for j, i in enumerate(ds.train_idx[::-1]):
         assert torch.equal(tr2.model.pose_delta[j], known[list(ds.train_idx).index(i)])
     assert torch.equal(tr2.model.pose_delta[-1], torch.zeros(6))
     tr2.fit(steps=5, progress=False)
-    save_run(tmp_path / "run2", tr2)
-    assert resume(tmp_path / "run2", ds2, log=lambda m: None).new_images == [len(order) - 1]
 
 
 def test_exports_parse_and_lie_on_the_object(trained, tmp_path):
