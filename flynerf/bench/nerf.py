@@ -43,7 +43,13 @@ def main(argv: list[str]) -> int:
     h, w = ds.hw
     out = {**summary(views), "steps": info["steps"], "train_s": info["train_s"], "render_views_per_s": round(vps, 2),
            "width": w, "height": h, "n_train": len(ds.train_idx), "n_test": len(ds.test_idx), "device": a.device,
-           "data": a.data, "format": ds.fmt, "grid_res": info["res"], "load_s": round(load_s, 1)}
+           "data": a.data, "format": ds.fmt, "grid_res": info["res"], "load_s": round(load_s, 1),
+           "rays_per_step": tr.cfg.rays_per_step, "mixed_precision": tr.amp, "backend": tr.model.field.backend}
+    if tr.device.type == "cuda":
+        import torch
+
+        out["gpu"] = torch.cuda.get_device_name(tr.device)
+        out["gpu_peak_mb"] = round(torch.cuda.max_memory_allocated(tr.device) / 2**20)
     print(json.dumps(out), flush=True)
     return 0
 

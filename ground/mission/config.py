@@ -22,6 +22,8 @@ class MissionConfig:
     roi_hi: tuple[float, float, float] | None = None
     look_at: tuple[float, float, float] | None = None  #: candidates face it (default: the ROI centre)
     # NeRF
+    device: str = "cpu"
+    """where the station trains and renders: cpu, cuda or cuda:N (``--set device=cuda``)"""
     train_s_I: float = 100.0
     train_s_II: float = 60.0  #: flight II (and each baseline) continues from flight I's model this long
     open_sky: bool = False

@@ -211,12 +211,13 @@ class Mission:
 
         ds = load_dataset(data, holdout_every=0)
         run = self.out / "runs" / name
-        cfg = with_open_sky(TrainConfig(seed=self.cfg.seed), self.cfg.open_sky and self._roi() is not None)
+        dev = self.cfg.device
+        cfg = with_open_sky(TrainConfig(seed=self.cfg.seed, device=dev), self.cfg.open_sky and self._roi() is not None)
         if (run / "config.json").is_file():  # a station killed mid-training: go on from its checkpoint
-            tr = resume(run, ds, log=lambda m: None)
+            tr = resume(run, ds, log=lambda m: None, device=dev)
             self.say(f"  resuming {name} at step {tr.step} ({tr.elapsed_s:.0f} s done)")
         elif warm_from:
-            tr = warm_start(warm_from, ds, log=lambda m: None)
+            tr = warm_start(warm_from, ds, log=lambda m: None, device=dev)
         else:
             tr = Trainer(ds, cfg, log=lambda m: None)
         info = tr.fit(seconds=seconds, progress=False, checkpoint_dir=run, checkpoint_every_s=30,
@@ -227,12 +228,15 @@ class Mission:
     def model(self, name: str):
         from flynerf.ground.nerf.trainer import load_run
 
-        return load_run(self.out / "runs" / name)[0]
+        return load_run(self.out / "runs" / name, self.cfg.device)[0]
 
     # -- stages
 
     def run(self) -> dict:
         c = self.cfg
+        from flynerf.ground.nerf.trainer import resolve_device
+
+        resolve_device(c.device)  # a station told to train on a GPU it lacks says so before the flight
         self.stage("flight_I", lambda: self._wait_flight(c.survey_flight))
         self.stage("train_I", lambda: self._train("I", self._training_set("I", [c.survey_flight]), c.train_s_I))
         self.stage("candidates", self._candidates)

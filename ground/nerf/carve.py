@@ -28,7 +28,7 @@ def carve_vertices(images: np.ndarray, cam2world: np.ndarray, intrinsics, backgr
                    world_points: torch.Tensor, min_views: int = 2) -> torch.Tensor:
     """Boolean (V,) — True where ``world_points`` (V, 3) are seen as background."""
     masks = _bg_masks(images, background)
-    count = torch.zeros(len(world_points), dtype=torch.int16)
+    count = torch.zeros(len(world_points), dtype=torch.int16, device=world_points.device)
     p = world_points.float()
     for i in range(len(images)):
         w2c = torch.from_numpy(np.linalg.inv(cam2world[i])).float()

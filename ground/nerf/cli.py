@@ -36,12 +36,14 @@ def train_config(a):
 
     from .trainer import TrainConfig, with_open_sky
 
-    cfg = TrainConfig(device=a.device, seed=a.seed)
+    amp = {"auto": None, "on": True, "off": False}[a.mixed_precision]
+    cfg = TrainConfig(device=a.device, seed=a.seed, mixed_precision=amp, rays_per_step=a.rays_per_step)
     if a.distortion is not None:
         if a.distortion < 0:
             raise SystemExit(f"--distortion must be >= 0, got {a.distortion}")
         cfg = dataclasses.replace(cfg, distortion=a.distortion)
-    model = dataclasses.replace(cfg.model, pose_refine=a.pose_refine)
+    model = dataclasses.replace(cfg.model, pose_refine=a.pose_refine,
+                                antialias={"auto": None, "on": True, "off": False}[a.antialias])
     if a.sh_degree is not None:
         model = dataclasses.replace(model, field=dataclasses.replace(model.field, sh_degree=a.sh_degree))
     return with_open_sky(dataclasses.replace(cfg, model=model), a.open_sky)
@@ -50,10 +52,16 @@ def train_config(a):
 def add_train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=None, help="training steps")
     p.add_argument("--seconds", type=float, default=None, help="training time budget")
-    p.add_argument("--device", default="cpu", help="cpu (cuda: not in this build yet)")
+    p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (a GPU runs the torch backend)")
+    p.add_argument("--mixed-precision", choices=("auto", "on", "off"), default="auto",
+                   help="bfloat16 autocast of the forward pass (auto: on CUDA only)")
+    p.add_argument("--rays-per-step", type=int, default=None, help="rays a step (default: from the device)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--pose-refine", action="store_true", help="learn per-image camera corrections")
     p.add_argument("--sh-degree", type=int, default=None, help="view-dependent colour degree (0-3)")
+    p.add_argument("--antialias", choices=("auto", "on", "off"), default="auto",
+                   help="high-contrast pixels as the mean of several sub-pixel rays, in training and rendering "
+                        "(auto: on for objects, off for scenes)")
     p.add_argument("--distortion", type=float, default=None,
                    help="weight of the distortion loss (mip-NeRF 360's; default: TrainConfig's)")
     p.add_argument("--open-sky", action="store_true",
@@ -66,8 +74,12 @@ def _setup(device: str) -> None:
 
     import torch
 
-    if device != "cpu":
-        raise SystemExit(f"flynerf: device {device!r} is not supported by this build (cpu only so far)")
+    from .trainer import resolve_device
+
+    try:
+        resolve_device(device)
+    except ValueError as e:
+        raise SystemExit(f"flynerf: {e}") from None
     torch.set_num_threads(os.cpu_count() or 1)
 
 
@@ -107,8 +119,9 @@ def cmd_render(argv) -> int:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--size", type=image_size, default=(320, 180), help="image size for a pose list")
     p.add_argument("--fov-deg", type=float, default=69.4, help="horizontal field of view for a pose list")
+    p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
     a = p.parse_args(argv)
-    _setup("cpu")
+    _setup(a.device)
     import math
 
     import numpy as np
@@ -121,7 +134,7 @@ def cmd_render(argv) -> int:
     from .render import render_view
     from .trainer import load_run
 
-    model, _ = load_run(a.run)
+    model, _ = load_run(a.run, a.device)
     body = json.loads(a.poses.read_text())
     if isinstance(body, dict) and "frames" in body:
         from .data import _intrinsics, _pose
@@ -151,15 +164,16 @@ def cmd_export(argv) -> int:
     p.add_argument("--pointcloud", type=Path, default=None)
     p.add_argument("--mesh", type=Path, default=None)
     p.add_argument("--max-points", type=int, default=200_000)
+    p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
     a = p.parse_args(argv)
     if a.pointcloud is None and a.mesh is None:
         p.error("give --pointcloud and/or --mesh")
-    _setup("cpu")
+    _setup(a.device)
     from .data import load_dataset
     from .export import mesh, point_cloud, write_mesh, write_point_cloud
     from .trainer import load_run
 
-    model, body = load_run(a.run)
+    model, body = load_run(a.run, a.device)
     if a.pointcloud is not None:
         ds = load_dataset(body["dataset"], **body.get("load", {}))
         pts, cols = point_cloud(model, ds, a.max_points)

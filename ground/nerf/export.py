@@ -57,7 +57,7 @@ def mesh(model: NerfModel, level_alpha: float = 0.5) -> tuple[np.ndarray, np.nda
     from skimage.measure import marching_cubes
 
     f = model.field
-    sigma = f.vertex_density().numpy()
+    sigma = f.vertex_density().cpu().numpy()
     r = f.res
     if f.contracted:  # the unit cube of normalised space is the middle half of the grid
         lo, hi = r // 4, r - r // 4
@@ -70,9 +70,9 @@ def mesh(model: NerfModel, level_alpha: float = 0.5) -> tuple[np.ndarray, np.nda
         raise ValueError("the density grid never crosses the mesh level: nothing to mesh (train longer?)")
     verts, faces, _, _ = marching_cubes(sigma, level=level)
     xg = torch.from_numpy((origin + verts * span).astype(np.float32))
-    rows, w = f.corners(xg)
+    rows, w = f.corners(xg.to(f.device))
     raw = torch.nn.functional.embedding_bag(rows, f.colour.detach(), per_sample_weights=w, mode="sum")
-    rgb = torch.sigmoid(raw.view(-1, 3, f.n_sh)[:, :, 0] * C0).numpy()
+    rgb = torch.sigmoid(raw.view(-1, 3, f.n_sh)[:, :, 0] * C0).cpu().numpy()
     world = model.norm.to_world(model.norm.grid_to_norm(xg)).numpy()
     return world.astype(np.float32), faces.astype(np.int32), (rgb * 255 + 0.5).astype(np.uint8)
 

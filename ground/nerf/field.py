@@ -104,15 +104,16 @@ def contract(x: torch.Tensor) -> torch.Tensor:
 
 
 class GridField(torch.nn.Module):
-    def __init__(self, cfg: FieldConfig, contracted: bool, res: int | None = None):
+    def __init__(self, cfg: FieldConfig, contracted: bool, res: int | None = None,
+                 device: torch.device | str = "cpu"):
         super().__init__()
         self.cfg = cfg
         self.contracted = contracted
         self.bound = 2.0 if contracted else 1.0
         self.res = res or cfg.res_schedule[0]
         self.n_sh = n_coeffs(cfg.sh_degree)
-        self.density = torch.nn.Parameter(torch.zeros(self.res**3, 1))
-        self.colour = torch.nn.Parameter(torch.zeros(self.res**3, 3 * self.n_sh))
+        self.density = torch.nn.Parameter(torch.zeros(self.res**3, 1, device=device))
+        self.colour = torch.nn.Parameter(torch.zeros(self.res**3, 3 * self.n_sh, device=device))
         self.backend = resolve_backend(cfg.backend, self.density.device)
         self.grad_sink = None  # numba backend: dense gradient buffers + touched-row flags
 
@@ -121,8 +122,15 @@ class GridField(torch.nn.Module):
             self.grad_sink = GradSink(self.res**3, self.colour.shape[1])
         return self.grad_sink
 
+    @property
+    def device(self) -> torch.device:
+        return self.density.device
+
     def density_only(self, xg: torch.Tensor) -> torch.Tensor:
-        """Density at grid points, no gradient (the pass that finds hidden samples)."""
+        """Density at grid points, no gradient (the pass that finds hidden samples); on the
+        device of ``xg``, wherever the field lives."""
+        if xg.device != self.device:
+            return self.density_only(xg.to(self.device)).to(xg.device)
         with torch.no_grad():
             if self.backend == "numba":
                 from . import _kernels
@@ -158,7 +166,7 @@ class GridField(torch.nn.Module):
 
     def vertex_positions(self) -> torch.Tensor:
         """Grid-space coordinates of every vertex, (R^3, 3) in table order."""
-        lin = torch.linspace(-self.bound, self.bound, self.res)
+        lin = torch.linspace(-self.bound, self.bound, self.res, device=self.device)
         g = torch.stack(torch.meshgrid(lin, lin, lin, indexing="ij"), -1)
         return g.view(-1, 3)
 

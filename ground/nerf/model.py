@@ -48,18 +48,18 @@ class SceneNorm:
     extent: tuple[float, float, float] = (1.0, 1.0, 1.0)
 
     def to_norm(self, o: torch.Tensor) -> torch.Tensor:
-        return (o - torch.tensor(self.center, dtype=o.dtype)) / self.half_size
+        return (o - torch.tensor(self.center, dtype=o.dtype, device=o.device)) / self.half_size
 
     def to_world(self, x: torch.Tensor) -> torch.Tensor:
-        return x * self.half_size + torch.tensor(self.center, dtype=x.dtype)
+        return x * self.half_size + torch.tensor(self.center, dtype=x.dtype, device=x.device)
 
     def norm_to_grid(self, x_n: torch.Tensor) -> torch.Tensor:
-        x = x_n / torch.tensor(self.extent, dtype=x_n.dtype)
+        x = x_n / torch.tensor(self.extent, dtype=x_n.dtype, device=x_n.device)
         return contract(x) if self.contracted else x
 
     def grid_to_norm(self, xg: torch.Tensor) -> torch.Tensor:
         """Inverse of ``norm_to_grid`` inside the unit cube of grid space."""
-        return xg * torch.tensor(self.extent, dtype=xg.dtype)
+        return xg * torch.tensor(self.extent, dtype=xg.dtype, device=xg.device)
 
     def to_dict(self) -> dict:
         return {"center": list(self.center), "half_size": self.half_size, "contracted": self.contracted,
@@ -79,6 +79,19 @@ class ModelConfig:
     """per-image affine colour correction"""
     pose_refine: bool = False
     """learn per-image camera corrections"""
+    antialias: bool | None = None
+    """adaptive anti-aliasing (None = by the training preset: on for objects, off for scenes): at high-contrast pixels (:func:`.rays.contrast_edges` of the
+    training image, or of the first render of a novel view) the pixel is the mean of its
+    centre ray and ``antialias_rays`` sub-pixel rays (:data:`.rays.SUBPIXEL_OFFSETS`), in training and in
+    rendering alike — a camera integrates its pixel's footprint, so one ray at the centre
+    aliases at silhouettes (the totem's silhouette band: 6.5 % of its pixels, 52 % of the
+    held-out squared error at 30.0 dB)"""
+    antialias_rays: int = 4
+    """sub-pixel rays added at an anti-aliased pixel: 2, 3 or 4. Totem, 600 s (``flynerf bench
+    nerf``, 2-core CPU): 4 rays 31.24 dB, 2 rays 30.72 dB, none 30.15 dB"""
+    antialias_contrast: float = 0.2
+    """colour span in a 3x3 neighbourhood above which a pixel is anti-aliased (totem: 20 % of
+    the training pixels)"""
 
 
 @dataclass
@@ -98,21 +111,26 @@ def _rotvec_to_matrix(r: torch.Tensor) -> torch.Tensor:
     zero = torch.zeros_like(kx)
     kmat = torch.stack([zero, -kz, ky, kz, zero, -kx, -ky, kx, zero], -1).view(-1, 3, 3)
     s, c = torch.sin(theta)[..., None], torch.cos(theta)[..., None]
-    return torch.eye(3)[None] + s * kmat + (1 - c) * (kmat @ kmat)
+    return torch.eye(3, device=r.device)[None] + s * kmat + (1 - c) * (kmat @ kmat)
 
 
 class NerfModel(torch.nn.Module):
     def __init__(self, cfg: ModelConfig, norm: SceneNorm, n_images: int, background: np.ndarray | None,
-                 res: int | None = None):
+                 res: int | None = None, device: torch.device | str = "cpu"):
         super().__init__()
         self.cfg = cfg
         self.norm = norm
-        self.field = GridField(cfg.field, norm.contracted, res)
-        self.occupancy = OccupancyGrid(self.field.res, self.field.bound)
-        self.fixed_background = None if background is None else torch.as_tensor(background, dtype=torch.float32)
-        self.env = torch.nn.Parameter(torch.zeros(3, 16))
-        self.appearance = torch.nn.Parameter(torch.zeros(n_images, 3, 4))
-        self.pose_delta = torch.nn.Parameter(torch.zeros(n_images, 6))
+        self.field = GridField(cfg.field, norm.contracted, res, device)
+        self.occupancy = OccupancyGrid(self.field.res, self.field.bound, device)
+        self.fixed_background = (None if background is None
+                                 else torch.as_tensor(background, dtype=torch.float32, device=device))
+        self.env = torch.nn.Parameter(torch.zeros(3, 16, device=device))
+        self.appearance = torch.nn.Parameter(torch.zeros(n_images, 3, 4, device=device))
+        self.pose_delta = torch.nn.Parameter(torch.zeros(n_images, 6, device=device))
+
+    @property
+    def device(self) -> torch.device:
+        return self.field.device
 
     # -- pieces
 
@@ -122,9 +140,11 @@ class NerfModel(torch.nn.Module):
         return torch.sigmoid((self.env[None] * sh_basis(d, 3)[:, None, :]).sum(-1))
 
     def refine_rays(self, o: torch.Tensor, d: torch.Tensor, img: torch.Tensor):
-        delta = self.pose_delta[img]
-        rot = _rotvec_to_matrix(delta[:, :3])
-        return o + delta[:, 3:] / self.norm.half_size, (rot @ d[..., None])[..., 0]
+        # ray geometry stays float32 under mixed precision: a bfloat16 direction is off by ~0.2 %
+        with torch.autocast(o.device.type, enabled=False):
+            delta = self.pose_delta[img].float()
+            rot = _rotvec_to_matrix(delta[:, :3])
+            return o + delta[:, 3:] / self.norm.half_size, (rot @ d.float()[..., None])[..., 0]
 
     def appearance_of(self, img: torch.Tensor) -> torch.Tensor:
         """Images' colour transforms, centred on their mean (see the module docstring)."""
@@ -171,7 +191,7 @@ class NerfModel(torch.nn.Module):
         _kernels.render_rays(o.numpy(), d.numpy(), t0.numpy(), t1.numpy(), self.step_size(), occ.occ.view(-1).numpy(),
                              occ.res - 1, occ.bound, self.norm.contracted, sc.n_outer, sc.far, sc.sky(), sc.near,
                              1.0 / np.asarray(self.norm.extent, np.float64), f.res, f.density.detach().numpy(),
-                             f.colour.detach().numpy(), basis, f.n_sh, f.cfg.density_shift, sc.min_transmittance,
+                             f.colour.detach().numpy(), basis, f.n_sh, f.cfg.density_shift, sc.render_min_transmittance,
                              rgb, depth, acc, *self._coarse_occupancy())
         rgb_t, acc_t = torch.from_numpy(rgb), torch.from_numpy(acc)
         rgb_t = rgb_t + (1 - acc_t)[:, None] * self.background(d)
@@ -194,7 +214,7 @@ class NerfModel(torch.nn.Module):
         if fused is None:
             fused = self.field.backend == "numba" and not refine and torch.is_grad_enabled()
         if fused:
-            u = torch.rand(len(o), generator=jitter) if jitter is not None else torch.full((len(o),), 0.5)
+            u = torch.rand(len(o), generator=jitter, device=jitter.device) if jitter is not None else torch.full((len(o),), 0.5)
             rgb, acc, depth, dist, n_samples = _FusedRender.apply(o.detach(), d.detach(), u, self.field.density,
                                                                   self.field.colour, self)
             rgb = rgb + (1 - acc)[:, None] * self.background(d)
@@ -207,7 +227,8 @@ class NerfModel(torch.nn.Module):
         # a density-only pass finds the samples hidden behind opaque ones; only the rest are
         # rendered (and get gradients): exact up to the dropped transmittance
         trans = composite_transmittance(self.field.density_only(s.xg), s.delta, s.ray_id, n)
-        keep = trans > self.cfg.sampler.min_transmittance
+        sc = self.cfg.sampler
+        keep = trans > (sc.min_transmittance if torch.is_grad_enabled() else sc.render_min_transmittance)
         rid, t, delta = s.ray_id[keep], s.t[keep], s.delta[keep]
         sigma, colour = self.field.query(s.xg[keep], d[rid])
         w = composite(sigma, delta, rid, n)
@@ -217,9 +238,10 @@ class NerfModel(torch.nn.Module):
 
             t0, t1 = ray_box(o, d, self.norm.extent)
             dist = distortion(w, t, delta, rid, n, (t < t1[rid]) & (t1 > t0.clamp(min=self.cfg.sampler.near))[rid])
-        rgb = torch.zeros(n, 3).index_add(0, rid, w[:, None] * colour)
-        acc = torch.zeros(n).index_add(0, rid, w)
-        depth = torch.zeros(n).index_add(0, rid, w * t) * self.norm.half_size
+        dev = o.device
+        rgb = torch.zeros(n, 3, device=dev).index_add(0, rid, (w[:, None] * colour).float())
+        acc = torch.zeros(n, device=dev).index_add(0, rid, w.float())
+        depth = torch.zeros(n, device=dev).index_add(0, rid, (w * t).float()) * self.norm.half_size
         rgb = rgb + (1 - acc)[:, None] * self.background(d)
         if img is not None and self.cfg.appearance:
             rgb = self.apply_appearance(rgb, img)

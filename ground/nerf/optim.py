@@ -29,9 +29,10 @@ class RowAdam:
         self.param = param
         n, c = param.shape
         self.c = c
-        self.state = torch.zeros(n, 2 * c)  # [m | v]
-        self.buf = torch.zeros(n, c)
-        self.flag = torch.zeros(n, dtype=torch.bool)
+        dev = param.device
+        self.state = torch.zeros(n, 2 * c, device=dev)  # [m | v]
+        self.buf = torch.zeros(n, c, device=dev)
+        self.flag = torch.zeros(n, dtype=torch.bool, device=dev)
         self.t = 0
 
     @torch.no_grad()
@@ -121,7 +122,7 @@ def _tv_into_grad(param: torch.nn.Parameter, res: int, weight: float) -> None:
     rows = g.indices()[0]
     p = param.detach()
     ix, iy, iz = rows // (res * res), (rows // res) % res, rows % res
-    acc = torch.zeros(len(rows), p.shape[1])
+    acc = torch.zeros(len(rows), p.shape[1], device=p.device)
     for coord, stride in ((ix, res * res), (iy, res), (iz, 1)):
         for sign in (-1, 1):
             ok = (coord + sign >= 0) & (coord + sign < res)

@@ -6,7 +6,14 @@ import numpy as np
 
 from flynerf.shared.messages import Intrinsics
 
-__all__ = ["undistort", "camera_dirs", "image_rays", "project"]
+__all__ = ["undistort", "camera_dirs", "image_rays", "pixel_rays", "contrast_edges", "SUBPIXEL_OFFSETS", "subpixel_offsets", "project"]
+
+#: sub-pixel sample positions (from the pixel's corner) of adaptive anti-aliasing, by how many
+#: rays are added to the centre one: 4, the rotated-grid pattern; 3, a triangle about the
+#: centre; 2, the diagonal's quarter points
+SUBPIXEL_OFFSETS = {4: np.array([(0.375, 0.125), (0.875, 0.375), (0.125, 0.625), (0.625, 0.875)]),
+                    3: np.array([(0.5, 0.2), (0.24, 0.65), (0.76, 0.65)]),
+                    2: np.array([(0.25, 0.25), (0.75, 0.75)])}
 
 
 def undistort(x: np.ndarray, y: np.ndarray, dist, iters: int = 10) -> tuple[np.ndarray, np.ndarray]:
@@ -41,6 +48,32 @@ def image_rays(c2w: np.ndarray, intr: Intrinsics) -> tuple[np.ndarray, np.ndarra
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
     o = np.broadcast_to(np.asarray(c2w, np.float64)[:3, 3], d.shape)
     return o.astype(np.float32), d.astype(np.float32)
+
+
+def subpixel_offsets(n: int) -> np.ndarray:
+    """The (n, 2) sub-pixel positions of :data:`SUBPIXEL_OFFSETS` for ``n`` added rays."""
+    if n not in SUBPIXEL_OFFSETS:
+        raise ValueError(f"anti-aliasing adds 2, 3 or 4 sub-pixel rays, not {n}")
+    return SUBPIXEL_OFFSETS[n]
+
+
+def pixel_rays(c2w: np.ndarray, intr: Intrinsics, px: np.ndarray, py: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World origins and unit directions (N, 3) float32 through image points (px, py) (pixel
+    coordinates; the centre of pixel (i, j) is (i + 0.5, j + 0.5)), distortion included."""
+    d = camera_dirs(intr, px, py) @ np.asarray(c2w, np.float64)[:3, :3].T
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    o = np.broadcast_to(np.asarray(c2w, np.float64)[:3, 3], d.shape)
+    return o.astype(np.float32), d.astype(np.float32)
+
+
+def contrast_edges(rgb: np.ndarray, contrast: float) -> np.ndarray:
+    """(H, W) bool: pixels whose 3x3 neighbourhood spans more than ``contrast`` in some colour
+    channel — silhouettes and hard texture edges, where one ray a pixel aliases."""
+    from scipy import ndimage
+
+    rgb = np.asarray(rgb, np.float32)
+    span = ndimage.maximum_filter(rgb, size=(3, 3, 1), mode="nearest") - ndimage.minimum_filter(rgb, size=(3, 3, 1), mode="nearest")
+    return span.max(-1) > contrast
 
 
 def project(points: np.ndarray, c2w: np.ndarray, k: Intrinsics):

@@ -10,7 +10,7 @@ import torch
 from flynerf.shared.messages import Intrinsics
 
 from .model import NerfModel
-from .rays import image_rays
+from .rays import contrast_edges, image_rays, pixel_rays, subpixel_offsets
 
 __all__ = ["RenderedView", "render_view", "render_views"]
 
@@ -23,21 +23,44 @@ class RenderedView:
 
 
 @torch.no_grad()
-def render_view(model: NerfModel, cam2world: np.ndarray, intr: Intrinsics, chunk: int = 32768) -> RenderedView:
-    """Render one OpenCV camera-to-world pose (novel views: no per-image appearance)."""
+def render_view(model: NerfModel, cam2world: np.ndarray, intr: Intrinsics, chunk: int | None = None) -> RenderedView:
+    """Render one OpenCV camera-to-world pose (novel views: no per-image appearance), on the
+    model's device, ``chunk`` rays at a time (default 32768 on a CPU, 131072 on a GPU);
+    the result is in host memory."""
     model.eval()
+    dev = model.device
+    chunk = chunk or (32768 if dev.type == "cpu" else 131072)
     o, d = image_rays(cam2world, intr)
-    o, d = torch.from_numpy(o), torch.from_numpy(d)
+    rgb, depth, acc = _render_rays(model, o, d, chunk)
+    h, w = intr.height, intr.width
+    if model.cfg.antialias:  # the high-contrast pixels again, as the mean of five rays (see ModelConfig.antialias)
+        edge = np.flatnonzero(contrast_edges(rgb.clamp(0, 1).view(h, w, 3).cpu().numpy(), model.cfg.antialias_contrast))
+        if len(edge):
+            offs = subpixel_offsets(model.cfg.antialias_rays)
+            k = len(offs)
+            yy, xx = np.divmod(edge, w)
+            so, sd = pixel_rays(cam2world, intr, (xx[:, None] + offs[None, :, 0]).reshape(-1),
+                                (yy[:, None] + offs[None, :, 1]).reshape(-1))
+            s_rgb, s_depth, s_acc = _render_rays(model, so, sd, chunk)
+            e = torch.from_numpy(edge).to(dev)
+            rgb[e] = (rgb[e] + s_rgb.view(-1, k, 3).sum(1)) / (k + 1)
+            depth[e] = (depth[e] + s_depth.view(-1, k).sum(1)) / (k + 1)
+            acc[e] = (acc[e] + s_acc.view(-1, k).sum(1)) / (k + 1)
+    return RenderedView(rgb.clamp(0, 1).view(h, w, 3).cpu().numpy(), depth.view(h, w).cpu().numpy(),
+                        acc.view(h, w).cpu().numpy())
+
+
+def _render_rays(model: NerfModel, o: np.ndarray, d: np.ndarray, chunk: int):
+    dev = model.device
+    o, d = torch.from_numpy(np.ascontiguousarray(o)).to(dev), torch.from_numpy(np.ascontiguousarray(d)).to(dev)
     rgb, depth, acc = [], [], []
     fast = model.field.backend == "numba"
     for s in range(0, len(o), chunk):
         r = model.render_fast(o[s : s + chunk], d[s : s + chunk]) if fast else model(o[s : s + chunk], d[s : s + chunk])
-        rgb.append(r.rgb)
-        depth.append(r.depth)
-        acc.append(r.acc)
-    h, w = intr.height, intr.width
-    return RenderedView(torch.cat(rgb).clamp(0, 1).view(h, w, 3).numpy(), torch.cat(depth).view(h, w).numpy(),
-                        torch.cat(acc).view(h, w).numpy())
+        rgb.append(r.rgb.float())
+        depth.append(r.depth.float())
+        acc.append(r.acc.float())
+    return torch.cat(rgb), torch.cat(depth), torch.cat(acc)
 
 
 def render_views(model: NerfModel, cam2worlds, intrinsics) -> list[RenderedView]:

@@ -35,6 +35,10 @@ class SamplerConfig:
     """opacity per step above which a cell counts as occupied"""
     min_transmittance: float = 1e-4
     """samples behind this little transmittance are skipped (found by a density-only pass)"""
+    render_min_transmittance: float = 1e-3
+    """the same when rendering (no gradient): a ray stops once 99.9 % opaque. Measured on a
+    120 s totem model (60 held-out views, anti-aliased): 1e-4 30.602 dB at 13.7 views/s,
+    1e-3 30.603 dB at 17.7, 1e-2 30.57 dB at 20.7"""
     open_sky: bool = False
     """unbounded scenes in a z-up frame (drone captures in local ENU): nothing but sky lies
     above the box of interest's top outside the box, so no samples are taken there and the
@@ -72,7 +76,7 @@ class Samples:
 
 def ray_box(o: torch.Tensor, d: torch.Tensor, half) -> tuple[torch.Tensor, torch.Tensor]:
     """Entry and exit distances of rays through the box [-half, half] (exit < entry: miss)."""
-    half = torch.as_tensor(half, dtype=o.dtype)
+    half = torch.as_tensor(half, dtype=o.dtype, device=o.device)
     inv = 1.0 / torch.where(d.abs() < 1e-9, torch.full_like(d, 1e-9), d)
     t1 = (-half - o) * inv
     t2 = (half - o) * inv
@@ -80,11 +84,18 @@ def ray_box(o: torch.Tensor, d: torch.Tensor, half) -> tuple[torch.Tensor, torch
 
 
 class OccupancyGrid:
-    def __init__(self, res: int, bound: float):
+    def __init__(self, res: int, bound: float, device: torch.device | str = "cpu"):
         self.res = res  # vertices per axis; cells = res - 1
         self.bound = bound
-        self.occ = torch.ones((res - 1,) * 3, dtype=torch.bool)
+        self.occ = torch.ones((res - 1,) * 3, dtype=torch.bool, device=device)
         self.carved = None  # optional (res-1)^3 bool: known empty
+
+    def to(self, device: torch.device | str) -> "OccupancyGrid":
+        """This grid, moved to ``device`` (in place; returns itself)."""
+        self.occ = self.occ.to(device)
+        if self.carved is not None:
+            self.carved = self.carved.to(device)
+        return self
 
     def cell_index(self, xg: torch.Tensor) -> torch.Tensor:
         u = ((xg + self.bound) * ((self.res - 1) / (2 * self.bound))).floor().long().clamp(0, self.res - 2)
@@ -100,7 +111,7 @@ class OccupancyGrid:
         cell = F.max_pool3d(alpha[None, None], kernel_size=2, stride=1)[0, 0]
         occ = cell > threshold
         if self.carved is not None:
-            occ &= ~self.carved
+            occ &= ~self.carved.to(occ.device)
         self.occ = occ
         return float(occ.float().mean())
 
@@ -120,7 +131,10 @@ def sample_rays(o: torch.Tensor, d: torch.Tensor, norm, occ: OccupancyGrid, res:
     step = step_size(norm, res, cfg)
     t0, t1 = ray_box(o, d, norm.extent)
     t0 = t0.clamp(min=cfg.near)
-    u = torch.rand(n, generator=jitter) if jitter is not None else torch.full((n,), 0.5)
+    dev = o.device
+    # the jitter is drawn on the CPU from the trainer's generator (seeded: the same samples on
+    # any device), then moved
+    u = torch.rand(n, generator=jitter, device=jitter.device).to(dev) if jitter is not None else torch.full((n,), 0.5, device=dev)
     if backend == "numba":
         from . import _kernels
 
@@ -130,9 +144,9 @@ def sample_rays(o: torch.Tensor, d: torch.Tensor, norm, occ: OccupancyGrid, res:
                              cfg.far, cfg.sky(), cfg.near, 1.0 / ext)
         return Samples(*(torch.from_numpy(a) for a in out))
     counts = ((t1 - t0) / step).ceil().clamp(min=0).long()
-    rid = torch.repeat_interleave(torch.arange(n), counts)
+    rid = torch.repeat_interleave(torch.arange(n, device=dev), counts)
     first = torch.cumsum(counts, 0) - counts
-    k = torch.arange(len(rid)) - first[rid]
+    k = torch.arange(len(rid), device=dev) - first[rid]
     t = t0[rid] + (k + u[rid]) * step
     inside = t < t1[rid]
     rid, t = rid[inside], t[inside]
@@ -141,13 +155,13 @@ def sample_rays(o: torch.Tensor, d: torch.Tensor, norm, occ: OccupancyGrid, res:
         # rays that miss the box start their outer samples at the camera's own distance from
         # the centre (starting at ``near`` would spend most of them right at the lens)
         t_exit = torch.where(t1 > t0, t1, o.norm(dim=-1)).clamp(min=cfg.near)[:, None]
-        s = (torch.arange(cfg.n_outer + 1, dtype=torch.float32) / cfg.n_outer)[None] * (1 - t_exit / cfg.far)
+        s = (torch.arange(cfg.n_outer + 1, dtype=torch.float32, device=dev) / cfg.n_outer)[None] * (1 - t_exit / cfg.far)
         edges = t_exit / (1 - s)
         t_out = 0.5 * (edges[:, 1:] + edges[:, :-1])
         seg = edges[:, 1:] - edges[:, :-1]
         top, rising = cfg.sky()
         keep = ((o[:, 2:3] + d[:, 2:3] * t_out) / norm.extent[2] <= top) & (d[:, 2:3] < rising)  # open sky: none there
-        rid = torch.cat([rid, torch.arange(n)[:, None].expand(-1, cfg.n_outer)[keep]])
+        rid = torch.cat([rid, torch.arange(n, device=dev)[:, None].expand(-1, cfg.n_outer)[keep]])
         t = torch.cat([t, t_out[keep]])
         delta = torch.cat([delta, seg[keep]])
         order = torch.argsort(rid, stable=True)

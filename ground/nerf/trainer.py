@@ -24,16 +24,17 @@ from .data import NerfDataset
 from .field import FieldConfig
 from .model import ModelConfig, NerfModel, SceneNorm
 from .optim import GridAdam
-from .rays import image_rays
+from .rays import contrast_edges, image_rays, pixel_rays, subpixel_offsets
 from .sampler import SamplerConfig
 
-__all__ = ["TrainConfig", "Trainer", "apply_preset", "with_open_sky", "scene_norm_for", "save_run", "load_run", "resume", "warm_start"]
+__all__ = ["TrainConfig", "Trainer", "apply_preset", "resolve_device", "rays_per_step_for", "with_open_sky", "scene_norm_for", "save_run", "load_run", "resume", "warm_start"]
 
 
 @dataclass(frozen=True)
 class TrainConfig:
     model: ModelConfig = ModelConfig()
-    rays_per_step: int = 4096
+    rays_per_step: int | None = None
+    """rays a step; None = sized from the device (:func:`rays_per_step_for`: 4096 on a CPU)"""
     lr_grid: float = 3.0
     """learning rate of the density grid"""
     lr_colour: float = 1.0
@@ -58,6 +59,12 @@ class TrainConfig:
     appearance_reg: float = 1e-2
     seed: int = 0
     device: str = "cpu"
+    """'cpu', 'cuda' or 'cuda:N' (the torch backend runs there; the numba kernels are CPU-only)"""
+    mixed_precision: bool | None = None
+    """autocast the forward pass to bfloat16 (None = on CUDA only). The grid tables, their Adam
+    moments and the compositing sums stay float32 / float64: what autocast changes in this
+    MLP-free engine is the per-sample arithmetic it covers (SH products, appearance
+    transforms); measured on CPU for correctness only — no GPU has run it yet"""
     preset: str = "auto"
     """'auto': the object preset for datasets that declare a background, else 'scene';
     'object' / 'scene' force one; 'none' uses these fields as they are"""
@@ -76,6 +83,11 @@ def apply_preset(cfg: TrainConfig, ds: NerfDataset) -> TrainConfig:
     29.78 dB and 15.1 views/s without (its weights gather on one surface, so renders stop early);
     180 s 30.25 against 30.14-30.17. On courtyard at 180 s it cost 3.8 dB (24.93 against 28.75):
     over a contracted background it pulls the sky's density onto the nearest surface.
+
+    Anti-aliasing (``ModelConfig.antialias``, unless set) is on for objects: at 100x100 the
+    totem's silhouette band held half of the held-out squared error; totem 600 s 31.24 dB with
+    it (4 sub-pixel rays) against 30.15 dB. Off for scenes: not measured on them, and the
+    shipped evaluator learnt from renders without it.
     """
     kind = cfg.preset
     if kind == "none":
@@ -85,9 +97,39 @@ def apply_preset(cfg: TrainConfig, ds: NerfDataset) -> TrainConfig:
     if kind not in ("object", "scene"):
         raise ValueError(f"preset must be auto, object, scene or none, got {cfg.preset!r}")
     step, tv_d, tv_c, dist = (1.0, 0.0, 0.0, 0.01) if kind == "object" else (2.0, 0.02, 0.005, 0.0)
-    model = dataclasses.replace(cfg.model, sampler=dataclasses.replace(cfg.model.sampler, step_ratio=step))
+    aa = (kind == "object") if cfg.model.antialias is None else cfg.model.antialias
+    model = dataclasses.replace(cfg.model, sampler=dataclasses.replace(cfg.model.sampler, step_ratio=step), antialias=aa)
     return dataclasses.replace(cfg, model=model, tv_density=tv_d, tv_colour=tv_c, preset="none",
                                distortion=dist if cfg.distortion is None else cfg.distortion)
+
+
+def resolve_device(name: str) -> torch.device:
+    """The torch device for ``name``, with a clear error where it is not there."""
+    try:
+        dev = torch.device(name)
+    except RuntimeError as e:
+        raise ValueError(f"unknown device {name!r} (use cpu, cuda or cuda:N): {e}") from None
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(f"device {name!r} asked for, but this torch build sees no CUDA GPU "
+                             f"(torch {torch.__version__}, CUDA {torch.version.cuda or 'not built in'})")
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise ValueError(f"device {name!r}: only {torch.cuda.device_count()} CUDA device(s)")
+    elif dev.type != "cpu":
+        raise ValueError(f"device {name!r}: the NeRF engine runs on cpu or cuda")
+    return dev
+
+
+def rays_per_step_for(device: torch.device, free_bytes: int | None = None) -> int:
+    """Rays a training step, from the device: 4096 on a CPU (two cores: ~0.04 s a step at the
+    object preset); on a GPU one ray per 256 KiB of free memory (a ray of a few hundred samples
+    and its autograd buffers takes well under that), a power of two in [8192, 65536]."""
+    if device.type == "cpu":
+        return 4096
+    if free_bytes is None:
+        free_bytes, _ = torch.cuda.mem_get_info(device)
+    n = max(8192, min(65536, free_bytes // (256 * 1024)))
+    return 1 << (int(n).bit_length() - 1)
 
 
 def with_open_sky(cfg: TrainConfig, on: bool = True) -> TrainConfig:
@@ -134,7 +176,13 @@ class Trainer:
                  log=None):
         self.ds = ds
         cfg = apply_preset(cfg, ds)
+        self.device = resolve_device(cfg.device)
+        if cfg.rays_per_step is not None and cfg.rays_per_step < 1:
+            raise ValueError(f"rays_per_step must be at least 1, got {cfg.rays_per_step}")
+        if cfg.rays_per_step is None:
+            cfg = dataclasses.replace(cfg, rays_per_step=rays_per_step_for(self.device))
         self.cfg = cfg
+        self.amp = self.device.type == "cuda" if cfg.mixed_precision is None else bool(cfg.mixed_precision)
         self.log = log or (lambda msg: print(msg, file=sys.stderr))
         torch.manual_seed(cfg.seed)
         self.gen = torch.Generator().manual_seed(cfg.seed)
@@ -142,7 +190,7 @@ class Trainer:
         mcfg = cfg.model
         if ds.fmt == "blender" and mcfg.appearance:
             mcfg = dataclasses.replace(mcfg, appearance=False)  # synthetic: no exposure changes
-        self.model = NerfModel(mcfg, self.norm, len(ds.train_idx), ds.background)
+        self.model = NerfModel(mcfg, self.norm, len(ds.train_idx), ds.background, device=self.device)
         self.step = 0
         self.elapsed_s = 0.0
         self.level = 0
@@ -160,10 +208,29 @@ class Trainer:
             ds_.append(d)
             rgbs.append(self.ds.images[i].reshape(-1, 3))
             ids.append(np.full(len(o), j, np.int64))
-        self.rays_o = torch.from_numpy(np.concatenate(os_))
-        self.rays_d = torch.from_numpy(np.concatenate(ds_))
-        self.rays_rgb = torch.from_numpy(np.concatenate(rgbs).astype(np.float32))
-        self.rays_img = torch.from_numpy(np.concatenate(ids))
+        dev = self.device
+        self.sub_slot, self.sub_d = None, None
+        if self.model.cfg.antialias:  # each high-contrast pixel's sub-pixel rays
+            offs = subpixel_offsets(self.model.cfg.antialias_rays)
+            slots, subs, base = [], [], 0
+            for i in self.ds.train_idx:
+                k = self.ds.intrinsics[i]
+                edge = contrast_edges(self.ds.images[i], self.model.cfg.antialias_contrast).reshape(-1)
+                slot = np.full(edge.size, -1, np.int64)
+                slot[edge] = base + np.arange(int(edge.sum()))
+                base += int(edge.sum())
+                slots.append(slot)
+                yy, xx = np.divmod(np.flatnonzero(edge), k.width)
+                px = (xx[:, None] + offs[None, :, 0]).reshape(-1)
+                py = (yy[:, None] + offs[None, :, 1]).reshape(-1)
+                subs.append(pixel_rays(self.ds.cam2world[i], k, px, py)[1].reshape(-1, len(offs), 3))
+            self.sub_slot = torch.from_numpy(np.concatenate(slots)).to(dev)
+            self.sub_d = torch.from_numpy(np.concatenate(subs)).to(dev)
+            self.log(f"anti-aliasing {base} of {len(self.sub_slot)} training pixels ({base / max(len(self.sub_slot), 1):.0%})")
+        self.rays_o = torch.from_numpy(np.concatenate(os_)).to(dev)
+        self.rays_d = torch.from_numpy(np.concatenate(ds_)).to(dev)
+        self.rays_rgb = torch.from_numpy(np.concatenate(rgbs).astype(np.float32)).to(dev)
+        self.rays_img = torch.from_numpy(np.concatenate(ids)).to(dev)
 
     def _make_optim(self) -> None:
         m = self.model
@@ -177,18 +244,18 @@ class Trainer:
         vertices near what it left uncarved are tested again."""
         t0 = time.perf_counter()
         f = self.model.field
-        pts = self.norm.to_world(self.norm.grid_to_norm(f.vertex_positions()))  # bounded: no contraction
+        pts = self.norm.to_world(self.norm.grid_to_norm(f.vertex_positions().cpu()))  # bounded: no contraction
         tr = self.ds.train_idx
-        todo = torch.ones(len(pts), dtype=torch.bool)
+        todo = torch.ones(len(pts), dtype=torch.bool, device=pts.device)
         if previous is not None:
             keep = torch.nn.functional.max_pool3d((~previous).float()[None, None], 3, stride=1, padding=1)
             keep = torch.nn.functional.interpolate(keep, size=(f.res,) * 3, mode="nearest")[0, 0]
             todo = keep.view(-1) > 0.5
-        carved = torch.ones(len(pts), dtype=torch.bool)
+        carved = torch.ones(len(pts), dtype=torch.bool, device=pts.device)
         carved[todo] = carve_vertices(self.ds.images[tr], self.ds.cam2world[tr], [self.ds.intrinsics[i] for i in tr],
                                       self.ds.background, pts[todo], self.cfg.carve_min_views)
         self.carved_vertices = carved.view(f.res, f.res, f.res)
-        self.model.occupancy.carved = carved_cells(self.carved_vertices)
+        self.model.occupancy.carved = carved_cells(self.carved_vertices).to(self.device)
         self.model.update_occupancy()
         self.log(f"carved {float(self.carved_vertices.float().mean()):.1%} of the grid in {time.perf_counter() - t0:.1f} s")
 
@@ -196,7 +263,7 @@ class Trainer:
         m = self.model
         m.field.upsample(res)
         occ = m.occupancy
-        m.occupancy = type(occ)(res, m.field.bound)
+        m.occupancy = type(occ)(res, m.field.bound, self.device)
         self._make_optim()
         if self.carved_vertices is not None:
             self._carve(self.carved_vertices)
@@ -205,10 +272,34 @@ class Trainer:
     def train_step(self, frac: float) -> tuple[float, int]:
         m = self.model
         m.train()
-        idx = torch.randint(0, len(self.rays_o), (self.cfg.rays_per_step,), generator=self.gen)
+        # drawn on the CPU from the seeded generator on every device, then moved
+        idx = torch.randint(0, len(self.rays_o), (self.cfg.rays_per_step,), generator=self.gen,
+                            device=self.gen.device).to(self.device)
+        o, d = self.rays_o[idx], self.rays_d[idx]
         img = self.rays_img[idx]
-        out = m(self.rays_o[idx], self.rays_d[idx], img, jitter=self.gen)
-        loss = torch.mean((out.rgb - self.rays_rgb[idx]) ** 2)
+        n_sub = 0
+        if self.sub_slot is not None:
+            # anti-aliased pixels last, each followed by its sub-pixel rays' block
+            slot = self.sub_slot[idx]
+            edge = slot >= 0
+            idx = torch.cat([idx[~edge], idx[edge]])
+            o, d, img = self.rays_o[idx], self.rays_d[idx], self.rays_img[idx]
+            k = self.sub_d.shape[1]
+            e_idx = idx[len(idx) - int(edge.sum()):]
+            n_sub = len(e_idx) * k
+            o = torch.cat([o, self.rays_o[e_idx].repeat_interleave(k, 0)])
+            d = torch.cat([d, self.sub_d[slot[edge]].reshape(-1, 3)])
+            img = torch.cat([img, self.rays_img[e_idx].repeat_interleave(k)])
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.amp):
+            out = m(o, d, img, jitter=self.gen)
+        rgb = out.rgb.float()
+        if n_sub:
+            n_pix = len(idx)
+            k = self.sub_d.shape[1]
+            centre, sub = rgb[:n_pix], rgb[n_pix:].view(-1, k, 3)
+            n_e = len(sub)
+            rgb = torch.cat([centre[: n_pix - n_e], (centre[n_pix - n_e:] + sub.sum(1)) / (k + 1)])
+        loss = torch.mean((rgb - self.rays_rgb[idx]) ** 2)
         total = loss
         if (self.cfg.distortion or 0.0) > 0 and out.distortion is not None:
             total = total + self.cfg.distortion * out.distortion.mean()
@@ -302,18 +393,18 @@ def save_run(run: Path, tr: Trainer) -> None:
     run = Path(run)
     run.mkdir(parents=True, exist_ok=True)
     m = tr.model
-    state = {
-        "density": m.field.density.detach(),
-        "colour": m.field.colour.detach(),
-        "env": m.env.detach(),
-        "appearance": m.appearance.detach(),
-        "pose_delta": m.pose_delta.detach(),
-        "occupancy": m.occupancy.occ,
+    state = {  # on the CPU: a checkpoint loads on any device
+        "density": m.field.density.detach().cpu(),
+        "colour": m.field.colour.detach().cpu(),
+        "env": m.env.detach().cpu(),
+        "appearance": m.appearance.detach().cpu(),
+        "pose_delta": m.pose_delta.detach().cpu(),
+        "occupancy": m.occupancy.occ.cpu(),
     }
     if m.occupancy.carved is not None:
-        state["carved_cells"] = m.occupancy.carved
+        state["carved_cells"] = m.occupancy.carved.cpu()
     if tr.carved_vertices is not None:
-        state["carved_vertices"] = tr.carved_vertices
+        state["carved_vertices"] = tr.carved_vertices.cpu()
     tmp = run / ".checkpoint.pt.tmp"
     torch.save(state, tmp)
     os.replace(tmp, run / "checkpoint.pt")
@@ -337,8 +428,8 @@ def save_run(run: Path, tr: Trainer) -> None:
     os.replace(tmp, run / "config.json")
 
 
-def load_run(run: Path) -> tuple[NerfModel, dict]:
-    """The trained model of a run folder (for rendering and export) and its config."""
+def load_run(run: Path, device: str = "cpu") -> tuple[NerfModel, dict]:
+    """The trained model of a run folder (for rendering and export), on ``device``, and its config."""
     run = Path(run)
     if not (run / "config.json").is_file() or not (run / "checkpoint.pt").is_file():
         raise FileNotFoundError(f"{run} is not a training run (no config.json / checkpoint.pt)")
@@ -347,28 +438,33 @@ def load_run(run: Path) -> tuple[NerfModel, dict]:
         raise ValueError(f"{run}/config.json: unknown format {body.get('format')!r}")
     cfg = _cfg_from_json(body["train"])
     mcfg = dataclasses.replace(cfg.model, appearance=body["appearance"])
-    state = torch.load(run / "checkpoint.pt", weights_only=True)
+    dev = resolve_device(device)
+    state = torch.load(run / "checkpoint.pt", weights_only=True, map_location="cpu")
     bg = None if body["background"] is None else np.asarray(body["background"], np.float32)
-    model = NerfModel(mcfg, SceneNorm.from_dict(body["norm"]), body["n_images"], bg, res=body["res"])
+    model = NerfModel(mcfg, SceneNorm.from_dict(body["norm"]), body["n_images"], bg, res=body["res"], device=dev)
     with torch.no_grad():
-        model.field.density.data = state["density"].clone()
-        model.field.colour.data = state["colour"].clone()
-        model.env.data = state["env"]
-        model.appearance.data = state["appearance"]
-        model.pose_delta.data = state["pose_delta"]
+        model.field.density.data = state["density"].to(dev, copy=True)
+        model.field.colour.data = state["colour"].to(dev, copy=True)
+        model.env.data = state["env"].to(dev)
+        model.appearance.data = state["appearance"].to(dev)
+        model.pose_delta.data = state["pose_delta"].to(dev)
     model.occupancy.occ = state["occupancy"]
     model.occupancy.carved = state.get("carved_cells")
+    model.occupancy.to(dev)
     return model, body
 
 
-def resume(run: Path, ds: NerfDataset, log=None) -> Trainer:
-    """A trainer that continues the run in ``run`` on ``ds`` (the same dataset)."""
+def resume(run: Path, ds: NerfDataset, log=None, device: str | None = None) -> Trainer:
+    """A trainer that continues the run in ``run`` on ``ds`` (the same dataset), on the device
+    it was trained on unless ``device`` is given (checkpoints are device-free)."""
     body = json.loads((Path(run) / "config.json").read_text())
     cfg = _cfg_from_json(body["train"])
+    if device is not None:
+        cfg = dataclasses.replace(cfg, device=device)
     if body["n_images"] != len(ds.train_idx):
         raise ValueError(f"{run} was trained on {body['n_images']} images, this dataset has {len(ds.train_idx)}")
     tr = Trainer(ds, cfg, SceneNorm.from_dict(body["norm"]), log=log)
-    model, _ = load_run(run)
+    model, _ = load_run(run, str(tr.device))
     if tr.model.field.res != body["res"]:
         tr.model.field.upsample(body["res"])
     with torch.no_grad():
@@ -377,7 +473,7 @@ def resume(run: Path, ds: NerfDataset, log=None) -> Trainer:
         tr.model.env.data, tr.model.appearance.data = model.env.data, model.appearance.data
         tr.model.pose_delta.data = model.pose_delta.data
     tr.model.occupancy = model.occupancy
-    state = torch.load(Path(run) / "checkpoint.pt", weights_only=True)
+    state = torch.load(Path(run) / "checkpoint.pt", weights_only=True, map_location="cpu")
     tr.carved_vertices = state.get("carved_vertices")
     tr.level, tr.step, tr.elapsed_s = body["level"], body["step"], body["elapsed_s"]
     tr._make_optim()
@@ -385,7 +481,7 @@ def resume(run: Path, ds: NerfDataset, log=None) -> Trainer:
 
 
 def warm_start(run: Path, ds: NerfDataset, cfg: TrainConfig | None = None, log=None,
-               keep_image_terms: bool = True) -> Trainer:
+               keep_image_terms: bool = True, device: str | None = None) -> Trainer:
     """A trainer on a *new* dataset (say, the survey plus extra images) that starts from the
     field of ``run``: same scene box and grid, fresh optimisers and budget. An image the run
     was trained on (same ``file_path``) keeps its per-image terms (appearance, pose
@@ -396,8 +492,10 @@ def warm_start(run: Path, ds: NerfDataset, cfg: TrainConfig | None = None, log=N
     mean 22.61 against 22.99) and was not kept."""
     body = json.loads((Path(run) / "config.json").read_text())
     cfg = cfg or _cfg_from_json(body["train"])
+    if device is not None:
+        cfg = dataclasses.replace(cfg, device=device)
     tr = Trainer(ds, cfg, SceneNorm.from_dict(body["norm"]), log=log)
-    model, _ = load_run(run)
+    model, _ = load_run(run, str(tr.device))
     if tr.model.field.res != body["res"]:
         tr.model.field.upsample(body["res"])
     old = {name: j for j, name in enumerate(body.get("images", []))}

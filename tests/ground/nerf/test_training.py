@@ -254,3 +254,62 @@ def test_open_sky_from_the_horizon_up():
                 else:
                     assert acc[0] > 0.99, (fast, acc)  # fog until it climbs past the top
                 assert acc[1] > 0.99, (horizon, fast, acc)
+
+
+def test_contrast_edges_and_subpixel_rays():
+    from flynerf.ground.nerf.rays import contrast_edges, image_rays, pixel_rays
+    from flynerf.shared.messages import Intrinsics
+
+    img = np.zeros((6, 8, 3), np.float32)
+    img[:, 4:] = 1.0  # a vertical step between columns 3 and 4
+    img[0, 0, 1] = 0.05  # a faint wiggle stays below the contrast
+    e = contrast_edges(img, 0.2)
+    assert e[:, 3:5].all() and not e[:, :3].any() and not e[:, 5:].any()
+    k = Intrinsics(8, 6, 7.0, 7.0, 4.0, 3.0, distortion=(0.1, -0.02, 0.001, 0.002))
+    c2w = np.eye(4)
+    c2w[:3, 3] = (1.0, 2.0, 3.0)
+    o, d = image_rays(c2w, k)
+    yy, xx = np.mgrid[0:6, 0:8]
+    po, pd = pixel_rays(c2w, k, xx.reshape(-1) + 0.5, yy.reshape(-1) + 0.5)
+    assert np.allclose(po, o) and np.allclose(pd, d, atol=1e-6)
+    from flynerf.ground.nerf.rays import subpixel_offsets
+
+    for n in (2, 3, 4):
+        offs = subpixel_offsets(n)
+        assert offs.shape == (n, 2) and ((offs > 0) & (offs < 1)).all()
+    with pytest.raises(ValueError, match="2, 3 or 4"):
+        subpixel_offsets(5)
+
+
+def test_presets_turn_antialiasing_on_for_objects_only(tiny_blender):
+    import dataclasses
+
+    from flynerf.ground.nerf.trainer import apply_preset
+
+    ds = load_dataset(tiny_blender)
+    assert apply_preset(TrainConfig(), ds).model.antialias is True
+    assert apply_preset(TrainConfig(preset="scene"), ds).model.antialias is False
+    off = TrainConfig(model=dataclasses.replace(ModelConfig(), antialias=False))
+    assert apply_preset(off, ds).model.antialias is False
+
+
+def test_antialiasing_trains_and_changes_only_high_contrast_pixels(tiny_blender):
+    """With ``antialias`` the training pixels of high contrast get four sub-pixel rays; a render
+    differs from the one-ray render exactly at the high-contrast pixels of that render."""
+    import dataclasses
+
+    from flynerf.ground.nerf.rays import contrast_edges
+
+    ds = load_dataset(tiny_blender)
+    cfg = dataclasses.replace(CFG, model=dataclasses.replace(CFG.model, antialias=True))
+    tr = Trainer(ds, cfg, log=lambda m: None)
+    n_edge = sum(int(contrast_edges(ds.images[i], 0.2).sum()) for i in ds.train_idx)
+    assert 0 < n_edge < len(tr.sub_slot) and int((tr.sub_slot >= 0).sum()) == n_edge == len(tr.sub_d)
+    tr.fit(steps=60, progress=False)
+    i = ds.test_idx[0]
+    aa = render_view(tr.model, ds.cam2world[i], ds.intrinsics[i])
+    tr.model.cfg = dataclasses.replace(tr.model.cfg, antialias=False)
+    one = render_view(tr.model, ds.cam2world[i], ds.intrinsics[i])
+    changed = np.abs(aa.rgb - one.rgb).max(-1) > 1e-6
+    edges = contrast_edges(one.rgb, 0.2)
+    assert changed.any() and not (changed & ~edges).any()
