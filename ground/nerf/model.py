@@ -86,9 +86,11 @@ class ModelConfig:
     rendering alike — a camera integrates its pixel's footprint, so one ray at the centre
     aliases at silhouettes (the totem's silhouette band: 6.5 % of its pixels, 52 % of the
     held-out squared error at 30.0 dB)"""
-    antialias_rays: int = 4
-    """sub-pixel rays added at an anti-aliased pixel: 2, 3 or 4. Totem, 600 s (``flynerf bench
-    nerf``, 2-core CPU): 4 rays 31.24 dB, 2 rays 30.72 dB, none 30.15 dB"""
+    antialias_rays: int = 3
+    """sub-pixel rays added at an anti-aliased pixel: 2, 3 or 4. Totem (``flynerf bench nerf``,
+    2-core CPU), 600 s: 4 rays 31.22 dB at 23.7 views/s, 2 rays 30.72 dB, none 30.15 dB; 180 s:
+    4 rays 31.02 dB but 15.0 views/s, 3 rays 31.00 dB at 23.7 views/s (rendering with
+    ``render_min_transmittance`` 1e-2); 3 it is, for the rendering speed"""
     antialias_contrast: float = 0.2
     """colour span in a 3x3 neighbourhood above which a pixel is anti-aliased (totem: 20 % of
     the training pixels)"""

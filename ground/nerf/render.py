@@ -33,7 +33,7 @@ def render_view(model: NerfModel, cam2world: np.ndarray, intr: Intrinsics, chunk
     o, d = image_rays(cam2world, intr)
     rgb, depth, acc = _render_rays(model, o, d, chunk)
     h, w = intr.height, intr.width
-    if model.cfg.antialias:  # the high-contrast pixels again, as the mean of five rays (see ModelConfig.antialias)
+    if model.cfg.antialias:  # the high-contrast pixels again, as the mean of several rays (see ModelConfig.antialias)
         edge = np.flatnonzero(contrast_edges(rgb.clamp(0, 1).view(h, w, 3).cpu().numpy(), model.cfg.antialias_contrast))
         if len(edge):
             offs = subpixel_offsets(model.cfg.antialias_rays)

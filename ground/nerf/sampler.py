@@ -35,8 +35,8 @@ class SamplerConfig:
     """opacity per step above which a cell counts as occupied"""
     min_transmittance: float = 1e-4
     """samples behind this little transmittance are skipped (found by a density-only pass)"""
-    render_min_transmittance: float = 1e-3
-    """the same when rendering (no gradient): a ray stops once 99.9 % opaque. Measured on a
+    render_min_transmittance: float = 1e-2
+    """the same when rendering (no gradient): a ray stops once 99 % opaque. Measured on a
     120 s totem model (60 held-out views, anti-aliased): 1e-4 30.602 dB at 13.7 views/s,
     1e-3 30.603 dB at 17.7, 1e-2 30.57 dB at 20.7"""
     open_sky: bool = False

@@ -85,9 +85,9 @@ def apply_preset(cfg: TrainConfig, ds: NerfDataset) -> TrainConfig:
     over a contracted background it pulls the sky's density onto the nearest surface.
 
     Anti-aliasing (``ModelConfig.antialias``, unless set) is on for objects: at 100x100 the
-    totem's silhouette band held half of the held-out squared error; totem 600 s 31.24 dB with
-    it (4 sub-pixel rays) against 30.15 dB. Off for scenes: not measured on them, and the
-    shipped evaluator learnt from renders without it.
+    totem's silhouette band held half of the held-out squared error; totem 600 s 31.22 dB with
+    it (4 sub-pixel rays) against 30.15 dB. Off for scenes: courtyard 180 s 28.74 dB with it
+    against 28.69 dB, at fewer steps, and the shipped evaluator learnt from renders without it.
     """
     kind = cfg.preset
     if kind == "none":

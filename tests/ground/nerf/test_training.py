@@ -294,7 +294,7 @@ def test_presets_turn_antialiasing_on_for_objects_only(tiny_blender):
 
 
 def test_antialiasing_trains_and_changes_only_high_contrast_pixels(tiny_blender):
-    """With ``antialias`` the training pixels of high contrast get four sub-pixel rays; a render
+    """With ``antialias`` the training pixels of high contrast get sub-pixel rays; a render
     differs from the one-ray render exactly at the high-contrast pixels of that render."""
     import dataclasses
 
