@@ -36,6 +36,8 @@ def train_config(a):
 
     from .trainer import TrainConfig, with_open_sky
 
+    if a.rays_per_step is not None and a.rays_per_step < 1:
+        raise SystemExit(f"--rays-per-step must be at least 1, got {a.rays_per_step}")
     amp = {"auto": None, "on": True, "off": False}[a.mixed_precision]
     cfg = TrainConfig(device=a.device, seed=a.seed, mixed_precision=amp, rays_per_step=a.rays_per_step)
     if a.distortion is not None:

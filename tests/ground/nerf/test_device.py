@@ -80,7 +80,6 @@ def test_mixed_precision_step_trains(tiny_scene):
         last = np.mean([tr.train_step(1.0)[0] for _ in range(5)])
         losses[amp] = (first, last)
         assert tr.model.field.density.dtype == torch.float32 and tr.model.field.colour.dtype == torch.float32
-    print(losses)
     assert losses[True][0] != losses[False][0]  # autocast did something
     for amp, (first, last) in losses.items():
         assert last < 0.7 * np.mean(first), (amp, losses)
@@ -111,3 +110,5 @@ def test_cli_refuses_a_missing_gpu_clearly(tiny_blender, tmp_path, capsys):
     with pytest.raises(SystemExit, match="no CUDA GPU"):
         main(["train", str(tiny_blender), "--out", str(tmp_path / "run"), "--steps", "1", "--device", "cuda"])
     assert not (tmp_path / "run").exists()
+    with pytest.raises(SystemExit, match="at least 1"):
+        main(["train", str(tiny_blender), "--out", str(tmp_path / "run"), "--steps", "1", "--rays-per-step", "0"])
