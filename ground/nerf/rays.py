@@ -6,7 +6,7 @@ import numpy as np
 
 from flynerf.shared.messages import Intrinsics
 
-__all__ = ["undistort", "camera_dirs", "image_rays", "pixel_rays", "contrast_edges", "SUBPIXEL_OFFSETS", "subpixel_offsets", "project"]
+__all__ = ["undistort", "camera_dirs", "image_rays", "pixel_rays", "contrast_edges", "SUBPIXEL_OFFSETS", "subpixel_offsets", "subpixel_rays", "project"]
 
 #: sub-pixel sample positions (from the pixel's corner) of adaptive anti-aliasing, by how many
 #: rays are added to the centre one: 4, the rotated-grid pattern; 3, a triangle about the
@@ -64,6 +64,14 @@ def pixel_rays(c2w: np.ndarray, intr: Intrinsics, px: np.ndarray, py: np.ndarray
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
     o = np.broadcast_to(np.asarray(c2w, np.float64)[:3, 3], d.shape)
     return o.astype(np.float32), d.astype(np.float32)
+
+
+def subpixel_rays(c2w: np.ndarray, intr: Intrinsics, pixels: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``n`` sub-pixel rays (:func:`subpixel_offsets`) of each pixel in ``pixels`` (flat
+    indices, row-major): origins and directions (len(pixels) * n, 3), a pixel's rays together."""
+    offs = subpixel_offsets(n)
+    yy, xx = np.divmod(np.asarray(pixels), intr.width)
+    return pixel_rays(c2w, intr, (xx[:, None] + offs[None, :, 0]).reshape(-1), (yy[:, None] + offs[None, :, 1]).reshape(-1))
 
 
 def contrast_edges(rgb: np.ndarray, contrast: float) -> np.ndarray:

@@ -10,7 +10,7 @@ import torch
 from flynerf.shared.messages import Intrinsics
 
 from .model import NerfModel
-from .rays import contrast_edges, image_rays, pixel_rays, subpixel_offsets
+from .rays import contrast_edges, image_rays, subpixel_rays
 
 __all__ = ["RenderedView", "render_view", "render_views"]
 
@@ -36,11 +36,8 @@ def render_view(model: NerfModel, cam2world: np.ndarray, intr: Intrinsics, chunk
     if model.cfg.antialias:  # the high-contrast pixels again, as the mean of several rays (see ModelConfig.antialias)
         edge = np.flatnonzero(contrast_edges(rgb.clamp(0, 1).view(h, w, 3).cpu().numpy(), model.cfg.antialias_contrast))
         if len(edge):
-            offs = subpixel_offsets(model.cfg.antialias_rays)
-            k = len(offs)
-            yy, xx = np.divmod(edge, w)
-            so, sd = pixel_rays(cam2world, intr, (xx[:, None] + offs[None, :, 0]).reshape(-1),
-                                (yy[:, None] + offs[None, :, 1]).reshape(-1))
+            k = model.cfg.antialias_rays
+            so, sd = subpixel_rays(cam2world, intr, edge, k)
             s_rgb, s_depth, s_acc = _render_rays(model, so, sd, chunk)
             e = torch.from_numpy(edge).to(dev)
             rgb[e] = (rgb[e] + s_rgb.view(-1, k, 3).sum(1)) / (k + 1)

@@ -24,7 +24,7 @@ from .data import NerfDataset
 from .field import FieldConfig
 from .model import ModelConfig, NerfModel, SceneNorm
 from .optim import GridAdam
-from .rays import contrast_edges, image_rays, pixel_rays, subpixel_offsets
+from .rays import contrast_edges, image_rays, subpixel_rays
 from .sampler import SamplerConfig
 
 __all__ = ["TrainConfig", "Trainer", "apply_preset", "resolve_device", "rays_per_step_for", "with_open_sky", "scene_norm_for", "save_run", "load_run", "resume", "warm_start"]
@@ -211,7 +211,7 @@ class Trainer:
         dev = self.device
         self.sub_slot, self.sub_d = None, None
         if self.model.cfg.antialias:  # each high-contrast pixel's sub-pixel rays
-            offs = subpixel_offsets(self.model.cfg.antialias_rays)
+            n_sub = self.model.cfg.antialias_rays
             slots, subs, base = [], [], 0
             for i in self.ds.train_idx:
                 k = self.ds.intrinsics[i]
@@ -220,10 +220,7 @@ class Trainer:
                 slot[edge] = base + np.arange(int(edge.sum()))
                 base += int(edge.sum())
                 slots.append(slot)
-                yy, xx = np.divmod(np.flatnonzero(edge), k.width)
-                px = (xx[:, None] + offs[None, :, 0]).reshape(-1)
-                py = (yy[:, None] + offs[None, :, 1]).reshape(-1)
-                subs.append(pixel_rays(self.ds.cam2world[i], k, px, py)[1].reshape(-1, len(offs), 3))
+                subs.append(subpixel_rays(self.ds.cam2world[i], k, np.flatnonzero(edge), n_sub)[1].reshape(-1, n_sub, 3))
             self.sub_slot = torch.from_numpy(np.concatenate(slots)).to(dev)
             self.sub_d = torch.from_numpy(np.concatenate(subs)).to(dev)
             self.log(f"anti-aliasing {base} of {len(self.sub_slot)} training pixels ({base / max(len(self.sub_slot), 1):.0%})")
@@ -275,30 +272,26 @@ class Trainer:
         # drawn on the CPU from the seeded generator on every device, then moved
         idx = torch.randint(0, len(self.rays_o), (self.cfg.rays_per_step,), generator=self.gen,
                             device=self.gen.device).to(self.device)
-        o, d = self.rays_o[idx], self.rays_d[idx]
-        img = self.rays_img[idx]
-        n_sub = 0
+        n_edge = 0
         if self.sub_slot is not None:
-            # anti-aliased pixels last, each followed by its sub-pixel rays' block
+            # the anti-aliased pixels go last; after every pixel's ray come their sub-pixel rays
             slot = self.sub_slot[idx]
             edge = slot >= 0
             idx = torch.cat([idx[~edge], idx[edge]])
-            o, d, img = self.rays_o[idx], self.rays_d[idx], self.rays_img[idx]
-            k = self.sub_d.shape[1]
-            e_idx = idx[len(idx) - int(edge.sum()):]
-            n_sub = len(e_idx) * k
+            n_edge, k = int(edge.sum()), self.sub_d.shape[1]
+            e_idx = idx[len(idx) - n_edge:]
+        o, d, img = self.rays_o[idx], self.rays_d[idx], self.rays_img[idx]
+        if n_edge:
             o = torch.cat([o, self.rays_o[e_idx].repeat_interleave(k, 0)])
             d = torch.cat([d, self.sub_d[slot[edge]].reshape(-1, 3)])
             img = torch.cat([img, self.rays_img[e_idx].repeat_interleave(k)])
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.amp):
             out = m(o, d, img, jitter=self.gen)
         rgb = out.rgb.float()
-        if n_sub:
-            n_pix = len(idx)
-            k = self.sub_d.shape[1]
-            centre, sub = rgb[:n_pix], rgb[n_pix:].view(-1, k, 3)
-            n_e = len(sub)
-            rgb = torch.cat([centre[: n_pix - n_e], (centre[n_pix - n_e:] + sub.sum(1)) / (k + 1)])
+        if n_edge:  # an anti-aliased pixel: the mean of its centre ray and its sub-pixel rays
+            n = len(idx)
+            sub = rgb[n:].view(n_edge, k, 3)
+            rgb = torch.cat([rgb[: n - n_edge], (rgb[n - n_edge : n] + sub.sum(1)) / (k + 1)])
         loss = torch.mean((rgb - self.rays_rgb[idx]) ** 2)
         total = loss
         if (self.cfg.distortion or 0.0) > 0 and out.distortion is not None:
