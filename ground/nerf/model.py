@@ -80,10 +80,10 @@ class ModelConfig:
     pose_refine: bool = False
     """learn per-image camera corrections"""
     antialias: bool | None = None
-    """adaptive anti-aliasing (None = by the training preset: on for objects, off for scenes): at high-contrast pixels (:func:`.rays.contrast_edges` of the
-    training image, or of the first render of a novel view) the pixel is the mean of its
-    centre ray and ``antialias_rays`` sub-pixel rays (:data:`.rays.SUBPIXEL_OFFSETS`), in training and in
-    rendering alike — a camera integrates its pixel's footprint, so one ray at the centre
+    """adaptive anti-aliasing (None = by the training preset: on for objects, off for scenes):
+    at high-contrast pixels (:func:`.rays.contrast_edges` of the training image, or of the first
+    render of a novel view) the pixel is the mean of its centre ray and ``antialias_rays``
+    sub-pixel rays (:data:`.rays.SUBPIXEL_OFFSETS`), in training and in rendering alike — a camera integrates its pixel's footprint, so one ray at the centre
     aliases at silhouettes (the totem's silhouette band: 6.5 % of its pixels, 52 % of the
     held-out squared error at 30.0 dB)"""
     antialias_rays: int = 3

@@ -44,10 +44,7 @@ def camera_dirs(intr: Intrinsics, px: np.ndarray | None = None, py: np.ndarray |
 
 def image_rays(c2w: np.ndarray, intr: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
     """World origins and unit directions (H*W, 3) float32 for one OpenCV camera."""
-    d = camera_dirs(intr) @ np.asarray(c2w, np.float64)[:3, :3].T
-    d /= np.linalg.norm(d, axis=-1, keepdims=True)
-    o = np.broadcast_to(np.asarray(c2w, np.float64)[:3, 3], d.shape)
-    return o.astype(np.float32), d.astype(np.float32)
+    return pixel_rays(c2w, intr)
 
 
 def subpixel_offsets(n: int) -> np.ndarray:
@@ -57,9 +54,11 @@ def subpixel_offsets(n: int) -> np.ndarray:
     return SUBPIXEL_OFFSETS[n]
 
 
-def pixel_rays(c2w: np.ndarray, intr: Intrinsics, px: np.ndarray, py: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def pixel_rays(c2w: np.ndarray, intr: Intrinsics, px: np.ndarray | None = None,
+               py: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """World origins and unit directions (N, 3) float32 through image points (px, py) (pixel
-    coordinates; the centre of pixel (i, j) is (i + 0.5, j + 0.5)), distortion included."""
+    coordinates; the centre of pixel (i, j) is (i + 0.5, j + 0.5); default every pixel centre),
+    distortion included."""
     d = camera_dirs(intr, px, py) @ np.asarray(c2w, np.float64)[:3, :3].T
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
     o = np.broadcast_to(np.asarray(c2w, np.float64)[:3, 3], d.shape)

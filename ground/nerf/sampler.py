@@ -111,7 +111,7 @@ class OccupancyGrid:
         cell = F.max_pool3d(alpha[None, None], kernel_size=2, stride=1)[0, 0]
         occ = cell > threshold
         if self.carved is not None:
-            occ &= ~self.carved.to(occ.device)
+            occ &= ~self.carved
         self.occ = occ
         return float(occ.float().mean())
 
