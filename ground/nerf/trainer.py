@@ -56,7 +56,15 @@ class TrainConfig:
     carve: bool = True
     """carve empty space where views see the declared background (only if one is declared)"""
     carve_min_views: int = 2
-    appearance_reg: float = 1e-2
+    appearance_reg: float = 0.1
+    """weight of the squared per-image colour transforms (centred; see :mod:`.model`). Left
+    weak they absorb what the field gets wrong instead of what the camera did: the tower_yard
+    demo's flight II (seed 1, a sim camera with fixed exposure, warm start 60 s) scored
+    held-out 10% PSNR 16.22 dB at 0.01, 17.29 at 0.1, 17.65 at 1.0 and 17.68 with no
+    transforms (views from above: 25.7 / 26.2 / 26.5 / 26.5 dB; the survey's low views had
+    tinted the ground blue), while courtyard and monument moved by under 0.3 dB. 0.1 still
+    lets a real camera's exposure through (a 20 % darker image keeps most of its gain:
+    ``test_appearance_absorbs_an_exposure_change``)"""
     seed: int = 0
     device: str = "cpu"
     """'cpu', 'cuda' or 'cuda:N' (the torch backend runs there; the numba kernels are CPU-only)"""

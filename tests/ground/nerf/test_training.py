@@ -313,3 +313,33 @@ def test_antialiasing_trains_and_changes_only_high_contrast_pixels(tiny_blender)
     changed = np.abs(aa.rgb - one.rgb).max(-1) > 1e-6
     edges = contrast_edges(one.rgb, 0.2)
     assert changed.any() and not (changed & ~edges).any()
+
+
+def test_appearance_absorbs_an_exposure_change(tiny_scene, tmp_path):
+    # half the frames 25 % darker, as a camera with auto exposure gives them: the per-image
+    # transforms at the default regularisation must take most of that on themselves
+    import shutil
+    from pathlib import Path
+
+    from PIL import Image
+
+    root = tmp_path / "exposure"
+    shutil.copytree(tiny_scene, root)
+    frames = json.loads((root / "transforms.json").read_text())["frames"]
+    dark = set(range(0, len(frames), 2))
+    for k in dark:
+        p = root / frames[k]["file_path"]
+        img = np.asarray(Image.open(p).convert("RGB")).astype(np.float32) * 0.75
+        Image.fromarray(np.round(img).astype(np.uint8)).save(p)
+    ds = load_dataset(root, holdout_every=0)
+    cfg = TrainConfig(rays_per_step=2048, model=ModelConfig(field=FieldConfig(res_schedule=(24,))))
+    tr = Trainer(ds, cfg, log=lambda m: None)
+    tr.fit(steps=300, progress=False)
+    dark_names = {frames[k]["file_path"] for k in dark}
+    is_dark = torch.tensor([any(ds.names[i].endswith(Path(n).name) for n in dark_names) for i in ds.train_idx])
+    assert 0 < int(is_dark.sum()) < len(is_dark)
+    grey = torch.full((len(ds.train_idx), 3), 0.5)
+    with torch.no_grad():
+        seen = tr.model.apply_appearance(grey, torch.arange(len(ds.train_idx))).mean(1)
+    ratio = float(seen[is_dark].mean() / seen[~is_dark].mean())
+    assert ratio < 0.85, ratio  # 0.75 exactly absorbed; 1.0 not at all
