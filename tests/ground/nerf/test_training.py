@@ -319,7 +319,6 @@ def test_appearance_absorbs_an_exposure_change(tiny_scene, tmp_path):
     # half the frames 25 % darker, as a camera with auto exposure gives them: the per-image
     # transforms at the default regularisation must take most of that on themselves
     import shutil
-    from pathlib import Path
 
     from PIL import Image
 
@@ -336,7 +335,7 @@ def test_appearance_absorbs_an_exposure_change(tiny_scene, tmp_path):
     tr = Trainer(ds, cfg, log=lambda m: None)
     tr.fit(steps=300, progress=False)
     dark_names = {frames[k]["file_path"] for k in dark}
-    is_dark = torch.tensor([any(ds.names[i].endswith(Path(n).name) for n in dark_names) for i in ds.train_idx])
+    is_dark = torch.tensor([ds.names[i] in dark_names for i in ds.train_idx])
     assert 0 < int(is_dark.sum()) < len(is_dark)
     grey = torch.full((len(ds.train_idx), 3), 0.5)
     with torch.no_grad():
