@@ -83,9 +83,10 @@ class ModelConfig:
     """adaptive anti-aliasing (None = by the training preset: on for objects, off for scenes):
     at high-contrast pixels (:func:`.rays.contrast_edges` of the training image, or of the first
     render of a novel view) the pixel is the mean of its centre ray and ``antialias_rays``
-    sub-pixel rays (:data:`.rays.SUBPIXEL_OFFSETS`), in training and in rendering alike — a camera integrates its pixel's footprint, so one ray at the centre
-    aliases at silhouettes (the totem's silhouette band: 6.5 % of its pixels, 52 % of the
-    held-out squared error at 30.0 dB)"""
+    sub-pixel rays (:data:`.rays.SUBPIXEL_OFFSETS`), in training and in rendering alike — a
+    camera integrates its pixel's footprint, so one ray at the centre aliases at silhouettes
+    (the totem's silhouette band: 6.5 % of its pixels, 52 % of the held-out squared error at
+    30.0 dB)"""
     antialias_rays: int = 3
     """sub-pixel rays added at an anti-aliased pixel: 2, 3 or 4. Totem (``flynerf bench nerf``,
     2-core CPU), 600 s: 4 rays 31.22 dB at 23.7 views/s, 2 rays 30.72 dB, none 30.15 dB; 180 s:

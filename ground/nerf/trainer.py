@@ -63,8 +63,8 @@ class TrainConfig:
     held-out 10% PSNR 16.22 dB at 0.01, 17.29 at 0.1, 17.65 at 1.0 and 17.68 with no
     transforms (views from above: 25.7 / 26.2 / 26.5 / 26.5 dB; the survey's low views had
     tinted the ground blue), while courtyard and monument moved by under 0.3 dB. 0.1 still
-    lets a real camera's exposure through (a 20 % darker image keeps most of its gain:
-    ``test_appearance_absorbs_an_exposure_change``)"""
+    lets a real camera's exposure through (frames 25 % darker: their transforms take a 0.79
+    ratio of it, 0.75 being all; ``test_appearance_absorbs_an_exposure_change``)"""
     seed: int = 0
     device: str = "cpu"
     """'cpu', 'cuda' or 'cuda:N' (the torch backend runs there; the numba kernels are CPU-only)"""
