@@ -69,6 +69,14 @@ class MissionConfig:
     # plan
     max_extra: int = 16
     pose_spacing_m: float = 6.0  #: extra poses in one region keep this apart (halved when they do not fit)
+    selection: str = "worst"
+    """how a low region's share of the budget is picked (:func:`flynerf.ground.planner.select_poses`):
+    'worst' (lowest quality first, ``pose_spacing_m`` apart) or 'spread' (quality-weighted
+    farthest point from the survey's cameras). Demos, default preset, held-out 10% PSNR of
+    flight II worst / spread: courtyard s0 20.18 / 20.16, monument s2 16.48 / 16.62,
+    tower_yard s1 16.95 / 16.44 — no winner, so 'worst' stays. With 32 extra images both
+    trail the baselines on monument (16.16 / 16.50 against random 17.63 / 17.92): 'worst'
+    put all 32 at 2 m, 'spread' 26"""
     speed_mps: float = 5.0
     order: str = "2opt"
     battery_s: float = 900.0
@@ -83,6 +91,8 @@ class MissionConfig:
     def __post_init__(self):
         if not 0.0 <= self.coverage_weight <= 1.0:
             raise ValueError(f"coverage_weight must lie in [0, 1] (0 = the evaluator alone), got {self.coverage_weight}")
+        if self.selection not in ("worst", "spread"):
+            raise ValueError(f"selection must be 'worst' or 'spread', got {self.selection!r}")
         if not 0.0 < self.threshold < 1.0:
             raise ValueError(f"threshold is a probability in (0, 1), got {self.threshold}")
 

@@ -394,7 +394,8 @@ class Mission:
         cands, probs = self.quality()
         f = json.loads((self.out / "filter.json").read_text())
         region = np.array(f["region"], int)
-        sel = select_poses(probs, region, cands.positions, c.max_extra, c.pose_spacing_m)
+        sel = select_poses(probs, region, cands.positions, c.max_extra, c.pose_spacing_m, within=c.selection,
+                           cameras=self._captured_positions([c.survey_flight]))
         if not sel:
             raise MissionError("no low-quality region survived the filter: nothing to re-capture "
                                "(the survey may already be good enough, or the threshold too low)")

@@ -17,7 +17,7 @@ import numpy as np
 
 from flynerf.ground.metrics import quantiles
 
-__all__ = ["write_report", "summary_numbers"]
+__all__ = ["write_report", "summary_numbers", "by_altitude"]
 
 COLOURS = {"I": "#888888", "II": "#d62728", "random": "#1f77b4", "farthest": "#2ca02c"}
 
@@ -56,6 +56,31 @@ def summary_numbers(m) -> dict:
                     **{f"ssim_{k}": round(v, 4) for k, v in quantiles(s).items()},
                     "psnr_mean": round(float(np.mean(p)), 3), "ssim_mean": round(float(np.mean(s)), 4), "n": len(p)}
     return out
+
+
+def by_altitude(heights, psnr_by_model: dict, bands: int = 3) -> list[dict]:
+    """Held-out PSNR per altitude band: where a flight helped and where it did not (a 10%
+    quantile says how bad the worst views are, not where they are). ``heights`` (N,) are the
+    poses' altitudes, ``psnr_by_model`` maps a model name to its N per-pose PSNRs; the
+    altitude range is cut into ``bands`` equal bands (the top one closed). One row per
+    non-empty band: its bounds, pose count and each model's mean PSNR."""
+    z = np.asarray(heights, float).reshape(-1)
+    if bands < 1:
+        raise ValueError(f"bands must be at least 1, got {bands}")
+    for name, v in psnr_by_model.items():
+        if np.shape(v) != z.shape:
+            raise ValueError(f"{name}: {np.size(v)} PSNRs for {z.size} poses")
+    if z.size == 0:
+        return []
+    edges = np.linspace(z.min(), z.max(), bands + 1)
+    band = np.clip(np.searchsorted(edges, z, side="right") - 1, 0, bands - 1)
+    rows = []
+    for b in range(bands):
+        m = band == b
+        if m.any():
+            rows.append({"lo_m": round(float(edges[b]), 2), "hi_m": round(float(edges[b + 1]), 2), "n": int(m.sum()),
+                         **{name: round(float(np.mean(np.asarray(v, float)[m])), 3) for name, v in psnr_by_model.items()}})
+    return rows
 
 
 def _cdf_figure(ev: dict, set_name: str) -> str:
@@ -172,6 +197,16 @@ def write_report(m) -> dict:
                     "trained identically to II.</p><table border=1 cellpadding=4><tr><th>poses/model</th><th>n</th>"
                     "<th>q0.25</th><th>q0.10</th><th>q0.05</th><th>mean</th><th>SSIM q0.10</th><th>SSIM mean</th></tr>"
                     + "".join(rows) + "</table>")
+        from flynerf.shared.survey import load_poses
+
+        heights = [p.position_m[2] for p in load_poses(out / "eval" / "heldout_poses.json")]
+        models = [k for k in ("I", "II", "random", "farthest") if f"heldout/{k}" in ev["views"]]
+        alt = by_altitude(heights, {k: [r["psnr"] for r in ev["views"][f"heldout/{k}"]] for k in models})
+        numbers["heldout_psnr_by_altitude"] = alt
+        body.append("<h2>Held-out PSNR by altitude (mean, dB)</h2><table border=1 cellpadding=4><tr><th>altitude</th>"
+                    "<th>n</th>" + "".join(f"<th>{k}</th>" for k in models) + "</tr>"
+                    + "".join(f"<tr><td>{r['lo_m']:.1f}-{r['hi_m']:.1f} m</td><td>{r['n']}</td>"
+                              + "".join(f"<td>{r[k]:.2f}</td>" for k in models) + "</tr>" for r in alt) + "</table>")
         body.append(f"<h2>CDFs (the paper's Fig. 5)</h2><img src='{_cdf_figure(ev, 'heldout')}'>"
                     f"<img src='{_cdf_figure(ev, 'candidates')}'>")
         # before/after (Table I): GT, I, II, with predicted quality

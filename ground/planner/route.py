@@ -5,6 +5,10 @@
   a region the lowest-probability candidates are taken first, each at least ``min_spacing_m``
   from the others (halved until the share fits), so the views go where the evaluator is most
   worried without piling onto one spot.
+  ``within="spread"`` takes them instead by quality-weighted farthest point: the next is the
+  member with the largest ``(1 - probability) x distance to the nearest camera`` (the flights'
+  cameras so far and the poses already chosen), so a region spanning several altitudes is
+  seen from each rather than filled from its worst layer up.
 * **Legs**: a leg is flown straight when it stays inside the geofence with ``margin_m`` of the
   NeRF's free space; otherwise over the top (climb to ``transit_alt_m``, cross, descend) when
   that is clear, with the transit points sent as non-capturing waypoints; otherwise it is
@@ -102,9 +106,32 @@ def _spread_worst(members, probs, positions, k: int, min_spacing_m: float) -> li
         spacing /= 2
 
 
+def _spread_weighted(members, probs, positions, k: int, cameras) -> list[int]:
+    """``k`` of ``members`` by quality-weighted farthest point from ``cameras`` (M, 3) and the
+    members already chosen."""
+    pts = positions[members]
+    cams = np.asarray(cameras, float).reshape(-1, 3)
+    d = (np.min(np.linalg.norm(pts[:, None] - cams[None], axis=2), axis=1) if len(cams)
+         else np.ones(len(members)))
+    w = 1.0 - np.clip(probs[members], 0.0, 1.0) + 1e-6  # a sure-good member still ranks by distance
+    free = np.ones(len(members), bool)
+    chosen = []
+    for _ in range(min(k, len(members))):
+        j = int(np.argmax(np.where(free, w * d, -np.inf)))
+        chosen.append(int(members[j]))
+        free[j] = False
+        d = np.minimum(d, np.linalg.norm(pts - pts[j], axis=1))
+    return chosen
+
+
 def select_poses(probs: np.ndarray, region_of: np.ndarray, positions: np.ndarray, max_poses: int,
-                 min_spacing_m: float = 6.0) -> list[int]:
-    """Candidate indices to capture. ``region_of``: region label per candidate (0 = not low)."""
+                 min_spacing_m: float = 6.0, within: str = "worst", cameras=None) -> list[int]:
+    """Candidate indices to capture. ``region_of``: region label per candidate (0 = not low);
+    ``within``: how a region's share is picked, ``"worst"`` (lowest probability first, spaced
+    ``min_spacing_m``) or ``"spread"`` (quality-weighted farthest point from ``cameras``, the
+    positions already captured from)."""
+    if within not in ("worst", "spread"):
+        raise ValueError(f"within must be 'worst' or 'spread', got {within!r}")
     regions = [r for r in np.unique(region_of) if r > 0]
     if not regions or max_poses <= 0:
         return []
@@ -128,7 +155,11 @@ def select_poses(probs: np.ndarray, region_of: np.ndarray, positions: np.ndarray
         m = members[r]
         if not share[r]:
             continue
-        out += _spread_worst(m, probs, positions, share[r], min_spacing_m)
+        if within == "worst":
+            out += _spread_worst(m, probs, positions, share[r], min_spacing_m)
+        else:
+            taken = [positions[i] for i in out] + list(np.asarray(cameras if cameras is not None else [], float).reshape(-1, 3))
+            out += _spread_weighted(m, probs, positions, share[r], taken)
     assert len(out) <= max_poses and total >= len(out)
     return out
 

@@ -37,7 +37,7 @@ def test_demo_mission_end_to_end_then_rerun_skips(procs, tmp_path):
     assert stages["flight_II"]["frames"] == stages["plan"]["captures"] == result["n_extra_images"]
     assert stages["baseline_random"]["extra_images"] == stages["baseline_farthest"]["extra_images"] == result["n_extra_images"]
     page = (m / "report.html").read_text()
-    assert page.count("data:image/png;base64,") >= 5 and "Table II" in page and "Input filter" in page
+    assert page.count("data:image/png;base64,") >= 5 and "Table II" in page and "Input filter" in page and "by altitude" in page
     assert result["inputs_used_I"] + result["inputs_rejected_I"] == 12 and isinstance(result["inputs_rejected_II"], int)
     qgc = json.loads((m / "plan.plan").read_text())
     assert qgc["fileType"] == "Plan" and qgc["mission"]["items"][0]["command"] == 22

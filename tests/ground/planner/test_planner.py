@@ -134,6 +134,24 @@ def test_selection_takes_the_worst_first_and_spreads_them():
     assert len(select_poses(probs, np.ones(10, int), pos, 10, min_spacing_m=50.0)) == 10  # spacing relaxes
 
 
+def test_spread_selection_covers_a_region_across_its_altitudes():
+    # one low region on two layers: the bottom one rated worse; 'worst' fills the bottom layer,
+    # 'spread' (weighted farthest point from the survey's cameras) sees the region from both
+    pos = np.array([[x, y, z] for z in (2.0, 14.0) for x in range(0, 20, 4) for y in range(0, 20, 4)], float)
+    probs = np.where(pos[:, 2] < 5, 0.1, 0.5)
+    region = np.ones(len(pos), int)
+    cams = np.array([[8.0, 8.0, 8.0]])
+    worst = select_poses(probs, region, pos, 10, min_spacing_m=4.0)
+    assert all(pos[i, 2] == 2.0 for i in worst)
+    spread = select_poses(probs, region, pos, 10, within="spread", cameras=cams)
+    assert len(set(spread)) == 10 and {pos[i, 2] for i in spread} == {2.0, 14.0}
+    assert pos[spread[0], 2] == 2.0  # the first: the worse layer, as far from the cameras as it gets
+    assert np.linalg.norm(pos[spread[0], :2] - 8.0) == pytest.approx(np.sqrt(2) * 8)
+    assert sorted(select_poses(probs, region, pos, 100, within="spread")) == list(range(len(pos)))  # all, at most
+    with pytest.raises(ValueError, match="within"):
+        select_poses(probs, region, pos, 4, within="best")
+
+
 def poses_ring(n=12, r=8.0, z=3.0, seed=0):
     rng = np.random.default_rng(seed)
     a = rng.permutation(np.linspace(0, 2 * np.pi, n, endpoint=False))
