@@ -454,14 +454,9 @@ class Mission:
         n = min(n, len(cands))
         if kind == "random":
             return [int(i) for i in np.random.default_rng(c.seed + 1).choice(len(cands), size=n, replace=False)]
-        taken = self._captured_positions([c.survey_flight])
-        d = np.min(np.linalg.norm(cands.positions[:, None] - taken[None], axis=2), axis=1)
-        sel = []
-        for _ in range(n):
-            k = int(np.argmax(d))
-            sel.append(k)
-            d = np.minimum(d, np.linalg.norm(cands.positions - cands.positions[k], axis=1))
-        return sel
+        from flynerf.ground.planner import farthest_point
+
+        return farthest_point(cands.positions, n, self._captured_positions([c.survey_flight]))
 
     def _heldout_poses(self) -> dict:
         """Held-out poses far from every pose any arm trains on: the survey, the plan and

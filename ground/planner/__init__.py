@@ -4,8 +4,8 @@ from .candidates import CandidateConfig, Candidates, candidate_grid
 from .filter import FilterConfig, FilterResult, spatial_filter
 from .occupancy import OccupancyMap, nerf_density_fn
 from .qgc import qgc_plan, write_qgc_plan
-from .route import Budget, LegChecker, Route, plan_route, select_poses
+from .route import Budget, LegChecker, Route, farthest_point, plan_route, select_poses
 
 __all__ = ["CandidateConfig", "Candidates", "candidate_grid", "FilterConfig", "FilterResult", "spatial_filter",
            "OccupancyMap", "nerf_density_fn", "qgc_plan", "write_qgc_plan", "Budget", "LegChecker", "Route",
-           "plan_route", "select_poses"]
+           "farthest_point", "plan_route", "select_poses"]

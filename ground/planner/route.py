@@ -31,7 +31,7 @@ from flynerf.shared.messages import CapturePose
 
 from .occupancy import OccupancyMap
 
-__all__ = ["Budget", "LegChecker", "Route", "select_poses", "plan_route"]
+__all__ = ["Budget", "LegChecker", "Route", "farthest_point", "select_poses", "plan_route"]
 
 
 @dataclass(frozen=True)
@@ -106,19 +106,20 @@ def _spread_worst(members, probs, positions, k: int, min_spacing_m: float) -> li
         spacing /= 2
 
 
-def _spread_weighted(members, probs, positions, k: int, cameras) -> list[int]:
-    """``k`` of ``members`` by quality-weighted farthest point from ``cameras`` (M, 3) and the
-    members already chosen."""
-    pts = positions[members]
-    cams = np.asarray(cameras, float).reshape(-1, 3)
-    d = (np.min(np.linalg.norm(pts[:, None] - cams[None], axis=2), axis=1) if len(cams)
-         else np.ones(len(members)))
-    w = 1.0 - np.clip(probs[members], 0.0, 1.0) + 1e-6  # a sure-good member still ranks by distance
-    free = np.ones(len(members), bool)
+def farthest_point(positions: np.ndarray, k: int, cameras=None, weights=None) -> list[int]:
+    """``k`` indices into ``positions`` (N, 3) by (weighted) farthest point: each next one
+    maximises ``weight x distance to the nearest of cameras (M, 3) and those already chosen``
+    (weight 1 where ``weights`` is None; with no cameras the first is the highest-weighted)."""
+    pts = np.asarray(positions, float).reshape(-1, 3)
+    cams = np.asarray(cameras if cameras is not None else [], float).reshape(-1, 3)
+    w = np.ones(len(pts)) if weights is None else np.asarray(weights, float)
+    d = np.min(np.linalg.norm(pts[:, None] - cams[None], axis=2), axis=1) if len(cams) else np.full(len(pts), np.inf)
+    free = np.ones(len(pts), bool)
     chosen = []
-    for _ in range(min(k, len(members))):
-        j = int(np.argmax(np.where(free, w * d, -np.inf)))
-        chosen.append(int(members[j]))
+    for _ in range(min(k, len(pts))):
+        score = w * d if chosen or len(cams) else w
+        j = int(np.argmax(np.where(free, score, -np.inf)))
+        chosen.append(j)
         free[j] = False
         d = np.minimum(d, np.linalg.norm(pts - pts[j], axis=1))
     return chosen
@@ -158,8 +159,10 @@ def select_poses(probs: np.ndarray, region_of: np.ndarray, positions: np.ndarray
         if within == "worst":
             out += _spread_worst(m, probs, positions, share[r], min_spacing_m)
         else:
-            taken = [positions[i] for i in out] + list(np.asarray(cameras if cameras is not None else [], float).reshape(-1, 3))
-            out += _spread_weighted(m, probs, positions, share[r], taken)
+            taken = np.concatenate([positions[out].reshape(-1, 3),
+                                    np.asarray(cameras if cameras is not None else [], float).reshape(-1, 3)])
+            w = 1.0 - np.clip(probs[m], 0.0, 1.0) + 1e-6  # a sure-good member still ranks by distance
+            out += [int(m[j]) for j in farthest_point(positions[m], share[r], taken, w)]
     assert len(out) <= max_poses and total >= len(out)
     return out
 

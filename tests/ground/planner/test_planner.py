@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from flynerf.ground.planner import (Budget, CandidateConfig, FilterConfig, LegChecker, OccupancyMap, candidate_grid,
-                                    plan_route, qgc_plan, select_poses, spatial_filter)
+                                    plan_route, qgc_plan, select_poses, spatial_filter, farthest_point)
 from flynerf.shared.geometry import cam2world_from_yaw_pitch
 from flynerf.shared.messages import CapturePose
 
@@ -150,6 +150,14 @@ def test_spread_selection_covers_a_region_across_its_altitudes():
     assert sorted(select_poses(probs, region, pos, 100, within="spread")) == list(range(len(pos)))  # all, at most
     with pytest.raises(ValueError, match="within"):
         select_poses(probs, region, pos, 4, within="best")
+
+
+def test_farthest_point_starts_away_from_the_cameras_and_spreads():
+    pos = np.array([[0.0, 0, 0], [1, 0, 0], [10, 0, 0], [5, 0, 0]])
+    assert farthest_point(pos, 3, cameras=[[0.0, 0, 0]]) == [2, 3, 1]
+    assert farthest_point(pos, 2, cameras=[[0.0, 0, 0]], weights=[0, 0, 0.1, 1]) == [3, 2]
+    assert farthest_point(pos, 9) == [0, 2, 3, 1]  # no cameras: the first (weights tie), then away; at most all
+    assert farthest_point(pos, 2, weights=[0, 0, 1, 0.5]) == [2, 3]
 
 
 def poses_ring(n=12, r=8.0, z=3.0, seed=0):
