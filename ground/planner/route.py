@@ -133,6 +133,7 @@ def select_poses(probs: np.ndarray, region_of: np.ndarray, positions: np.ndarray
     positions already captured from)."""
     if within not in ("worst", "spread"):
         raise ValueError(f"within must be 'worst' or 'spread', got {within!r}")
+    cams = np.asarray(cameras if cameras is not None else [], float).reshape(-1, 3)
     regions = [r for r in np.unique(region_of) if r > 0]
     if not regions or max_poses <= 0:
         return []
@@ -159,8 +160,7 @@ def select_poses(probs: np.ndarray, region_of: np.ndarray, positions: np.ndarray
         if within == "worst":
             out += _spread_worst(m, probs, positions, share[r], min_spacing_m)
         else:
-            taken = np.concatenate([positions[out].reshape(-1, 3),
-                                    np.asarray(cameras if cameras is not None else [], float).reshape(-1, 3)])
+            taken = np.concatenate([positions[out].reshape(-1, 3), cams])
             w = 1.0 - np.clip(probs[m], 0.0, 1.0) + 1e-6  # a sure-good member still ranks by distance
             out += [int(m[j]) for j in farthest_point(positions[m], share[r], taken, w)]
     assert len(out) <= max_poses and total >= len(out)
