@@ -29,6 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="blender: RGBA object views on a sphere (object scenes such as 'totem')")
     d.add_argument("--size", type=int, default=100, help="image side (blender format)")
     d.add_argument("--n-test", type=int, default=200, help="test views (blender format)")
+    d.add_argument("--supersample", type=int, default=4,
+                   help="blender format: each pixel the mean of N x N sub-pixel samples (default 4)")
     v = sub.add_parser("vehicle", help="run a simulated PX4-like vehicle for MAVSDK (udpin on PORT)")
     v.add_argument("--port", type=int, default=14540, help="the UDP port MAVSDK listens on (udpin://127.0.0.1:PORT)")
     v.add_argument("--host", default="127.0.0.1")
@@ -80,6 +82,7 @@ def main(argv: list[str]) -> int:
             from .blender import render_blender_dataset
 
             path = render_blender_dataset(scene, a.out, a.size, n_train=a.n, n_test=a.n_test, seed=a.seed,
+                                          supersample=a.supersample,
                                           progress=lambda i, n: print(f"\rrendered {i}/{n}", end="", file=sys.stderr))
             print(f"\n{path}")
             return 0

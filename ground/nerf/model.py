@@ -86,12 +86,14 @@ class ModelConfig:
     sub-pixel rays (:data:`.rays.SUBPIXEL_OFFSETS`), in training and in rendering alike — a
     camera integrates its pixel's footprint, so one ray at the centre aliases at silhouettes
     (the totem's silhouette band: 6.5 % of its pixels, 52 % of the held-out squared error at
-    30.0 dB)"""
-    antialias_rays: int = 3
-    """sub-pixel rays added at an anti-aliased pixel: 2, 3 or 4. Totem (``flynerf bench nerf``,
-    2-core CPU), 600 s: 4 rays 31.22 dB at 23.7 views/s, 2 rays 30.72 dB, none 30.15 dB; 180 s:
-    4 rays 31.02 dB but 15.0 views/s, 3 rays 31.00 dB at 23.7 views/s (rendering with
-    ``render_min_transmittance`` 1e-2); 3 it is, for the rendering speed"""
+    30.0 dB; 43 % at 34.9 dB on its box-filtered dataset)"""
+    antialias_rays: int = 4
+    """sub-pixel rays added at an anti-aliased pixel: 2, 3, 4 or 8. Totem (Blender format,
+    100x100, pixels the mean of 4x4 samples as a path tracer's are; 2-core CPU), 180 s: 4 rays
+    35.97 dB at 48.6 views/s, 8 rays 36.09 dB at 26.1 views/s (half the steps), 3 rays 34.90 dB
+    at 54.9 views/s, none 33.22 dB; 4 it is. (On the earlier totem of one sample per pixel,
+    whose silhouettes the simulator anti-aliased with the 4-ray pattern alone, 3 and 4 rays
+    were within 0.2 dB.)"""
     antialias_contrast: float = 0.2
     """colour span in a 3x3 neighbourhood above which a pixel is anti-aliased (totem: 20 % of
     the training pixels)"""

@@ -10,8 +10,9 @@ __all__ = ["undistort", "camera_dirs", "image_rays", "pixel_rays", "contrast_edg
 
 #: sub-pixel sample positions (from the pixel's corner) of adaptive anti-aliasing, by how many
 #: rays are added to the centre one: 4, the rotated-grid pattern; 3, a triangle about the
-#: centre; 2, the diagonal's quarter points
-SUBPIXEL_OFFSETS = {4: np.array([(0.375, 0.125), (0.875, 0.375), (0.125, 0.625), (0.625, 0.875)]),
+#: centre; 2, the diagonal's quarter points; 8, the 3 x 3 grid of sixths but its centre
+SUBPIXEL_OFFSETS = {8: np.array([(x, y) for y in (1 / 6, 0.5, 5 / 6) for x in (1 / 6, 0.5, 5 / 6) if (x, y) != (0.5, 0.5)]),
+                    4: np.array([(0.375, 0.125), (0.875, 0.375), (0.125, 0.625), (0.625, 0.875)]),
                     3: np.array([(0.5, 0.2), (0.24, 0.65), (0.76, 0.65)]),
                     2: np.array([(0.25, 0.25), (0.75, 0.75)])}
 
@@ -50,7 +51,7 @@ def image_rays(c2w: np.ndarray, intr: Intrinsics) -> tuple[np.ndarray, np.ndarra
 def subpixel_offsets(n: int) -> np.ndarray:
     """The (n, 2) sub-pixel positions of :data:`SUBPIXEL_OFFSETS` for ``n`` added rays."""
     if n not in SUBPIXEL_OFFSETS:
-        raise ValueError(f"anti-aliasing adds 2, 3 or 4 sub-pixel rays, not {n}")
+        raise ValueError(f"anti-aliasing adds 2, 3, 4 or 8 sub-pixel rays, not {n}")
     return SUBPIXEL_OFFSETS[n]
 
 

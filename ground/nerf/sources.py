@@ -2,7 +2,7 @@
 
 A scene name renders (once, cached under ``$FLYNERF_CACHE`` or ``~/.cache/flynerf``) a dataset
 of the simulated world: object scenes (``totem``) in Blender format — 100 training and 200
-test views at 100x100 — and drone scenes in nerfstudio format from ``views`` poses spread over
+test views at 100x100, each pixel the mean of 4x4 samples (see :mod:`flynerf.sim.blender`) — and drone scenes in nerfstudio format from ``views`` poses spread over
 a sphere band around the scene at ``size`` (every 8th held out).
 """
 
@@ -31,7 +31,7 @@ def resolve_dataset(spec: str, views: int = 60, size: tuple[int, int] = (128, 96
                                 f"({', '.join(scene_names() + list(OBJECTS))})")
     scene = get_scene(spec, seed)
     if spec in OBJECTS:
-        out = cache_dir() / "datasets" / f"{spec}-s{seed}-blender-100"
+        out = cache_dir() / "datasets" / f"{spec}-s{seed}-blender-100-ss4"
         if not (out / "transforms_test.json").is_file():
             from flynerf.sim.blender import render_blender_dataset
 

@@ -96,6 +96,10 @@ def apply_preset(cfg: TrainConfig, ds: NerfDataset) -> TrainConfig:
     totem's silhouette band held half of the held-out squared error; totem 600 s 31.22 dB with
     it (4 sub-pixel rays) against 30.15 dB. Off for scenes: courtyard 180 s 28.74 dB with it
     against 28.69 dB, at fewer steps, and the shipped evaluator learnt from renders without it.
+
+    The totem figures above were measured on its earlier dataset of one sample per pixel; on
+    today's (each pixel the mean of 4x4 samples, as Blender's are: :mod:`flynerf.sim.blender`)
+    the object preset reaches 35.97 dB at 180 s, 33.22 dB with anti-aliasing off.
     """
     kind = cfg.preset
     if kind == "none":

@@ -121,3 +121,35 @@ def test_camera_realism():
     blurred, _, _ = SimCamera(scene, intr, realism=CameraRealism(exposure_s=0.1)).capture(c2w, velocity_mps=[8, 0, 0])
     gx = lambda im: np.abs(np.diff(im.astype(float), axis=1)).mean()
     assert gx(blurred) < gx(clean)  # horizontal motion smears horizontal detail
+
+
+def test_blender_pixels_are_box_filtered_sub_pixel_samples(tmp_path):
+    """A Blender-format pixel is the mean of its k x k sub-pixel renders: composited on the
+    white background it equals the big render's block mean; silhouette pixels are partly
+    covered."""
+    from PIL import Image
+
+    from flynerf.sim.blender import _box_down, render_blender_dataset
+
+    rgb = np.zeros((4, 4, 3), np.float32)
+    rgb[:2, :2] = (1.0, 0.0, 0.0)
+    alpha = np.zeros((4, 4), np.float32)
+    alpha[:2, :2] = 1.0
+    alpha[0, 2] = 1.0  # one of four sub-pixels of the top-right pixel, black
+    out = _box_down(rgb, alpha, 2)
+    assert out.shape == (2, 2, 4)
+    np.testing.assert_allclose(out[0, 0], (1, 0, 0, 1))
+    np.testing.assert_allclose(out[0, 1], (0, 0, 0, 0.25))
+    np.testing.assert_allclose(out[1, 1, 3], 0.0)
+
+    ds = render_blender_dataset("totem", tmp_path, size=24, n_train=1, n_val=0, n_test=0, seed=1, supersample=3)
+    body = json.loads((ds / "transforms_train.json").read_text())
+    c2w = g.opencv_from_opengl_c2w(np.array(body["frames"][0]["transform_matrix"]))
+    f = 0.5 * 72 / np.tan(0.5 * body["camera_angle_x"])
+    big = render(get_scene("totem"), c2w, Intrinsics(72, 72, f, f, 36, 36))
+    on_white = big.rgb * big.alpha[..., None] + (1 - big.alpha[..., None])
+    want = on_white.reshape(24, 3, 24, 3, 3).mean((1, 3))
+    a = np.asarray(Image.open(ds / "train" / "r_0.png"), np.float32) / 255
+    got = a[..., :3] * a[..., 3:] + (1 - a[..., 3:])
+    assert np.abs(got - want).max() < 3 / 255
+    assert ((a[..., 3] > 0.05) & (a[..., 3] < 0.95)).sum() > 10  # silhouettes partly covered

@@ -274,10 +274,11 @@ def test_contrast_edges_and_subpixel_rays():
     assert np.allclose(po, o) and np.allclose(pd, d, atol=1e-6)
     from flynerf.ground.nerf.rays import subpixel_offsets
 
-    for n in (2, 3, 4):
+    for n in (2, 3, 4, 8):
         offs = subpixel_offsets(n)
         assert offs.shape == (n, 2) and ((offs > 0) & (offs < 1)).all()
-    with pytest.raises(ValueError, match="2, 3 or 4"):
+        assert len(np.unique(offs, axis=0)) == n and not np.any(np.all(offs == 0.5, axis=1))  # no centre repeat
+    with pytest.raises(ValueError, match="2, 3, 4 or 8"):
         subpixel_offsets(5)
 
 
