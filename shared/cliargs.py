@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["image_size", "floats"]
+__all__ = ["image_size", "floats", "int_range"]
 
 
 def image_size(text: str) -> tuple[int, int]:
@@ -29,6 +29,21 @@ def floats(n: int):
             v = ()
         if len(v) != n:
             raise argparse.ArgumentTypeError(f"expected {n} comma-separated numbers, got {text!r}")
+        return v
+
+    return parse
+
+
+def int_range(lo: int, hi: int):
+    """An argparse type: a whole number in [lo, hi]."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{v} is out of range ({lo}-{hi})")
         return v
 
     return parse

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from flynerf.shared.cliargs import floats
+from flynerf.shared.cliargs import floats, int_range
 
 __all__ = ["main"]
 
@@ -29,7 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="blender: RGBA object views on a sphere (object scenes such as 'totem')")
     d.add_argument("--size", type=int, default=100, help="image side (blender format)")
     d.add_argument("--n-test", type=int, default=200, help="test views (blender format)")
-    d.add_argument("--supersample", type=int, default=4,
+    d.add_argument("--supersample", type=int_range(1, 16), default=4,
                    help="blender format: each pixel the mean of N x N sub-pixel samples (default 4)")
     v = sub.add_parser("vehicle", help="run a simulated PX4-like vehicle for MAVSDK (udpin on PORT)")
     v.add_argument("--port", type=int, default=14540, help="the UDP port MAVSDK listens on (udpin://127.0.0.1:PORT)")

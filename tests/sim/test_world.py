@@ -153,3 +153,10 @@ def test_blender_pixels_are_box_filtered_sub_pixel_samples(tmp_path):
     got = a[..., :3] * a[..., 3:] + (1 - a[..., 3:])
     assert np.abs(got - want).max() < 3 / 255
     assert ((a[..., 3] > 0.05) & (a[..., 3] < 0.95)).sum() > 10  # silhouettes partly covered
+
+
+def test_blender_dataset_command_refuses_a_bad_supersample(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "flynerf", "sim", "dataset", "totem", "--format", "blender", "--out",
+                          str(tmp_path / "ds"), "--supersample", "0"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "--supersample: 0 is out of range (1-16)" in out.stderr
+    assert not (tmp_path / "ds").exists()
