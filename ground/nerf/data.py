@@ -16,6 +16,9 @@ Formats, told apart by their files:
 * **instant-ngp**: ``transforms.json`` with ``camera_angle_x`` (and ``_y``) or ``fl_x``,
   optional ``aabb_scale`` (a hint that the scene is unbounded).
 
+Fisheye cameras (``is_fisheye``, ``OPENCV_FISHEYE``) and distortion beyond k1 k2 p1 p2 (``k3``
+and up, FULL_OPENCV) are refused with the frame named, not silently treated as pinhole.
+
 For nerfstudio and instant-ngp every ``holdout_every``-th frame is held out.
 """
 
@@ -118,6 +121,12 @@ def _intrinsics(d: dict, top: dict, img_wh: tuple[int, int] | None, where: str) 
     model = str(m.get("camera_model", "OPENCV"))
     if model not in ("PINHOLE", "SIMPLE_PINHOLE", "OPENCV", "SIMPLE_RADIAL", "RADIAL"):
         raise DatasetError(f"{where}: camera_model {model!r} is not supported (pinhole / OPENCV only)")
+    if m.get("is_fisheye"):
+        raise DatasetError(f"{where}: fisheye cameras (is_fisheye) are not supported (pinhole / OPENCV only)")
+    extra = [k for k in ("k3", "k4", "k5", "k6") if float(m.get(k, 0.0)) != 0.0]
+    if extra:
+        raise DatasetError(f"{where}: distortion terms {', '.join(extra)} are not supported "
+                           f"(OPENCV k1 k2 p1 p2 only; undistort the images first)")
     dist = tuple(float(m.get(k, 0.0)) for k in ("k1", "k2", "p1", "p2"))
     return Intrinsics(w, h, fx, fy, cx, cy, dist if any(dist) else None)
 

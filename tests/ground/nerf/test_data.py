@@ -1,0 +1,96 @@
+"""The dataset loader on small hand-written datasets of each format."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from flynerf.ground.nerf.data import DatasetError, load_dataset
+
+POSE = [[1, 0, 0, 0.5], [0, 1, 0, 0], [0, 0, 1, 3], [0, 0, 0, 1]]  # OpenGL: looks down -z
+
+
+def _png(path, w=8, h=6, rgba=None):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if rgba is None:
+        Image.fromarray(np.full((h, w, 3), 100, np.uint8)).save(path)
+    else:
+        Image.fromarray(np.broadcast_to(np.asarray(rgba, np.uint8), (h, w, 4)).copy(), "RGBA").save(path)
+
+
+def test_nerfstudio_per_frame_intrinsics_distortion_and_downscale(tmp_path):
+    frames = []
+    for i in range(4):
+        _png(tmp_path / "images" / f"f{i}.png", 8, 6)
+        frames.append({"file_path": f"images/f{i}.png", "transform_matrix": POSE, "fl_x": 10.0 + i, "fl_y": 11.0,
+                       "cx": 4.0, "cy": 3.0, "w": 8, "h": 6})
+    frames[1]["k1"] = 0.1
+    body = {"camera_model": "OPENCV", "frames": frames, "applied_transform": np.eye(4)[:3].tolist()}
+    (tmp_path / "transforms.json").write_text(json.dumps(body))
+    ds = load_dataset(tmp_path, holdout_every=2)
+    assert ds.fmt == "nerfstudio" and ds.background is None
+    assert [k.fx for k in ds.intrinsics] == [10.0, 11.0, 12.0, 13.0]
+    assert ds.intrinsics[0].distortion is None and ds.intrinsics[1].distortion == (0.1, 0.0, 0.0, 0.0)
+    assert list(ds.test_idx) == [0, 2] and list(ds.train_idx) == [1, 3]
+    assert ds.meta["applied_transform"] is not None
+    # OpenGL -> OpenCV: the camera's +z (forward) is the file's -z; the position is kept
+    assert np.allclose(ds.cam2world[0][:3, 2], [0, 0, -1]) and np.allclose(ds.cam2world[0][:3, 3], [0.5, 0, 3])
+    half = load_dataset(tmp_path, downscale=2)
+    k = half.intrinsics[0]
+    assert half.hw == (3, 4) and (k.width, k.height, k.fx, k.cx) == (4, 3, 5.0, 2.0)
+
+
+def test_instant_ngp_focal_from_angles_and_unbounded_hint(tmp_path):
+    _png(tmp_path / "a.png", 8, 6)
+    body = {"camera_angle_x": 2 * math.atan(0.5), "aabb_scale": 16,
+            "frames": [{"file_path": "a", "transform_matrix": POSE}]}  # no suffix: found as a.png
+    (tmp_path / "transforms.json").write_text(json.dumps(body))
+    ds = load_dataset(tmp_path, holdout_every=0)
+    assert ds.fmt == "instant-ngp" and ds.unbounded_hint
+    k = ds.intrinsics[0]
+    assert (k.width, k.height) == (8, 6) and k.fx == pytest.approx(8.0) and k.fy == pytest.approx(8.0)
+
+
+def test_blender_rgba_is_composited_on_white_and_the_alpha_dropped(tmp_path):
+    for split in ("train", "test"):
+        _png(tmp_path / split / "r_0.png", 4, 4, rgba=(200, 0, 0, 128))
+        (tmp_path / f"transforms_{split}.json").write_text(json.dumps(
+            {"camera_angle_x": 0.7, "frames": [{"file_path": f"./{split}/r_0", "transform_matrix": POSE}]}))
+    ds = load_dataset(tmp_path)
+    assert ds.fmt == "blender" and np.allclose(ds.background, 1.0)
+    assert ds.images.shape == (2, 4, 4, 3)
+    a = 128 / 255
+    assert np.allclose(ds.images[0, 0, 0], [200 / 255 * a + (1 - a), 1 - a, 1 - a], atol=1e-6)
+    assert list(ds.train_idx) == [0] and list(ds.test_idx) == [1]
+    black = load_dataset(tmp_path, background=(0, 0, 0))
+    assert np.allclose(black.images[0, 0, 0], [200 / 255 * a, 0, 0], atol=1e-6)
+
+
+@pytest.mark.parametrize("extra, message", [
+    ({"camera_model": "OPENCV_FISHEYE"}, "camera_model 'OPENCV_FISHEYE' is not supported"),
+    ({"is_fisheye": True}, "fisheye cameras"),
+    ({"k3": 0.01}, "distortion terms k3 are not supported"),
+    ({"fl_x": None, "camera_angle_x": None}, "no focal length"),
+])
+def test_cameras_it_cannot_model_are_refused_with_the_frame_named(tmp_path, extra, message):
+    _png(tmp_path / "a.png")
+    frame = {"file_path": "a.png", "transform_matrix": POSE, "fl_x": 10.0, **extra}
+    frame = {k: v for k, v in frame.items() if v is not None}
+    (tmp_path / "transforms.json").write_text(json.dumps({"frames": [frame]}))
+    with pytest.raises(DatasetError, match=message) as e:
+        load_dataset(tmp_path)
+    assert "frame 0" in str(e.value)
+
+
+def test_bad_poses_and_mixed_sizes_are_refused(tmp_path):
+    _png(tmp_path / "a.png", 8, 6)
+    _png(tmp_path / "b.png", 10, 6)
+    good = {"file_path": "a.png", "transform_matrix": POSE, "fl_x": 10.0}
+    (tmp_path / "transforms.json").write_text(json.dumps({"frames": [good, {**good, "transform_matrix": [[1, 2]]}]}))
+    with pytest.raises(DatasetError, match="frame 1: transform_matrix must be a finite 4x4"):
+        load_dataset(tmp_path)
+    (tmp_path / "transforms.json").write_text(json.dumps({"frames": [good, {**good, "file_path": "b.png"}]}))
+    with pytest.raises(DatasetError, match="images of different sizes"):
+        load_dataset(tmp_path)
