@@ -23,12 +23,15 @@ def add_data_args(p: argparse.ArgumentParser) -> None:
 
 
 def load_data(a):
-    from .data import load_dataset
+    from .data import DatasetError, load_dataset
     from .sources import resolve_dataset
 
-    root = resolve_dataset(a.data, a.views, a.size)
-    return load_dataset(root, downscale=a.downscale, max_size=a.max_size, holdout_every=a.holdout_every,
-                        max_test=a.max_test)
+    try:
+        root = resolve_dataset(a.data, a.views, a.size)
+        return load_dataset(root, downscale=a.downscale, max_size=a.max_size, holdout_every=a.holdout_every,
+                            max_test=a.max_test)
+    except (DatasetError, FileNotFoundError) as e:
+        raise SystemExit(f"flynerf: {e}") from None
 
 
 def train_config(a):

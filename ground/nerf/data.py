@@ -34,11 +34,42 @@ import numpy as np
 from flynerf.shared import geometry
 from flynerf.shared.messages import Intrinsics
 
-__all__ = ["NerfDataset", "load_dataset", "DatasetError"]
+__all__ = ["NerfDataset", "load_dataset", "DatasetError", "available_memory", "check_memory"]
 
 
 class DatasetError(ValueError):
     """A dataset that cannot be read; the text says which file and what is wrong."""
+
+
+#: bytes a training pixel costs in all: its float32 RGB image (12) and its training ray
+#: (origin, direction, colour as float32, image index as int64: 44), with room for the copies
+#: made while the rays are built
+BYTES_PER_PIXEL = 100
+
+
+def available_memory() -> int | None:
+    """Bytes of memory the system can still give (Linux ``MemAvailable``), or None if unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def check_memory(root, n: int, w: int, h: int, available: int | None = None) -> None:
+    """Refuse, before loading, ``n`` images of ``w`` x ``h`` whose training would not fit in
+    memory (with :data:`BYTES_PER_PIXEL`), naming a ``--max-size`` that would."""
+    available = available_memory() if available is None else available
+    need = n * w * h * BYTES_PER_PIXEL
+    if available is None or need <= 0.8 * available:
+        return
+    fit = max(16, int(max(w, h) * math.sqrt(0.5 * available / need)))
+    raise DatasetError(f"{root}: {n} images of {w}x{h} need about {need / 2**30:.1f} GiB to train on, "
+                       f"{available / 2**30:.1f} GiB is available; load them smaller "
+                       f"(--max-size {fit}, or --downscale)")
 
 
 @dataclass
@@ -174,14 +205,14 @@ def load_dataset(path: str | Path, downscale: float = 1.0, max_size: int | None 
         top = body
     else:
         raise DatasetError(f"{root} holds no transforms.json nor transforms_train.json")
-    images, poses, intr, split, names = [], [], [], [], []
+    from PIL import Image
+
+    headers = []  # every frame checked (and its image's size read) before any image is loaded
     for i, (s, f, body) in enumerate(items):
         where = f"{root} frame {i}"
         if "file_path" not in f:
             raise DatasetError(f"{where}: no file_path")
         img_path = _resolve_image(root, f["file_path"])
-        from PIL import Image
-
         with Image.open(img_path) as im:
             wh = im.size
         k = _intrinsics(f, {k: v for k, v in body.items() if k != "frames"}, wh, where)
@@ -189,14 +220,17 @@ def load_dataset(path: str | Path, downscale: float = 1.0, max_size: int | None 
             k = Intrinsics(wh[0], wh[1], k.fx * wh[0] / k.width, k.fy * wh[1] / k.height,
                            k.cx * wh[0] / k.width, k.cy * wh[1] / k.height, k.distortion)
         size = _target_size(wh[0], wh[1], downscale, max_size)
-        images.append(_load_image(img_path, size, bg))
-        intr.append(k if size == wh else k.scaled(size[0] / wh[0]))
-        poses.append(_pose(f, where))
-        split.append(s)
-        names.append(str(f["file_path"]))
-    shapes = {im.shape for im in images}
-    if len(shapes) != 1:
-        raise DatasetError(f"{root}: images of different sizes {sorted(shapes)} are not supported")
+        headers.append((img_path, wh, size, k if size == wh else k.scaled(size[0] / wh[0]), _pose(f, where), s,
+                        str(f["file_path"])))
+    sizes = sorted({h[2] for h in headers})
+    if len(sizes) != 1:
+        raise DatasetError(f"{root}: images of different sizes {sizes} are not supported")
+    check_memory(root, len(headers), *sizes[0])
+    images = [_load_image(h[0], h[2], bg) for h in headers]
+    intr = [h[3] for h in headers]
+    poses = [h[4] for h in headers]
+    split = [h[5] for h in headers]
+    names = [h[6] for h in headers]
     split = np.asarray(split)
     if fmt == "blender":
         train_idx = np.nonzero(split == "train")[0]

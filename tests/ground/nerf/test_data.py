@@ -94,3 +94,39 @@ def test_bad_poses_and_mixed_sizes_are_refused(tmp_path):
     (tmp_path / "transforms.json").write_text(json.dumps({"frames": [good, {**good, "file_path": "b.png"}]}))
     with pytest.raises(DatasetError, match="images of different sizes"):
         load_dataset(tmp_path)
+
+
+def test_a_dataset_too_big_to_train_on_is_refused_before_loading_with_a_size_that_fits(tmp_path, monkeypatch):
+    from flynerf.ground.nerf import data
+    from flynerf.ground.nerf.data import BYTES_PER_PIXEL, check_memory
+
+    check_memory("ds", 60, 1920, 1080, available=64 * 2**30)  # 12 GiB of 64: fine
+    with pytest.raises(DatasetError, match=r"60 images of 1920x1080 need about 11.6 GiB.*--max-size (\d+)") as e:
+        check_memory("ds", 60, 1920, 1080, available=8 * 2**30)
+    fit = int(str(e.value).split("--max-size ")[1].split(",")[0])
+    check_memory("ds", 60, fit, round(fit * 1080 / 1920), available=8 * 2**30)  # the advice works
+
+    frames = []
+    for i in range(3):
+        _png(tmp_path / f"f{i}.png", 40, 30)
+        frames.append({"file_path": f"f{i}.png", "transform_matrix": POSE, "fl_x": 30.0})
+    (tmp_path / "transforms.json").write_text(json.dumps({"frames": frames}))
+    loaded = []
+    real_load = data._load_image
+    monkeypatch.setattr(data, "_load_image", lambda *a: loaded.append(a) or real_load(*a))
+    monkeypatch.setattr(data, "available_memory", lambda: 3 * 40 * 30 * BYTES_PER_PIXEL)  # just too little
+    with pytest.raises(DatasetError, match=r"3 images of 40x30 .* \(--max-size 28, or --downscale\)"):
+        load_dataset(tmp_path)
+    assert not loaded  # refused before any image was read
+    assert load_dataset(tmp_path, max_size=28).hw == (21, 28)
+
+
+def test_train_command_says_what_is_wrong_with_a_dataset_without_a_traceback(tmp_path):
+    import subprocess
+    import sys
+
+    (tmp_path / "transforms.json").write_text(json.dumps({"frames": []}))
+    out = subprocess.run([sys.executable, "-m", "flynerf", "train", str(tmp_path), "--out", str(tmp_path / "run"),
+                          "--steps", "1"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert "'frames' must be a non-empty list" in out.stderr and not (tmp_path / "run").exists()
