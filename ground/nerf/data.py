@@ -12,7 +12,8 @@ Formats, told apart by their files:
   by ``file_path`` without a suffix; held-out views are the ``test`` split.
 * **nerfstudio**: ``transforms.json`` with ``fl_x fl_y cx cy w h`` globally or per frame,
   ``camera_model`` PINHOLE / OPENCV (``k1 k2 p1 p2``), optional ``applied_transform`` (kept
-  for reference; poses are used as given).
+  for reference; poses are used as given), optional per-frame ``mask_path`` (pixels at 0 are
+  not trained on; held-out views are still scored whole).
 * **instant-ngp**: ``transforms.json`` with ``camera_angle_x`` (and ``_y``) or ``fl_x``,
   optional ``aabb_scale`` (a hint that the scene is unbounded).
 
@@ -87,6 +88,9 @@ class NerfDataset:
     names: list[str] = field(default_factory=list)
     meta: dict = field(default_factory=dict)
     load_args: dict = field(default_factory=dict)  #: how load_dataset was called (to load it again)
+    masks: np.ndarray | None = None
+    """(N, H, W) bool, True where a pixel may be trained on (nerfstudio ``mask_path``: 0 in the
+    mask = ignore, e.g. the operator's shadow or a passer-by); None when no frame has a mask"""
 
     @property
     def hw(self) -> tuple[int, int]:
@@ -97,7 +101,7 @@ class NerfDataset:
         return NerfDataset(self.images[idx], self.cam2world[idx], [self.intrinsics[i] for i in idx],
                            np.arange(len(idx)), np.arange(0), self.background, self.fmt, self.root,
                            self.scene_box, self.unbounded_hint, [self.names[i] for i in idx], self.meta,
-                           self.load_args)
+                           self.load_args, None if self.masks is None else self.masks[idx])
 
 
 def _read_json(path: Path) -> dict:
@@ -131,6 +135,23 @@ def _load_image(path: Path, size: tuple[int, int] | None, background: np.ndarray
         bg = background if background is not None else np.zeros(3, np.float32)
         a = a[..., :3] * a[..., 3:] + bg * (1 - a[..., 3:])  # composite, then forget alpha
     return a
+
+
+def _load_mask(path: Path, image_wh: tuple[int, int], size: tuple[int, int], where: str) -> np.ndarray:
+    """A nerfstudio mask (single channel, the image's size; 0 = ignore) as bool (H, W) at ``size``."""
+    from PIL import Image
+
+    try:
+        with Image.open(path) as im:
+            if im.size != image_wh:
+                raise DatasetError(f"{where}: mask {path} is {im.size[0]}x{im.size[1]}, "
+                                   f"its image {image_wh[0]}x{image_wh[1]}")
+            m = im.convert("L")
+            if m.size != size:
+                m = m.resize(size, Image.Resampling.NEAREST)
+            return np.asarray(m) > 127
+    except OSError as e:
+        raise DatasetError(f"{where}: cannot read mask {path}: {e}") from None
 
 
 def _intrinsics(d: dict, top: dict, img_wh: tuple[int, int] | None, where: str) -> Intrinsics:
@@ -220,8 +241,13 @@ def load_dataset(path: str | Path, downscale: float = 1.0, max_size: int | None 
             k = Intrinsics(wh[0], wh[1], k.fx * wh[0] / k.width, k.fy * wh[1] / k.height,
                            k.cx * wh[0] / k.width, k.cy * wh[1] / k.height, k.distortion)
         size = _target_size(wh[0], wh[1], downscale, max_size)
+        mask = None
+        if f.get("mask_path"):
+            mask = root / f["mask_path"]
+            if not mask.is_file():
+                raise DatasetError(f"{where}: mask {mask} does not exist")
         headers.append((img_path, wh, size, k if size == wh else k.scaled(size[0] / wh[0]), _pose(f, where), s,
-                        str(f["file_path"])))
+                        str(f["file_path"]), mask, where))
     sizes = sorted({h[2] for h in headers})
     if len(sizes) != 1:
         raise DatasetError(f"{root}: images of different sizes {sizes} are not supported")
@@ -231,6 +257,10 @@ def load_dataset(path: str | Path, downscale: float = 1.0, max_size: int | None 
     poses = [h[4] for h in headers]
     split = [h[5] for h in headers]
     names = [h[6] for h in headers]
+    masks = None
+    if any(h[7] is not None for h in headers):
+        masks = np.stack([np.ones(h[2][::-1], bool) if h[7] is None else _load_mask(h[7], h[1], h[2], h[8])
+                          for h in headers])
     split = np.asarray(split)
     if fmt == "blender":
         train_idx = np.nonzero(split == "train")[0]
@@ -251,4 +281,4 @@ def load_dataset(path: str | Path, downscale: float = 1.0, max_size: int | None 
                  "background": None if background is None else list(background), "max_test": max_test}
     return NerfDataset(np.stack(images), np.stack(poses), intr, train_idx, test_idx, bg, fmt, root,
                        scene_box, bool(top.get("aabb_scale", 1) > 1) if fmt == "instant-ngp" else False, names,
-                       {"applied_transform": top.get("applied_transform")}, load_args)
+                       {"applied_transform": top.get("applied_transform")}, load_args, masks)

@@ -214,25 +214,35 @@ class Trainer:
 
     def _rays(self) -> None:
         os_, ds_, rgbs, ids = [], [], [], []
+        masks = self.ds.masks  # masked-out pixels (nerfstudio mask_path) are not trained on
+        keep = [None if masks is None else masks[i].reshape(-1) for i in self.ds.train_idx]
         for j, i in enumerate(self.ds.train_idx):
             o, d = image_rays(self.ds.cam2world[i], self.ds.intrinsics[i])
+            rgb = self.ds.images[i].reshape(-1, 3)
+            if keep[j] is not None:
+                o, d, rgb = o[keep[j]], d[keep[j]], rgb[keep[j]]
             os_.append(o)
             ds_.append(d)
-            rgbs.append(self.ds.images[i].reshape(-1, 3))
+            rgbs.append(rgb)
             ids.append(np.full(len(o), j, np.int64))
+        if sum(len(o) for o in os_) == 0:
+            raise ValueError(f"{self.ds.root}: every training pixel is masked out")
         dev = self.device
         self.sub_slot, self.sub_d = None, None
         if self.model.cfg.antialias:  # each high-contrast pixel's sub-pixel rays
             n_sub = self.model.cfg.antialias_rays
             slots, subs, base = [], [], 0
-            for i in self.ds.train_idx:
+            for j, i in enumerate(self.ds.train_idx):
                 k = self.ds.intrinsics[i]
                 edge = contrast_edges(self.ds.images[i], self.model.cfg.antialias_contrast).reshape(-1)
-                slot = np.full(edge.size, -1, np.int64)
-                slot[edge] = base + np.arange(int(edge.sum()))
-                base += int(edge.sum())
+                pix = np.flatnonzero(edge if keep[j] is None else edge & keep[j])
+                n_ray = edge.size if keep[j] is None else int(keep[j].sum())
+                slot = np.full(n_ray, -1, np.int64)
+                at = pix if keep[j] is None else np.searchsorted(np.flatnonzero(keep[j]), pix)  # pixel -> its ray
+                slot[at] = base + np.arange(len(pix))
+                base += len(pix)
                 slots.append(slot)
-                subs.append(subpixel_rays(self.ds.cam2world[i], k, np.flatnonzero(edge), n_sub)[1].reshape(-1, n_sub, 3))
+                subs.append(subpixel_rays(self.ds.cam2world[i], k, pix, n_sub)[1].reshape(-1, n_sub, 3))
             self.sub_slot = torch.from_numpy(np.concatenate(slots)).to(dev)
             self.sub_d = torch.from_numpy(np.concatenate(subs)).to(dev)
             self.log(f"anti-aliasing {base} of {len(self.sub_slot)} training pixels ({base / max(len(self.sub_slot), 1):.0%})")

@@ -130,3 +130,57 @@ def test_train_command_says_what_is_wrong_with_a_dataset_without_a_traceback(tmp
                           "--steps", "1"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 1 and "Traceback" not in out.stderr
     assert "'frames' must be a non-empty list" in out.stderr and not (tmp_path / "run").exists()
+
+
+def _two_colour_dataset(tmp_path, mask_frame0=True):
+    img = np.zeros((6, 8, 3), np.uint8)
+    img[:, :4] = (255, 0, 0)
+    img[:, 4:] = (0, 255, 0)
+    frames = []
+    for i in range(2):
+        (tmp_path / "images").mkdir(exist_ok=True)
+        Image.fromarray(img).save(tmp_path / "images" / f"f{i}.png")
+        frames.append({"file_path": f"images/f{i}.png", "transform_matrix": POSE, "fl_x": 8.0, "cx": 4.0, "cy": 3.0})
+    if mask_frame0:
+        m = np.full((6, 8), 255, np.uint8)
+        m[:, :4] = 0  # the red half of frame 0 is not to be trained on
+        (tmp_path / "masks").mkdir(exist_ok=True)
+        Image.fromarray(m).save(tmp_path / "masks" / "f0.png")
+        frames[0]["mask_path"] = "masks/f0.png"
+    (tmp_path / "transforms.json").write_text(json.dumps({"frames": frames}))
+
+
+def test_masked_pixels_are_not_trained_on(tmp_path):
+    import torch
+
+    from flynerf.ground.nerf.model import ModelConfig
+    from flynerf.ground.nerf.trainer import Trainer, TrainConfig
+
+    _two_colour_dataset(tmp_path)
+    ds = load_dataset(tmp_path, holdout_every=0)
+    assert ds.masks.shape == (2, 6, 8) and ds.masks[1].all() and ds.masks[0].sum() == 24
+    assert load_dataset(tmp_path, holdout_every=0, downscale=2).masks.shape == (2, 3, 4)
+    tr = Trainer(ds, TrainConfig(model=ModelConfig(antialias=True)), log=lambda m: None)
+    img0 = tr.rays_img == 0
+    assert len(tr.rays_o) == 24 + 48 and int(img0.sum()) == 24
+    assert torch.all(tr.rays_rgb[img0] == torch.tensor([0.0, 1.0, 0.0]))  # no red ray from frame 0
+    # every anti-aliased ray's sub-pixel rays lie around that ray's own direction
+    edge = tr.sub_slot >= 0
+    assert int(edge[img0].sum()) > 0 and int(edge[~img0].sum()) > 0
+    own = tr.rays_d[edge]
+    subs = tr.sub_d[tr.sub_slot[edge]]
+    assert torch.all((subs * own[:, None]).sum(-1) > 0.995)
+    tr.train_step(0.0)  # and it trains
+
+    (tmp_path / "masks" / "f0.png").unlink()
+    with pytest.raises(DatasetError, match="frame 0: mask .* does not exist"):
+        load_dataset(tmp_path)
+    Image.fromarray(np.zeros((3, 4), np.uint8)).save(tmp_path / "masks" / "f0.png")
+    with pytest.raises(DatasetError, match="frame 0: mask .* is 4x3, its image 8x6"):
+        load_dataset(tmp_path)
+    Image.fromarray(np.zeros((6, 8), np.uint8)).save(tmp_path / "masks" / "f0.png")
+    body = json.loads((tmp_path / "transforms.json").read_text())
+    body["frames"][1]["mask_path"] = "masks/f0.png"
+    (tmp_path / "transforms.json").write_text(json.dumps(body))
+    with pytest.raises(ValueError, match="every training pixel is masked out"):
+        Trainer(load_dataset(tmp_path, holdout_every=0), TrainConfig(), log=lambda m: None)
