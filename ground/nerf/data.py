@@ -29,6 +29,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -102,6 +103,20 @@ class NerfDataset:
                            np.arange(len(idx)), np.arange(0), self.background, self.fmt, self.root,
                            self.scene_box, self.unbounded_hint, [self.names[i] for i in idx], self.meta,
                            self.load_args, None if self.masks is None else self.masks[idx])
+
+
+class _Frame(NamedTuple):
+    """One frame, checked, before its image is loaded."""
+
+    image: Path
+    image_wh: tuple[int, int]  #: on disk
+    size: tuple[int, int]  #: as loaded
+    intrinsics: Intrinsics  #: at ``size``
+    cam2world: np.ndarray
+    split: str
+    name: str
+    mask: Path | None
+    where: str
 
 
 def _read_json(path: Path) -> dict:
@@ -228,7 +243,7 @@ def load_dataset(path: str | Path, downscale: float = 1.0, max_size: int | None 
         raise DatasetError(f"{root} holds no transforms.json nor transforms_train.json")
     from PIL import Image
 
-    headers = []  # every frame checked (and its image's size read) before any image is loaded
+    checked: list[_Frame] = []  # every frame checked (and its image's size read) before any image is loaded
     for i, (s, f, body) in enumerate(items):
         where = f"{root} frame {i}"
         if "file_path" not in f:
@@ -246,22 +261,19 @@ def load_dataset(path: str | Path, downscale: float = 1.0, max_size: int | None 
             mask = root / f["mask_path"]
             if not mask.is_file():
                 raise DatasetError(f"{where}: mask {mask} does not exist")
-        headers.append((img_path, wh, size, k if size == wh else k.scaled(size[0] / wh[0]), _pose(f, where), s,
-                        str(f["file_path"]), mask, where))
-    sizes = sorted({h[2] for h in headers})
+        checked.append(_Frame(img_path, wh, size, k if size == wh else k.scaled(size[0] / wh[0]), _pose(f, where), s,
+                              str(f["file_path"]), mask, where))
+    sizes = sorted({fr.size for fr in checked})
     if len(sizes) != 1:
         raise DatasetError(f"{root}: images of different sizes {sizes} are not supported")
-    check_memory(root, len(headers), *sizes[0])
-    images = [_load_image(h[0], h[2], bg) for h in headers]
-    intr = [h[3] for h in headers]
-    poses = [h[4] for h in headers]
-    split = [h[5] for h in headers]
-    names = [h[6] for h in headers]
+    check_memory(root, len(checked), *sizes[0])
+    images = [_load_image(fr.image, fr.size, bg) for fr in checked]
     masks = None
-    if any(h[7] is not None for h in headers):
-        masks = np.stack([np.ones(h[2][::-1], bool) if h[7] is None else _load_mask(h[7], h[1], h[2], h[8])
-                          for h in headers])
-    split = np.asarray(split)
+    if any(fr.mask is not None for fr in checked):
+        masks = np.stack([np.ones(fr.size[::-1], bool) if fr.mask is None
+                          else _load_mask(fr.mask, fr.image_wh, fr.size, fr.where) for fr in checked])
+    intr, names = [fr.intrinsics for fr in checked], [fr.name for fr in checked]
+    split = np.asarray([fr.split for fr in checked])
     if fmt == "blender":
         train_idx = np.nonzero(split == "train")[0]
         test_idx = np.nonzero(split == "test")[0]
@@ -279,6 +291,7 @@ def load_dataset(path: str | Path, downscale: float = 1.0, max_size: int | None 
         raise DatasetError(f"{root}: scene_bounds / aabb must be [[xmin, ymin, zmin], [xmax, ymax, zmax]]")
     load_args = {"downscale": downscale, "max_size": max_size, "holdout_every": holdout_every,
                  "background": None if background is None else list(background), "max_test": max_test}
-    return NerfDataset(np.stack(images), np.stack(poses), intr, train_idx, test_idx, bg, fmt, root,
+    poses = np.stack([fr.cam2world for fr in checked])
+    return NerfDataset(np.stack(images), poses, intr, train_idx, test_idx, bg, fmt, root,
                        scene_box, bool(top.get("aabb_scale", 1) > 1) if fmt == "instant-ngp" else False, names,
                        {"applied_transform": top.get("applied_transform")}, load_args, masks)

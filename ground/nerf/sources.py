@@ -2,8 +2,9 @@
 
 A scene name renders (once, cached under ``$FLYNERF_CACHE`` or ``~/.cache/flynerf``) a dataset
 of the simulated world: object scenes (``totem``) in Blender format — 100 training and 200
-test views at 100x100, each pixel the mean of 4x4 samples (see :mod:`flynerf.sim.blender`) — and drone scenes in nerfstudio format from ``views`` poses spread over
-a sphere band around the scene at ``size`` (every 8th held out).
+test views at 100x100, each pixel the mean of 4x4 samples (see :mod:`flynerf.sim.blender`) —
+and drone scenes in nerfstudio format from ``views`` poses spread over a sphere band around
+the scene at ``size`` (every 8th held out).
 """
 
 from __future__ import annotations

@@ -235,11 +235,11 @@ class Trainer:
             for j, i in enumerate(self.ds.train_idx):
                 k = self.ds.intrinsics[i]
                 edge = contrast_edges(self.ds.images[i], self.model.cfg.antialias_contrast).reshape(-1)
-                pix = np.flatnonzero(edge if keep[j] is None else edge & keep[j])
-                n_ray = edge.size if keep[j] is None else int(keep[j].sum())
-                slot = np.full(n_ray, -1, np.int64)
-                at = pix if keep[j] is None else np.searchsorted(np.flatnonzero(keep[j]), pix)  # pixel -> its ray
-                slot[at] = base + np.arange(len(pix))
+                kept = np.arange(edge.size) if keep[j] is None else np.flatnonzero(keep[j])  # ray -> its pixel
+                on_edge = edge[kept]
+                pix = kept[on_edge]
+                slot = np.full(len(kept), -1, np.int64)
+                slot[on_edge] = base + np.arange(len(pix))
                 base += len(pix)
                 slots.append(slot)
                 subs.append(subpixel_rays(self.ds.cam2world[i], k, pix, n_sub)[1].reshape(-1, n_sub, 3))
