@@ -8,6 +8,7 @@ import random
 import msgpack
 import numpy as np
 import pytest
+import zenoh
 
 from flynerf.ground.ingest import Ingest
 from flynerf.ground.plansend import send_plan
@@ -75,7 +76,9 @@ def test_fuzzed_messages_on_every_key_are_rejected_and_counted(tmp_path):
         ing = Ingest(gs, tmp_path / "ground", ("d1",)).start()
         try:
             wait_for(lambda: link.ground_listening(), 10, "the ground's subscriber")
-            pub = {k: ds.declare_publisher(getattr(keys, k)("d1")) for k in ("frame", "status", "telemetry")}
+            # blocking, as the agent's own publishers are: a burst on a loaded machine is queued, not dropped
+            pub = {k: ds.declare_publisher(getattr(keys, k)("d1"), congestion_control=zenoh.CongestionControl.BLOCK)
+                   for k in ("frame", "status", "telemetry")}
             bad = 0
             for k, p in pub.items():
                 for _ in range(N):
