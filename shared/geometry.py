@@ -41,6 +41,9 @@ __all__ = [
     "look_at_cam2world",
     "cam2world_from_yaw_pitch",
     "yaw_pitch_from_cam2world",
+    "distort",
+    "undistort",
+    "nearest_point_to_lines",
 ]
 
 #: Rotation taking NED coordinates to ENU world coordinates (swap x/y, flip z).
@@ -250,3 +253,41 @@ def yaw_pitch_from_cam2world(c2w) -> tuple[float, float]:
     yaw = float(np.degrees(np.arctan2(fwd[0], fwd[1])))
     pitch = float(np.degrees(np.arcsin(np.clip(fwd[2], -1.0, 1.0))))
     return yaw, pitch
+
+
+def distort(x, y, dist) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV k1 k2 p1 p2 distortion of normalised image coordinates (z = 1): where a point at
+    (x, y) through an ideal pinhole lands in the real image."""
+    k1, k2, p1, p2 = dist
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    r2 = x * x + y * y
+    radial = 1 + k1 * r2 + k2 * r2 * r2
+    return (x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
+            y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y)
+
+
+def undistort(x, y, dist, iters: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """The inverse of :func:`distort` (fixed-point iteration): normalised pinhole coordinates of
+    distorted image points."""
+    k1, k2, p1, p2 = dist
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    xu, yu = x.copy(), y.copy()
+    for _ in range(iters):
+        r2 = xu * xu + yu * yu
+        radial = 1 + k1 * r2 + k2 * r2 * r2
+        dx = 2 * p1 * xu * yu + p2 * (r2 + 2 * xu * xu)
+        dy = p1 * (r2 + 2 * yu * yu) + 2 * p2 * xu * yu
+        xu = (x - dx) / radial
+        yu = (y - dy) / radial
+    return xu, yu
+
+
+def nearest_point_to_lines(origins, directions) -> np.ndarray:
+    """The point with the least summed squared distance to the lines ``origins[i] + t *
+    directions[i]`` (unit directions): where a set of cameras' optical axes meet."""
+    a, b = np.zeros((3, 3)), np.zeros(3)
+    for o, d in zip(np.asarray(origins, float), np.asarray(directions, float)):
+        p = np.eye(3) - np.outer(d, d)
+        a += p
+        b += p @ o
+    return np.linalg.lstsq(a, b, rcond=None)[0]

@@ -17,20 +17,27 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="cmd", required=True)
     s = sub.add_parser("scenes", help="list the scenes and their train/test split")
     s.add_argument("--json", action="store_true")
-    d = sub.add_parser("dataset", help="render a nerfstudio-format dataset of a scene")
+    d = sub.add_parser("dataset", help="render a dataset of a scene (nerfstudio, Blender or instant-ngp format)")
     d.add_argument("scene")
     d.add_argument("--poses", default="survey", help="survey, sphere, or a JSON file of poses")
-    d.add_argument("--n", type=int, default=40, help="number of poses (survey / sphere)")
+    d.add_argument("--n", type=int_range(2, 10000), default=None,
+                   help="number of poses (survey / sphere: 40; blender: training views, 100; instant-ngp: 60)")
     d.add_argument("--out", type=Path, required=True)
     d.add_argument("--downscale", type=float, default=6.0, help="divide the 1920x1080 camera by this")
     d.add_argument("--seed", type=int, default=0, help="scene seed")
     d.add_argument("--depth", action="store_true", help="also write 16-bit depth PNGs")
-    d.add_argument("--format", choices=["nerfstudio", "blender"], default="nerfstudio",
-                   help="blender: RGBA object views on a sphere (object scenes such as 'totem')")
-    d.add_argument("--size", type=int, default=100, help="image side (blender format)")
+    d.add_argument("--format", choices=["nerfstudio", "blender", "instant-ngp"], default="nerfstudio",
+                   help="blender: RGBA object views on a sphere (object scenes such as 'totem'); "
+                        "instant-ngp: a handheld phone walk around the scene (see flynerf.sim.phone)")
+    d.add_argument("--size", type=int_range(8, 4096), default=None,
+                   help="image side (blender: 100) or width (instant-ngp, 4:3: 240)")
     d.add_argument("--n-test", type=int, default=200, help="test views (blender format)")
-    d.add_argument("--supersample", type=int_range(1, 16), default=4,
-                   help="blender format: each pixel the mean of N x N sub-pixel samples (default 4)")
+    d.add_argument("--supersample", type=int_range(1, 16), default=None,
+                   help="blender / instant-ngp: each pixel the mean of N x N sub-pixel samples (4 / 2)")
+    d.add_argument("--radius", type=float, default=None,
+                   help="instant-ngp: radius of the walk (m; default: monument 7.5, courtyard 11, else outside the bounds)")
+    d.add_argument("--pose-noise", type=float, default=0.0,
+                   help="instant-ngp: error of the written poses (m of the world, and that many tenths of a degree)")
     v = sub.add_parser("vehicle", help="run a simulated PX4-like vehicle for MAVSDK (udpin on PORT)")
     v.add_argument("--port", type=int, default=14540, help="the UDP port MAVSDK listens on (udpin://127.0.0.1:PORT)")
     v.add_argument("--host", default="127.0.0.1")
@@ -78,17 +85,25 @@ def main(argv: list[str]) -> int:
         from .dataset import poses_for, render_dataset
 
         scene = get_scene(a.scene, a.seed)
+        progress = lambda i, n: print(f"\rrendered {i}/{n}", end="", file=sys.stderr)  # noqa: E731
         if a.format == "blender":
             from .blender import render_blender_dataset
 
-            path = render_blender_dataset(scene, a.out, a.size, n_train=a.n, n_test=a.n_test, seed=a.seed,
-                                          supersample=a.supersample,
-                                          progress=lambda i, n: print(f"\rrendered {i}/{n}", end="", file=sys.stderr))
-            print(f"\n{path}")
-            return 0
-        poses = poses_for(scene, a.poses, a.n)
-        path = render_dataset(scene, poses, a.out, downscale=a.downscale, depth=a.depth,
-                              progress=lambda i, n: print(f"\rrendered {i}/{n}", end="", file=sys.stderr))
+            path = render_blender_dataset(scene, a.out, a.size or 100, n_train=a.n or 100, n_test=a.n_test, seed=a.seed,
+                                          supersample=a.supersample or 4, progress=progress)
+        elif a.format == "instant-ngp":
+            from .phone import render_phone_dataset
+
+            try:
+                path = render_phone_dataset(scene, a.out, a.n or 60, a.size or 240, a.radius,
+                                            supersample=a.supersample or 2, pose_noise_m=a.pose_noise,
+                                            pose_noise_deg=10 * a.pose_noise, seed=a.seed, progress=progress)
+            except ValueError as e:
+                print(f"flynerf sim dataset: {e}", file=sys.stderr)
+                return 2
+        else:
+            path = render_dataset(scene, poses_for(scene, a.poses, a.n or 40), a.out, downscale=a.downscale,
+                                  depth=a.depth, progress=progress)
         print(f"\n{path}")
         return 0
     if a.cmd == "vehicle":

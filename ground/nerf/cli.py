@@ -51,7 +51,7 @@ def train_config(a):
                                 antialias={"auto": None, "on": True, "off": False}[a.antialias])
     if a.sh_degree is not None:
         model = dataclasses.replace(model, field=dataclasses.replace(model.field, sh_degree=a.sh_degree))
-    return with_open_sky(dataclasses.replace(cfg, model=model), a.open_sky)
+    return with_open_sky(dataclasses.replace(cfg, model=model), {"auto": None, "on": True, "off": False}[a.open_sky])
 
 
 def add_train_args(p: argparse.ArgumentParser) -> None:
@@ -69,9 +69,10 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
                         "(auto: on for objects, off for scenes)")
     p.add_argument("--distortion", type=float, default=None,
                    help="weight of the distortion loss (mip-NeRF 360's; default: TrainConfig's)")
-    p.add_argument("--open-sky", action="store_true",
-                   help="unbounded z-up scene: only sky outside the box of interest above its top or "
-                        "the horizon (the environment map shows it); for drone captures with scene bounds")
+    p.add_argument("--open-sky", nargs="?", const="on", choices=("auto", "on", "off"), default="auto",
+                   help="unbounded z-up scene: only sky outside the box of interest above its top or the horizon "
+                        "(the environment map shows it); for drone captures with scene bounds. auto: on for "
+                        "captures without a box whose cameras stand upright in a z-up frame")
 
 
 def _setup(device: str) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from flynerf.shared.geometry import distort, undistort
 from flynerf.shared.messages import Intrinsics
 
 __all__ = ["undistort", "camera_dirs", "image_rays", "pixel_rays", "contrast_edges", "SUBPIXEL_OFFSETS", "subpixel_offsets", "subpixel_rays", "project"]
@@ -15,20 +16,6 @@ SUBPIXEL_OFFSETS = {8: np.array([(x, y) for y in (1 / 6, 0.5, 5 / 6) for x in (1
                     4: np.array([(0.375, 0.125), (0.875, 0.375), (0.125, 0.625), (0.625, 0.875)]),
                     3: np.array([(0.5, 0.2), (0.24, 0.65), (0.76, 0.65)]),
                     2: np.array([(0.25, 0.25), (0.75, 0.75)])}
-
-
-def undistort(x: np.ndarray, y: np.ndarray, dist, iters: int = 10) -> tuple[np.ndarray, np.ndarray]:
-    """Normalised image coordinates with OpenCV k1 k2 p1 p2 distortion removed (fixed point)."""
-    k1, k2, p1, p2 = dist
-    xu, yu = x.copy(), y.copy()
-    for _ in range(iters):
-        r2 = xu * xu + yu * yu
-        radial = 1 + k1 * r2 + k2 * r2 * r2
-        dx = 2 * p1 * xu * yu + p2 * (r2 + 2 * xu * xu)
-        dy = p1 * (r2 + 2 * yu * yu) + 2 * p2 * xu * yu
-        xu = (x - dx) / radial
-        yu = (y - dy) / radial
-    return xu, yu
 
 
 def camera_dirs(intr: Intrinsics, px: np.ndarray | None = None, py: np.ndarray | None = None) -> np.ndarray:
@@ -92,9 +79,5 @@ def project(points: np.ndarray, c2w: np.ndarray, k: Intrinsics):
     zs = np.where(z > 1e-6, z, 1e-6)
     x, y = xc[:, 0] / zs, xc[:, 1] / zs
     if k.distortion is not None:
-        k1, k2, p1, p2 = k.distortion
-        r2 = x * x + y * y
-        radial = 1 + k1 * r2 + k2 * r2 * r2
-        x, y = (x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
-                y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y)
+        x, y = distort(x, y, k.distortion)
     return k.fx * x + k.cx, k.fy * y + k.cy, np.linalg.norm(xc, axis=1), z

@@ -39,7 +39,7 @@ class SamplerConfig:
     """the same when rendering (no gradient): a ray stops once 99 % opaque. Measured on a
     120 s totem model (60 held-out views, anti-aliased): 1e-4 30.602 dB at 13.7 views/s,
     1e-3 30.603 dB at 17.7, 1e-2 30.57 dB at 20.7"""
-    open_sky: bool = False
+    open_sky: bool | None = None
     """unbounded scenes in a z-up frame (drone captures in local ENU): nothing but sky lies
     above the box of interest's top outside the box, so no samples are taken there and the
     environment map — a smooth function of direction — shows the sky. Without it the sky is
@@ -48,7 +48,9 @@ class SamplerConfig:
     courtyard survey flown at 8 m: near-horizontal views from 3-5 m rendered a grey-white
     noisy sky; with it, a smooth blue one). ``flynerf bench nerf --data courtyard --seconds
     180``, run side by side: 28.75 dB without, 29.06 dB with. Wrong where tall things stand
-    outside the box: they become part of the sky."""
+    outside the box: they become part of the sky. None: decided by the trainer's preset
+    (:func:`..trainer.apply_preset`), which turns it on for unbounded captures without a
+    declared box whose cameras stand upright in a z-up frame."""
 
     sky_from_horizon: bool = True
     """with ``open_sky``, also nothing but sky beyond the box at or above the horizon: a rising

@@ -19,6 +19,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from flynerf.shared import geometry
+
 from .carve import carve_vertices, carved_cells
 from .data import NerfDataset
 from .field import FieldConfig
@@ -27,7 +29,7 @@ from .optim import GridAdam
 from .rays import contrast_edges, image_rays, subpixel_rays
 from .sampler import SamplerConfig
 
-__all__ = ["TrainConfig", "Trainer", "apply_preset", "resolve_device", "rays_per_step_for", "with_open_sky", "scene_norm_for", "save_run", "load_run", "resume", "warm_start"]
+__all__ = ["TrainConfig", "Trainer", "apply_preset", "resolve_device", "rays_per_step_for", "with_open_sky", "upright_z_up", "scene_norm_for", "save_run", "load_run", "resume", "warm_start"]
 
 
 @dataclass(frozen=True)
@@ -100,6 +102,17 @@ def apply_preset(cfg: TrainConfig, ds: NerfDataset) -> TrainConfig:
     The totem figures above were measured on its earlier dataset of one sample per pixel; on
     today's (each pixel the mean of 4x4 samples, as Blender's are: :mod:`flynerf.sim.blender`)
     the object preset reaches 35.97 dB at 180 s, 33.22 dB with anti-aliasing off.
+
+    **Open sky, by the capture** (``SamplerConfig.open_sky`` None, the default of
+    :class:`TrainConfig`): on for a scene without a declared box whose training cameras
+    stand upright in a z-up frame (:func:`upright_z_up`: what instant-ngp's ``colmap2nerf``
+    and nerfstudio's processing write), with the distortion loss at 0.01 (unless set): the
+    environment map then holds the sky, and the distortion loss clears the fog in the air the
+    region of interest holds about the cameras. Handheld walks (:mod:`flynerf.sim.phone`, 60
+    views at 240x180, 180 s): ``phone:monument`` 17.6 -> 18.6 dB, 5.2 -> 13.8 views/s; around
+    courtyard at 11 m 17.9 -> 20.1 dB, 5.4 -> 12.2 views/s; there the open sky alone gave
+    19.4 dB and the distortion loss alone nothing (0.002: 17.9 dB). Off otherwise: a declared box (the simulator's datasets,
+    the mission, which sets it itself) or a frame whose up is not z.
     """
     kind = cfg.preset
     if kind == "none":
@@ -110,9 +123,30 @@ def apply_preset(cfg: TrainConfig, ds: NerfDataset) -> TrainConfig:
         raise ValueError(f"preset must be auto, object, scene or none, got {cfg.preset!r}")
     step, tv_d, tv_c, dist = (1.0, 0.0, 0.0, 0.01) if kind == "object" else (2.0, 0.02, 0.005, 0.0)
     aa = (kind == "object") if cfg.model.antialias is None else cfg.model.antialias
-    model = dataclasses.replace(cfg.model, sampler=dataclasses.replace(cfg.model.sampler, step_ratio=step), antialias=aa)
+    sky = cfg.model.sampler.open_sky
+    if sky is None:
+        sky = bool(kind == "scene" and ds.background is None and ds.scene_box is None and upright_z_up(ds))
+        if sky:
+            dist = 0.01
+    model = dataclasses.replace(cfg.model, sampler=dataclasses.replace(cfg.model.sampler, step_ratio=step, open_sky=sky),
+                                antialias=aa)
     return dataclasses.replace(cfg, model=model, tv_density=tv_d, tv_colour=tv_c, preset="none",
                                distortion=dist if cfg.distortion is None else cfg.distortion)
+
+
+def upright_z_up(ds: NerfDataset, max_tilt_deg: float = 30.0) -> bool:
+    """Whether the training cameras' image-up directions agree, on average within
+    ``max_tilt_deg`` of +z: a capture held upright (a phone walk, a drone's gimbal) in a
+    frame whose z is up. Views looking straight down have no up of their own and do not count
+    against it unless they are all there is."""
+    c2w = ds.cam2world[ds.train_idx]
+    up = -c2w[:, :3, 1]  # OpenCV: y points down the image
+    level = np.abs(c2w[:, 2, 2]) < 0.9  # optical axis not near vertical
+    if level.sum() < max(1, len(up) // 4):
+        return False
+    m = up[level].mean(0)
+    n = float(np.linalg.norm(m))
+    return bool(n > 0.8 and m[2] / n > math.cos(math.radians(max_tilt_deg)))
 
 
 def resolve_device(name: str) -> torch.device:
@@ -144,9 +178,10 @@ def rays_per_step_for(device: torch.device, free_bytes: int | None = None) -> in
     return 1 << (int(n).bit_length() - 1)
 
 
-def with_open_sky(cfg: TrainConfig, on: bool = True) -> TrainConfig:
+def with_open_sky(cfg: TrainConfig, on: bool | None = True) -> TrainConfig:
     """``cfg`` with the sampler's ``open_sky`` set (see :class:`.sampler.SamplerConfig`): for
-    drone captures in a z-up frame whose region of interest reaches above everything in it."""
+    drone captures in a z-up frame whose region of interest reaches above everything in it;
+    None leaves it to :func:`apply_preset`."""
     sampler = dataclasses.replace(cfg.model.sampler, open_sky=on)
     return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, sampler=sampler))
 
@@ -155,8 +190,15 @@ def scene_norm_for(ds: NerfDataset) -> SceneNorm:
     """Where the scene is: the declared box, else the point the cameras look at.
 
     Bounded (no contraction) exactly when the dataset declares its background: then nothing
-    but the object is there. Otherwise the box is the region of interest and everything
-    beyond it is contracted.
+    but the object is there, and the box is what the views' field of view holds about that
+    point. Otherwise the box is the region of interest and everything beyond it is contracted;
+    without a declared box it holds every camera as well (as nerfstudio's and mip-NeRF 360's
+    normalisations do), so that what stands near the cameras — the arches a person walks past,
+    a room's walls behind them — is not squeezed into the few cells of the contracted shell.
+    Measured on handheld walks (:mod:`flynerf.sim.phone`, instant-ngp format, 60 views at
+    240x180, 2-core CPU, 180 s): around monument's plinth past its arches (``phone:monument``)
+    11.7 dB with a box of the views' field of view only, 17.6 dB with the cameras in it;
+    around the outside of courtyard's walls at 11 m, 18.0 dB against 17.9 dB.
     """
     contracted = ds.background is None
     c2w = ds.cam2world[ds.train_idx]
@@ -166,19 +208,15 @@ def scene_norm_for(ds: NerfDataset) -> SceneNorm:
         scale = float(half.max())
         return SceneNorm(tuple(float(x) for x in (lo + hi) / 2), scale, contracted,
                          tuple(float(x) for x in half / scale))
-    # least-squares point closest to every optical axis
-    origins, axes = c2w[:, :3, 3], c2w[:, :3, 2]
-    a = np.zeros((3, 3))
-    b = np.zeros(3)
-    for o, d in zip(origins, axes):
-        p = np.eye(3) - np.outer(d, d)
-        a += p
-        b += p @ o
-    center = np.linalg.lstsq(a, b, rcond=None)[0]
+    origins = c2w[:, :3, 3]
+    center = geometry.nearest_point_to_lines(origins, c2w[:, :3, 2])
     dist = float(np.median(np.linalg.norm(origins - center, axis=1)))
     k = ds.intrinsics[0]
     half_fov = math.atan(0.5 * max(k.width / k.fx, k.height / k.fy))
-    return SceneNorm(tuple(float(x) for x in center), dist * math.sin(half_fov) * 1.1, contracted)
+    half = dist * math.sin(half_fov) * 1.1
+    if contracted:
+        half = max(half, 1.05 * float(np.abs(origins - center).max()))
+    return SceneNorm(tuple(float(x) for x in center), half, contracted)
 
 
 class Trainer:

@@ -20,6 +20,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from flynerf.shared import geometry
 from flynerf.shared.messages import Intrinsics
 
 from .scene import Scene
@@ -41,12 +42,15 @@ class RenderOutput:
 
 
 def camera_rays(cam2world: np.ndarray, intr: Intrinsics, px: np.ndarray, py: np.ndarray):
-    """Unit world rays through image points (px, py) in pixels (pixel centres at +0.5).
+    """Unit world rays through image points (px, py) in pixels (pixel centres at +0.5), the
+    intrinsics' OpenCV distortion (if any) undone.
 
     Returns origins (N, 3), directions (N, 3) and the camera-z of each unit direction (N,)."""
     c2w = np.asarray(cam2world, dtype=np.float64)
     x = (np.asarray(px, np.float64) - intr.cx) / intr.fx
     y = (np.asarray(py, np.float64) - intr.cy) / intr.fy
+    if intr.distortion is not None:
+        x, y = geometry.undistort(x, y, intr.distortion)
     dirs = np.stack([x, y, np.ones_like(x)], -1)
     dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
     d = (dirs @ c2w[:3, :3].T).astype(np.float32)
@@ -63,11 +67,19 @@ def _screen_box(aabb: np.ndarray, w2c: np.ndarray, intr: Intrinsics):
         return None
     if np.any(pc[:, 2] <= 1e-3):
         return -np.inf, np.inf, -np.inf, np.inf
-    u = intr.fx * pc[:, 0] / pc[:, 2] + intr.cx
-    v = intr.fy * pc[:, 1] / pc[:, 2] + intr.cy
+    x, y = pc[:, 0] / pc[:, 2], pc[:, 1] / pc[:, 2]
+    if intr.distortion is not None:  # the pinhole rectangle's boundary, distorted (and padded below)
+        s = np.linspace(0.0, 1.0, 17)
+        x0, x1, y0, y1 = x.min(), x.max(), y.min(), y.max()
+        x = np.concatenate([x0 + (x1 - x0) * s, x0 + (x1 - x0) * s, np.full(17, x0), np.full(17, x1)])
+        y = np.concatenate([np.full(17, y0), np.full(17, y1), y0 + (y1 - y0) * s, y0 + (y1 - y0) * s])
+        x, y = geometry.distort(x, y, intr.distortion)
+    pad = 1 if intr.distortion is None else 3
+    u = intr.fx * x + intr.cx
+    v = intr.fy * y + intr.cy
     if u.max() < 0 or v.max() < 0 or u.min() > intr.width or v.min() > intr.height:
         return None
-    return u.min() - 1, u.max() + 1, v.min() - 1, v.max() + 1
+    return u.min() - pad, u.max() + pad, v.min() - pad, v.max() + pad
 
 
 def trace(scene: Scene, o: np.ndarray, d: np.ndarray, cull=None):

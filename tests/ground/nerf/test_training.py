@@ -1,11 +1,12 @@
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
 from flynerf.ground.metrics import psnr
-from flynerf.ground.nerf.data import load_dataset
+from flynerf.ground.nerf.data import NerfDataset, load_dataset
 from flynerf.ground.nerf.evaluate import evaluate
 from flynerf.ground.nerf.export import mesh, point_cloud, write_mesh, write_point_cloud
 from flynerf.ground.nerf.field import FieldConfig
@@ -13,6 +14,8 @@ from flynerf.ground.nerf.model import ModelConfig
 from flynerf.ground.nerf.render import render_view
 from flynerf.ground.nerf.sampler import SamplerConfig
 from flynerf.ground.nerf.trainer import TrainConfig, Trainer, load_run, resume, save_run, warm_start
+from flynerf.shared import geometry
+from flynerf.shared.messages import Intrinsics
 
 CFG = TrainConfig(rays_per_step=2048, model=ModelConfig(field=FieldConfig(res_schedule=(24, 48), upsample_at=(0.4,))))
 
@@ -258,7 +261,6 @@ def test_open_sky_from_the_horizon_up():
 
 def test_contrast_edges_and_subpixel_rays():
     from flynerf.ground.nerf.rays import contrast_edges, image_rays, pixel_rays
-    from flynerf.shared.messages import Intrinsics
 
     img = np.zeros((6, 8, 3), np.float32)
     img[:, 4:] = 1.0  # a vertical step between columns 3 and 4
@@ -343,3 +345,49 @@ def test_appearance_absorbs_an_exposure_change(tiny_scene, tmp_path):
         seen = tr.model.apply_appearance(grey, torch.arange(len(ds.train_idx))).mean(1)
     ratio = float(seen[is_dark].mean() / seen[~is_dark].mean())
     assert ratio < 0.85, ratio  # 0.75 exactly absorbed; 1.0 not at all
+
+
+def _ring_dataset(radius: float, background) -> NerfDataset:
+    """16 cameras on a circle at eye height, looking at a point 1.5 units up the axis."""
+    c2w = np.stack([geometry.look_at_cam2world([radius * np.cos(a), radius * np.sin(a), 1.0], [0, 0, 1.5])
+                    for a in np.linspace(0, 2 * np.pi, 16, endpoint=False)])
+    k = Intrinsics(32, 24, 30.0, 30.0, 16.0, 12.0)
+    return NerfDataset(np.zeros((16, 24, 32, 3), np.float32), c2w, [k] * 16, np.arange(16), np.arange(0),
+                       background, "instant-ngp", Path("."))
+
+
+def test_an_unbounded_capture_s_region_of_interest_holds_its_cameras():
+    """Box-less and unbounded: the contracted shell starts beyond every camera; an object
+    capture on a declared background keeps the box its views' field of view holds."""
+    from flynerf.ground.nerf.trainer import scene_norm_for
+
+    norm = scene_norm_for(_ring_dataset(4.0, None))
+    assert norm.contracted and np.allclose(norm.center, [0, 0, 1.5], atol=1e-6)
+    pos = _ring_dataset(4.0, None).cam2world[:, :3, 3]
+    assert np.all(np.abs(pos - np.asarray(norm.center)) <= norm.half_size)
+    obj = scene_norm_for(_ring_dataset(4.0, np.ones(3, np.float32)))
+    assert not obj.contracted and obj.half_size < 0.5 * norm.half_size
+
+
+def test_open_sky_is_on_by_default_for_an_upright_z_up_capture_without_a_box():
+    from flynerf.ground.nerf.trainer import apply_preset, upright_z_up, with_open_sky
+
+    ring = _ring_dataset(4.0, None)
+    assert upright_z_up(ring)
+    cfg = apply_preset(TrainConfig(), ring)
+    assert cfg.model.sampler.open_sky is True and cfg.distortion == 0.01
+    tilted = _ring_dataset(4.0, None)  # the same capture in a frame whose up is x
+    turn = np.eye(4)
+    turn[:3, :3] = [[0, 0, 1], [0, 1, 0], [-1, 0, 0]]
+    tilted.cam2world = turn @ tilted.cam2world
+    assert not upright_z_up(tilted) and apply_preset(TrainConfig(), tilted).model.sampler.open_sky is False
+    boxed = _ring_dataset(4.0, None)
+    boxed.scene_box = np.array([[-2.0, -2, 0], [2, 2, 3]])
+    assert apply_preset(TrainConfig(), boxed).model.sampler.open_sky is False
+    assert apply_preset(TrainConfig(), boxed).distortion == 0.0
+    assert apply_preset(TrainConfig(), _ring_dataset(4.0, np.ones(3, np.float32))).model.sampler.open_sky is False
+    off = apply_preset(with_open_sky(TrainConfig(), False), ring)
+    assert off.model.sampler.open_sky is False and off.distortion == 0.0
+    down = _ring_dataset(4.0, None)  # nadir views have no up: not taken for an upright capture
+    down.cam2world = np.stack([geometry.look_at_cam2world(c[:3, 3] + [0, 0, 5], c[:3, 3]) for c in down.cam2world])
+    assert not upright_z_up(down)
