@@ -110,7 +110,14 @@ def cmd_train(argv) -> int:
                         "then every scene of DATA is trained on")
     p.add_argument("--epochs", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--colour-jitter", type=float, default=0.0,
+                   help="scale each training image's brightness and contrast by up to this fraction (e.g. 0.2)")
+    p.add_argument("--shift", type=int, default=0, help="move each training image by up to this many pixels")
+    p.add_argument("--weight-decay", type=float, default=0.0, help="Adam's L2 penalty on the weights")
     a = p.parse_args(argv)
+    if not 0 <= a.colour_jitter < 1 or a.shift < 0 or a.weight_decay < 0:
+        raise SystemExit("flynerf evaluator train: --colour-jitter must be in [0, 1), --shift and --weight-decay "
+                         "at least 0")
     from flynerf.sim.world import check_split
 
     rows = load_rows(a.data)
@@ -144,12 +151,15 @@ def cmd_train(argv) -> int:
     cfg = EvaluatorConfig()
     prep = Preprocess(size=cfg.input_hw)
     model, losses = train_evaluator(_load_images(a.data, train_rows), [r["label"] for r in train_rows], cfg, prep,
-                                    epochs=a.epochs, seed=a.seed, log=lambda m: print(m, file=sys.stderr))
+                                    epochs=a.epochs, seed=a.seed, log=lambda m: print(m, file=sys.stderr),
+                                    colour_jitter=a.colour_jitter, shift_px=a.shift, weight_decay=a.weight_decay)
     with torch.no_grad():
         x = torch.from_numpy(prep(_load_images(test_root, test_rows)))
         score = torch.cat([model(x[i : i + 64]) for i in range(0, len(x), 64)]).numpy()
     report = metrics(score, np.array([r["label"] for r in test_rows]), np.array([r["psnr"] for r in test_rows]))
     report.update(test_scenes=sorted(test), n_train=len(train_rows), params=count_params(model), losses=losses,
+                  augment={"flip": True, "colour_jitter": a.colour_jitter, "shift": a.shift,
+                           "weight_decay": a.weight_decay},
                   test_data=None if a.test_data is None else str(a.test_data))
     a.out.mkdir(parents=True, exist_ok=True)
     torch.save(model.state_dict(), a.out / "model.pt")

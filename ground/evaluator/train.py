@@ -11,12 +11,37 @@ from .preprocess import Preprocess
 __all__ = ["train_evaluator"]
 
 
+def _jitter(xb: torch.Tensor, gen: torch.Generator, prep: Preprocess, colour: float, shift: int) -> torch.Tensor:
+    """Label-preserving changes of a normalised batch: each image's brightness and contrast
+    scaled by up to ``colour`` (a dimmer or brighter scene is not a better or worse
+    reconstruction) and the image moved by up to ``shift`` pixels, edges repeated (the same
+    render from a slightly turned camera)."""
+    n = len(xb)
+    if colour > 0:
+        mean = torch.tensor(prep.mean, dtype=xb.dtype).view(1, 3, 1, 1)
+        std = torch.tensor(prep.std, dtype=xb.dtype).view(1, 3, 1, 1)
+        rgb = xb * std + mean
+        gain = 1 + colour * (2 * torch.rand(n, 1, 1, 1, generator=gen) - 1)
+        contrast = 1 + colour * (2 * torch.rand(n, 1, 1, 1, generator=gen) - 1)
+        mu = rgb.mean((1, 2, 3), keepdim=True)
+        rgb = ((rgb - mu) * contrast + mu) * gain
+        xb = (rgb.clamp(0, 1) - mean) / std
+    if shift > 0:
+        h, w = xb.shape[-2:]
+        padded = torch.nn.functional.pad(xb, (shift, shift, shift, shift), mode="replicate")
+        dx, dy = (torch.randint(0, 2 * shift + 1, (2, n), generator=gen)).tolist()
+        xb = torch.stack([padded[i, :, dy[i] : dy[i] + h, dx[i] : dx[i] + w] for i in range(n)])
+    return xb
+
+
 def train_evaluator(images, labels, cfg: EvaluatorConfig = EvaluatorConfig(), prep: Preprocess | None = None,
                     epochs: int = 20, batch_size: int = 32, lr: float = 1e-3, seed: int = 0, log=None,
-                    flip: bool = True):
+                    flip: bool = True, colour_jitter: float = 0.0, shift_px: int = 0, weight_decay: float = 0.0):
     """Fit a CNN to ``images`` (N, H, W, 3) and 0/1 ``labels``; returns (model, per-epoch losses).
     ``flip``: mirror a random half of every batch left-right (a mirrored render is as good or
-    as bad as the render; measured to generalise better to unseen scenes)."""
+    as bad as the render; measured to generalise better to unseen scenes). ``colour_jitter``
+    and ``shift_px``: see :func:`_jitter` (off by default); ``weight_decay``: Adam's L2
+    penalty."""
     prep = prep or Preprocess(size=cfg.input_hw)
     y = np.asarray(labels, dtype=np.float32)
     if set(np.unique(y)) - {0.0, 1.0}:
@@ -28,7 +53,7 @@ def train_evaluator(images, labels, cfg: EvaluatorConfig = EvaluatorConfig(), pr
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
     model = EvaluatorCNN(cfg)
-    opt = torch.optim.Adam(model.parameters(), lr=lr)
+    opt = torch.optim.Adam(model.parameters(), lr=lr, weight_decay=weight_decay)
     loss_fn = torch.nn.BCEWithLogitsLoss()
     losses = []
     for epoch in range(epochs):
@@ -41,6 +66,8 @@ def train_evaluator(images, labels, cfg: EvaluatorConfig = EvaluatorConfig(), pr
             if flip:
                 m = torch.rand(len(idx), generator=gen) < 0.5
                 xb = torch.where(m[:, None, None, None], xb.flip(-1), xb)
+            if colour_jitter > 0 or shift_px > 0:
+                xb = _jitter(xb, gen, prep, colour_jitter, shift_px)
             loss = loss_fn(model.logits(xb), y[idx])
             opt.zero_grad()
             loss.backward()

@@ -68,3 +68,26 @@ def test_tiny_training_learns_a_separable_split():
         p = model(torch.from_numpy(Preprocess(size=(32, 32))(np.concatenate([test_sharp, test_blur])))).numpy()
     acc = ((p > 0.5) == np.array([1] * 20 + [0] * 20)).mean()
     assert acc >= 0.9, acc
+
+
+def test_augmentation_moves_and_recolours_within_range_and_still_learns():
+    from scipy.ndimage import gaussian_filter
+
+    from flynerf.ground.evaluator.train import _jitter
+
+    prep = Preprocess(size=(16, 16))
+    rng = np.random.default_rng(1)
+    x = torch.from_numpy(prep(rng.random((8, 16, 16, 3)).astype(np.float32)))
+    gen = torch.Generator().manual_seed(0)
+    out = _jitter(x, gen, prep, 0.3, 2)
+    assert out.shape == x.shape and not torch.allclose(out, x)
+    lo, hi = (0 - 0.5) / 0.25, (1 - 0.5) / 0.25  # still images in [0, 1] once normalised
+    assert out.min() >= lo - 1e-5 and out.max() <= hi + 1e-5
+    assert torch.equal(_jitter(x, gen, prep, 0.0, 0), x)
+    sharp = rng.random((60, 32, 32, 3)).astype(np.float32)
+    blurred = np.stack([gaussian_filter(im, sigma=(2, 2, 0)) for im in rng.random((60, 32, 32, 3)).astype(np.float32)])
+    model, losses = train_evaluator(np.concatenate([sharp, blurred]), np.array([1] * 60 + [0] * 60), SMALL, epochs=8,
+                                    seed=0, colour_jitter=0.2, shift_px=2, weight_decay=1e-4)
+    with torch.no_grad():
+        p = model(torch.from_numpy(Preprocess(size=(32, 32))(np.concatenate([sharp[:20], blurred[:20]])))).numpy()
+    assert ((p > 0.5) == np.array([1] * 20 + [0] * 20)).mean() >= 0.9
