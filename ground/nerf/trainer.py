@@ -105,14 +105,16 @@ def apply_preset(cfg: TrainConfig, ds: NerfDataset) -> TrainConfig:
 
     **Open sky, by the capture** (``SamplerConfig.open_sky`` None, the default of
     :class:`TrainConfig`): on for a scene without a declared box whose training cameras
-    stand upright in a z-up frame (:func:`upright_z_up`: what instant-ngp's ``colmap2nerf``
-    and nerfstudio's processing write), with the distortion loss at 0.01 (unless set): the
-    environment map then holds the sky, and the distortion loss clears the fog in the air the
-    region of interest holds about the cameras. Handheld walks (:mod:`flynerf.sim.phone`, 60
-    views at 240x180, 180 s): ``phone:monument`` 17.6 -> 18.6 dB, 5.2 -> 13.8 views/s; around
-    courtyard at 11 m 17.9 -> 20.1 dB, 5.4 -> 12.2 views/s; there the open sky alone gave
-    19.4 dB and the distortion loss alone nothing (0.002: 17.9 dB). Off otherwise: a declared box (the simulator's datasets,
-    the mission, which sets it itself) or a frame whose up is not z.
+    stand upright in a z-up frame (:func:`upright_z_up`; instant-ngp's ``colmap2nerf`` turns
+    its frame so), with the distortion loss at 0.01 (unless set): the environment map then
+    holds the sky, and the distortion loss clears the fog in the air that the region of
+    interest holds about the cameras. Handheld walks (:mod:`flynerf.sim.phone`, 60 views at
+    240x180, 180 s): ``phone:monument`` 17.6 -> 18.6 dB, 5.2 -> 13.8 views/s; around courtyard
+    at 11 m 17.9 -> 20.1 dB, 5.4 -> 12.2 views/s, where the open sky alone gave 19.4 dB and
+    the distortion loss alone nothing (0.002: 17.9 dB). Off otherwise: a declared box (the
+    simulator's datasets; the mission sets it itself) or a frame whose up is not z (a
+    nerfstudio ``transforms.json`` keeps COLMAP's frame, which nerfstudio turns upright only
+    when it loads it).
     """
     kind = cfg.preset
     if kind == "none":
