@@ -45,7 +45,8 @@ def metrics(p: np.ndarray, y: np.ndarray, psnrs: np.ndarray) -> dict:
 def cmd_dataset(argv) -> int:
     from flynerf.sim.world import SPLITS
 
-    from .dataset import add_truth_rows, generate, plan_coverage_variants, plan_heldout_variants, plan_variants
+    from .dataset import (add_truth_rows, generate, plan_coverage_variants, plan_heldout_variants, plan_restyled_variants,
+                          plan_variants)
 
     p = argparse.ArgumentParser(prog="flynerf evaluator dataset", description="renders of varied NeRFs, labelled")
     p.add_argument("--out", type=Path, required=True)
@@ -62,6 +63,9 @@ def cmd_dataset(argv) -> int:
                         "10 were tried for the shipped model and measured no better on the held-out scene, so 0")
     p.add_argument("--survey-alt-offsets", type=float, nargs="+", default=[2.0, 3.0, 4.0, 6.0],
                    help="metres above the mission's survey altitude that the high surveys fly")
+    p.add_argument("--restyled-nerfs", type=int, default=0,
+                   help="more NeRFs of the training scenes with every surface and the sun drawn at random "
+                        "(half sphere, half survey), so the data holds more looks than the scenes' own")
     p.add_argument("--views-per-nerf", type=int, default=64)
     p.add_argument("--max-steps", type=int, default=1500)
     p.add_argument("--size", default="128x96")
@@ -83,7 +87,8 @@ def cmd_dataset(argv) -> int:
         return 0
     a.scenes = a.scenes or SPLITS["train"]
     variants = (plan_variants(a.scenes, a.nerfs, a.seed, a.max_steps) + plan_coverage_variants(a.scenes, a.coverage_nerfs, a.seed)
-                + plan_coverage_variants(a.scenes, a.high_survey_nerfs, a.seed, tuple(a.survey_alt_offsets)))
+                + plan_coverage_variants(a.scenes, a.high_survey_nerfs, a.seed, tuple(a.survey_alt_offsets))
+                + plan_restyled_variants(a.scenes, a.restyled_nerfs, a.seed, a.max_steps))
     manifest = generate(a.out, variants, a.views_per_nerf, (w, h), progress=say)
     if a.truth:
         add_truth_rows(a.out, (w, h), progress=say)

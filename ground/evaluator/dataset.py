@@ -17,6 +17,9 @@ truth (PSNR, SSIM) and labelled with the paper's rule. Two kinds of variant:
   looks above the horizon — a failure the default altitude over low training scenes never
   shows, and one the mission meets over tall scenes.
 
+Either kind may be *restyled* (:func:`plan_restyled_variants`): the training scene's geometry
+with every surface and the sun drawn at random, so the data is not five scenes' looks only.
+
 Layout: ``OUT/renders/<nerf>_<k>.png``, ``OUT/rows/<nerf>.jsonl`` (one row per render: scene,
 scene seed, NeRF settings, pose, PSNR, SSIM, label, path) and ``OUT/manifest.csv`` rebuilt from
 the rows. A NeRF counts as done once its rows file exists (written atomically after its
@@ -40,7 +43,7 @@ from flynerf.shared.files import atomic_write
 
 from .labels import LabelRule
 
-__all__ = ["NerfVariant", "plan_variants", "plan_coverage_variants", "plan_heldout_variants", "generate", "add_truth_rows", "load_rows",
+__all__ = ["NerfVariant", "plan_variants", "plan_coverage_variants", "plan_restyled_variants", "plan_heldout_variants", "generate", "add_truth_rows", "load_rows",
            "balanced"]
 
 
@@ -56,12 +59,14 @@ class NerfVariant:
     seed: int = 0
     coverage: str = "sphere"  #: "sphere" or "survey" (see the module docstring)
     survey_alt_offset_m: float = 0.0  #: survey coverage: fly this much above the mission's survey altitude
+    restyle: int = 0  #: > 0: the scene's surfaces and sun re-drawn with this seed (``sim.world.restyle``)
 
     @property
     def name(self) -> str:
         return (f"{self.scene}-s{self.scene_seed}-v{self.n_views}-t{self.train_steps}-p{self.pose_noise_m:g}"
                 f"-g{self.gain:g}-n{self.noise_std:g}-r{self.seed}" + ("" if self.coverage == "sphere" else f"-c{self.coverage}")
-                + (f"-a{self.survey_alt_offset_m:g}" if self.survey_alt_offset_m else ""))
+                + (f"-a{self.survey_alt_offset_m:g}" if self.survey_alt_offset_m else "")
+                + (f"-x{self.restyle}" if self.restyle else ""))
 
 
 def plan_variants(scenes: list[str], n_nerfs: int, seed: int = 0, max_steps: int = 1500,
@@ -104,6 +109,21 @@ def plan_coverage_variants(scenes: list[str], n_nerfs: int, seed: int = 0,
                         seed=(2000 if high else 1000) + i, coverage="survey",
                         survey_alt_offset_m=float(rng.choice(alt_offsets_m)) if high else 0.0)
             for i in range(n_nerfs)]
+
+
+def plan_restyled_variants(scenes: list[str], n_nerfs: int, seed: int = 0, max_steps: int = 1500) -> list[NerfVariant]:
+    """NeRFs of the training scenes with their surfaces re-dressed (``sim.world.restyle``), so
+    that the data holds more looks than the training scenes' own: alternately a sphere variant
+    and a survey variant, each drawn as :func:`plan_variants` and :func:`plan_coverage_variants`
+    draw theirs (a separate seeded set; the other sets keep their names and draws)."""
+    n_sphere, n_survey = (n_nerfs + 1) // 2, n_nerfs // 2
+    sphere = plan_variants(scenes, n_sphere, 30_000 + seed, max_steps)
+    survey = plan_coverage_variants(scenes, n_survey, 30_000 + seed)
+    out = []
+    for i in range(n_nerfs):
+        v = sphere[i // 2] if i % 2 == 0 else survey[i // 2]
+        out.append(dataclasses.replace(v, scene=scenes[i % len(scenes)], seed=3000 + i, restyle=1 + i))
+    return out
 
 
 def plan_heldout_variants(scenes: list[str] | None = None, nerfs_per_scene: int = 4, seed: int = 4242) -> list[NerfVariant]:
@@ -152,9 +172,11 @@ def _one(v: NerfVariant, out: Path, eval_views: int, size: tuple[int, int], rule
     from flynerf.shared.messages import CapturePose, Intrinsics
     from flynerf.sim.camera import CameraRealism
     from flynerf.sim.dataset import eval_sphere_poses, render_dataset
-    from flynerf.sim.world import get_scene, render
+    from flynerf.sim.world import get_scene, render, restyle
 
     scene = get_scene(v.scene, v.scene_seed)
+    if v.restyle:
+        scene = restyle(scene, v.restyle)
     w, h = size
     f = 0.5 * w / math.tan(math.radians(69.4) / 2)
     intr = Intrinsics(w, h, f, f, w / 2, h / 2)
@@ -235,7 +257,7 @@ def add_truth_rows(out: str | Path, size=(128, 96), progress=print) -> int:
 
     from flynerf.shared import geometry
     from flynerf.shared.messages import CapturePose, Intrinsics
-    from flynerf.sim.world import get_scene, render
+    from flynerf.sim.world import get_scene, render, restyle
 
     out = Path(out)
     w, h = size

@@ -3,7 +3,7 @@
 from .primitives import Box, Cylinder, Material, Sphere
 from .render import RenderOutput, render
 from .scene import Scene
-from .scenes import SPLITS, check_split, get_scene, scene_names
+from .scenes import SPLITS, check_split, get_scene, restyle, scene_names
 
 __all__ = ["Box", "Cylinder", "Material", "Sphere", "RenderOutput", "render", "Scene", "SPLITS",
-           "check_split", "get_scene", "scene_names"]
+           "check_split", "get_scene", "restyle", "scene_names"]

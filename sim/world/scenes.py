@@ -20,7 +20,7 @@ import numpy as np
 from .primitives import Box, Cylinder, Material, Sphere
 from .scene import Scene
 
-__all__ = ["SPLITS", "scene_names", "get_scene", "check_split"]
+__all__ = ["SPLITS", "scene_names", "get_scene", "check_split", "restyle"]
 
 FV = ((-16.0, -16.0, 1.5), (16.0, 16.0, 14.0))  # default flight volume
 
@@ -220,6 +220,37 @@ def get_scene(name: str, seed: int = 0) -> Scene:
     scene = _BUILDERS[name](seed)
     assert scene.split == ("test" if name in SPLITS["test"] else "train")
     return scene
+
+
+def restyle(scene: Scene, seed: int) -> Scene:
+    """The same geometry with every surface re-dressed at random (seeded): each object's and the
+    ground's texture drawn from every texture the world has (procedural and photographic), at a
+    random tiling scale and tint, and the sun moved. Thin solid parts (poles, railings) keep a
+    plain colour. For training data that must not learn one scene's look: the evaluator is
+    judged on scenes whose surfaces it never saw, so its data varies them.
+    """
+    import dataclasses
+
+    from .textures import PHOTOS, PROCEDURAL
+
+    rng = np.random.default_rng(seed)
+    names = [t for t in PROCEDURAL if t != "solid"] + [f"photo:{p}" for p in PHOTOS]
+
+    def draw(lo: float, hi: float) -> Material:
+        tint = tuple(float(t) for t in np.clip(rng.uniform(0.6, 1.05, 3), 0, 1))
+        return _m(names[int(rng.integers(len(names)))], float(np.exp(rng.uniform(np.log(lo), np.log(hi)))), tint)
+
+    prims = []
+    for p in scene.primitives:
+        if p.material.texture == "solid":
+            mat = _m("solid", 1.0, tuple(float(t) for t in rng.uniform(0.15, 0.9, 3)))
+        else:
+            mat = draw(0.5, 3.0)
+        prims.append(dataclasses.replace(p, material=mat))
+    az, el = rng.uniform(0, 2 * np.pi), rng.uniform(np.radians(35), np.radians(75))
+    sun = (float(np.cos(el) * np.cos(az)), float(np.cos(el) * np.sin(az)), float(np.sin(el)))
+    return dataclasses.replace(scene, primitives=tuple(prims), ground=draw(1.0, 6.0), sun_dir=sun,
+                               description=f"{scene.description} (restyled, seed {seed})")
 
 
 def check_split(names, split: str, what: str) -> None:

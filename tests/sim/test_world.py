@@ -1,3 +1,4 @@
+import dataclasses
 import json
 import subprocess
 import sys
@@ -160,3 +161,22 @@ def test_blender_dataset_command_refuses_a_bad_supersample(tmp_path):
                           str(tmp_path / "ds"), "--supersample", "0"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "--supersample: 0 is out of range (1-16)" in out.stderr
     assert not (tmp_path / "ds").exists()
+
+
+def test_restyle_redresses_surfaces_and_keeps_geometry():
+    from flynerf.sim.world import restyle
+
+    scene = get_scene("arch_plaza", 3)
+    a, b = restyle(scene, 1), restyle(scene, 2)
+    assert a == restyle(scene, 1)  # seeded
+    assert a.name == scene.name and a.split == scene.split and a.bounds == scene.bounds
+    assert len(a.primitives) == len(scene.primitives)
+    for p, q in zip(scene.primitives, a.primitives):
+        assert type(p) is type(q) and p == dataclasses.replace(q, material=p.material)  # the same shape, re-dressed
+        assert (q.material.texture == "solid") == (p.material.texture == "solid")  # thin parts stay plain
+    assert a.ground != scene.ground or a.sun_dir != scene.sun_dir
+    assert [p.material for p in a.primitives] != [p.material for p in b.primitives]
+    cam = g.look_at_cam2world([9, -9, 6], scene.look_at)
+    ra, r0 = render(a, cam, INTR), render(scene, cam, INTR)
+    assert np.array_equal(ra.depth_m, r0.depth_m)  # the same geometry seen ...
+    assert np.abs(ra.rgb - r0.rgb).mean() > 0.02  # ... in a different look

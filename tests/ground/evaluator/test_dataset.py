@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from flynerf.ground.evaluator.dataset import (NerfVariant, _poses, balanced, generate, load_rows, plan_coverage_variants,
-                                              plan_heldout_variants, plan_variants)
+                                              plan_heldout_variants, plan_restyled_variants, plan_variants)
 
 
 def test_variants_only_from_training_scenes():
@@ -111,3 +111,24 @@ def test_cli_train_on_every_scene_judged_on_test_scene_data(tmp_path):
     assert r.returncode != 0 and "courtyard" in r.stderr and "train scenes" in r.stderr
     r = run("train", str(data), "--out", str(tmp_path / "m3"), "--epochs", "1", "--test-data", str(data))
     assert r.returncode != 0 and "both DATA and --test-data" in r.stderr
+
+
+def test_restyled_variants_are_training_scenes_in_new_looks():
+    from flynerf.sim.world import SPLITS
+
+    with pytest.raises(ValueError, match="only use train scenes"):
+        plan_restyled_variants(["courtyard"], 2)
+    vs = plan_restyled_variants(SPLITS["train"], 10)
+    assert vs == plan_restyled_variants(SPLITS["train"], 10)
+    assert {v.scene for v in vs} == set(SPLITS["train"]) and len({v.restyle for v in vs}) == 10 and min(
+        v.restyle for v in vs) > 0
+    assert sum(v.coverage == "survey" for v in vs) == 5
+    others = plan_variants(SPLITS["train"], 40) + plan_coverage_variants(SPLITS["train"], 40)
+    assert not {v.name for v in vs} & {v.name for v in others} and all(v.restyle == 0 for v in others)
+
+
+def test_generate_a_restyled_variant(tmp_path):
+    v = NerfVariant("rubble", 1, 6, 10, seed=0, restyle=5)
+    generate(tmp_path, [v], eval_views=2, size=(48, 36), progress=lambda m: None)
+    rows = load_rows(tmp_path)
+    assert len(rows) == 2 and rows[0]["settings"]["restyle"] == 5 and rows[0]["nerf"].endswith("-x5")
