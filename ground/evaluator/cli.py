@@ -250,7 +250,7 @@ def cmd_ship(argv) -> int:
     (dest / "model.json").write_text(json.dumps(card, indent=1))
     lines = ["# FlyNeRF evaluator — model card", "",
              "The paper's CNN (three 3x3 convolutions 32/64/128 with ReLU and 2x2 max-pooling, two fully connected",
-             "layers with ReLU and dropout 0.5, a sigmoid output), binary cross-entropy, 20 epochs, left-right flips.",
+             "layers with ReLU and dropout 0.5, a sigmoid output), binary cross-entropy, 20 epochs (augmentation below).",
              "It scores a NeRF render: the probability that it is *high* quality (not SSIM < 0.7 and PSNR < 20 dB).", "",
              "## Data", "",
              f"{len(rows)} renders of {nerfs} NeRFs, 128x96, each compared with",
@@ -267,6 +267,7 @@ def cmd_ship(argv) -> int:
     lines += ["", f"Training used a 50/50 class balance of the training scenes: {rep['n_train']} renders.", "",
               "## Settings", "", f"- network: {json.dumps(body['model'])}, {rep['params']:,} parameters",
               f"- preprocessing (carried in the ONNX metadata): {json.dumps(body['preprocess'])}",
+              f"- training augmentation: {json.dumps(rep.get('augment', {'flip': True}))}",
               f"- file: `evaluator.onnx`, {onnx_path.stat().st_size / 1e6:.1f} MB, float32", "",
               "## Held-out metrics (scenes never seen in training)", "",
               f"- accuracy {rep['accuracy']}, ROC AUC {rep['roc_auc']}, Spearman(score, PSNR) {rep['spearman_psnr']},"

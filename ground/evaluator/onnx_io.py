@@ -13,19 +13,38 @@ import numpy as np
 
 from .preprocess import Preprocess
 
-__all__ = ["export_onnx", "Scorer", "METADATA_KEY"]
+__all__ = ["export_onnx", "flush_subnormals", "Scorer", "METADATA_KEY"]
 
 METADATA_KEY = "flynerf.preprocess"
 
 
+def flush_subnormals(model) -> int:
+    """Set every weight smaller than float32's smallest normal number to zero, in place; returns
+    how many. Weight decay leaves the weights of units that stopped learning at subnormal values
+    (a model trained with ``--weight-decay 1e-4`` had 1.2M of its 3.2M there); a CPU multiplies
+    those tens of times slower, and onnxruntime scored such a model at 54 renders/s instead of
+    390. They are worth less than 1e-38 each: the outputs do not change."""
+    import torch
+
+    n = 0
+    with torch.no_grad():
+        for t in model.parameters():
+            tiny = (t != 0) & (t.abs() < torch.finfo(t.dtype).tiny)
+            n += int(tiny.sum())
+            t[tiny] = 0.0
+    return n
+
+
 def export_onnx(model, prep: Preprocess, path: Path, check: bool = True, atol: float = 1e-4) -> Path:
-    """Write ``model`` to ``path``; with ``check``, torch and onnxruntime must agree to ``atol``."""
+    """Write ``model`` to ``path`` (its subnormal weights flushed to zero first, see
+    :func:`flush_subnormals`); with ``check``, torch and onnxruntime must agree to ``atol``."""
     import onnx
     import torch
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     model = model.eval()
+    flush_subnormals(model)
     h, w = prep.size
     dummy = torch.zeros(2, 3, h, w)
     torch.onnx.export(model, (dummy,), str(path), input_names=["image"], output_names=["prob"],

@@ -37,6 +37,26 @@ def test_export_parity_and_dynamic_batch(tmp_path):
         assert np.allclose(s.score(imgs, batch_size=bs), ref, atol=1e-4)
 
 
+def test_export_flushes_subnormal_weights(tmp_path):
+    import onnx
+    from onnx import numpy_helper
+
+    torch.manual_seed(0)
+    m = EvaluatorCNN(SMALL).eval()
+    with torch.no_grad():  # as weight decay leaves dead units: subnormal weights
+        m.head[1].weight[:, ::2] = 1e-40
+    imgs = np.random.default_rng(1).integers(0, 255, (4, 32, 32, 3), dtype=np.uint8)
+    prep = Preprocess(size=(32, 32))
+    with torch.no_grad():
+        ref = m(torch.from_numpy(prep(imgs))).numpy()
+    path = export_onnx(m, prep, tmp_path / "ev.onnx")
+    tiny = np.finfo(np.float32).tiny
+    for t in onnx.load(str(path)).graph.initializer:
+        a = numpy_helper.to_array(t)
+        assert not ((a != 0) & (np.abs(a) < tiny)).any(), t.name
+    assert np.allclose(Scorer(path).score(imgs), ref, atol=1e-6)
+
+
 @pytest.mark.parametrize("bad, why", [
     (np.zeros((0, 32, 32, 3), np.uint8), "empty"),
     (np.zeros((32, 32, 3), np.uint8), "add a batch axis"),
