@@ -81,7 +81,11 @@ class MissionConfig:
     order: str = "2opt"
     battery_s: float = 900.0
     # evaluation (simulation only)
-    eval_poses: int = 40
+    eval_poses: int = 160
+    """held-out poses (simulation only). The figures are quantiles of their PSNR: with 40 the
+    10% quantile rests on 4 views. The same demos re-evaluated with 160 (the first 40 are the
+    same poses) moved by up to 1.0 dB (courtyard s0 lead over random +1.11 -> +0.11, monument
+    s2 +0.45 -> +1.10); rendering the 120 more costs about 40 s."""
     eval_min_distance_m: float = 2.0  #: held-out poses keep this far from every captured pose
     candidate_eval_max: int = 60  #: candidate poses also scored against ground truth
     baselines: bool = True
@@ -98,10 +102,10 @@ class MissionConfig:
 
 
 PRESETS = {
-    "quick": dict(train_s_I=40.0, train_s_II=25.0, candidate_increment_m=5.0, max_extra=10, eval_poses=24,
+    "quick": dict(train_s_I=40.0, train_s_II=25.0, candidate_increment_m=5.0, max_extra=10, eval_poses=60,
                   candidate_eval_max=30),
     "default": {},
-    "full": dict(train_s_I=240.0, train_s_II=150.0, candidate_increment_m=3.0, max_extra=24, eval_poses=80,
+    "full": dict(train_s_I=240.0, train_s_II=150.0, candidate_increment_m=3.0, max_extra=24, eval_poses=240,
                  candidate_eval_max=120),
 }
 
