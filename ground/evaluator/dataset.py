@@ -43,8 +43,8 @@ from flynerf.shared.files import atomic_write
 
 from .labels import LabelRule
 
-__all__ = ["NerfVariant", "plan_variants", "plan_coverage_variants", "plan_restyled_variants", "plan_heldout_variants", "generate", "add_truth_rows", "load_rows",
-           "balanced"]
+__all__ = ["NerfVariant", "plan_variants", "plan_coverage_variants", "plan_restyled_variants", "plan_heldout_variants",
+           "generate", "add_truth_rows", "load_rows", "balanced"]
 
 
 @dataclass(frozen=True)
@@ -140,6 +140,14 @@ def plan_heldout_variants(scenes: list[str] | None = None, nerfs_per_scene: int 
             + plan_coverage_variants(scenes, n_survey, seed, split="test"))
 
 
+def _scene_of(settings: dict):
+    """The scene a variant (its settings, as a row records them) was trained and judged on."""
+    from flynerf.sim.world import get_scene, restyle
+
+    scene = get_scene(settings["scene"], settings["scene_seed"])
+    return restyle(scene, settings["restyle"]) if settings.get("restyle") else scene
+
+
 def _poses(v: NerfVariant, scene, eval_views: int):
     """(training poses, evaluation poses, the NeRF's box or None) of a variant."""
     from flynerf.sim.dataset import eval_sphere_poses, survey_poses
@@ -172,11 +180,9 @@ def _one(v: NerfVariant, out: Path, eval_views: int, size: tuple[int, int], rule
     from flynerf.shared.messages import CapturePose, Intrinsics
     from flynerf.sim.camera import CameraRealism
     from flynerf.sim.dataset import eval_sphere_poses, render_dataset
-    from flynerf.sim.world import get_scene, render, restyle
+    from flynerf.sim.world import render
 
-    scene = get_scene(v.scene, v.scene_seed)
-    if v.restyle:
-        scene = restyle(scene, v.restyle)
+    scene = _scene_of(dataclasses.asdict(v))
     w, h = size
     f = 0.5 * w / math.tan(math.radians(69.4) / 2)
     intr = Intrinsics(w, h, f, f, w / 2, h / 2)
@@ -257,7 +263,7 @@ def add_truth_rows(out: str | Path, size=(128, 96), progress=print) -> int:
 
     from flynerf.shared import geometry
     from flynerf.shared.messages import CapturePose, Intrinsics
-    from flynerf.sim.world import get_scene, render, restyle
+    from flynerf.sim.world import render
 
     out = Path(out)
     w, h = size
@@ -272,8 +278,8 @@ def add_truth_rows(out: str | Path, size=(128, 96), progress=print) -> int:
         for r in rows:
             st = r["settings"]
             pose = CapturePose.from_dict(r["pose"], 0)
-            gt = render(get_scene(st["scene"], st["scene_seed"]),
-                        geometry.cam2world_from_yaw_pitch(pose.position_m, pose.yaw_deg, pose.pitch_deg), intr).rgb
+            c2w = geometry.cam2world_from_yaw_pitch(pose.position_m, pose.yaw_deg, pose.pitch_deg)
+            gt = render(_scene_of(st), c2w, intr).rgb
             rel = r["path"].replace("renders/", "renders/truth-")
             Image.fromarray((np.clip(gt, 0, 1) * 255 + 0.5).astype(np.uint8)).save(out / rel)
             new.append({**r, "path": rel, "nerf": f"truth-{r['nerf']}", "psnr": 99.0, "ssim": 1.0, "label": 1,

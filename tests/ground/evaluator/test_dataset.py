@@ -3,8 +3,9 @@ import json
 import numpy as np
 import pytest
 
-from flynerf.ground.evaluator.dataset import (NerfVariant, _poses, balanced, generate, load_rows, plan_coverage_variants,
-                                              plan_heldout_variants, plan_restyled_variants, plan_variants)
+from flynerf.ground.evaluator.dataset import (NerfVariant, _poses, add_truth_rows, balanced, generate, load_rows,
+                                              plan_coverage_variants, plan_heldout_variants, plan_restyled_variants,
+                                              plan_variants)
 
 
 def test_variants_only_from_training_scenes():
@@ -132,3 +133,18 @@ def test_generate_a_restyled_variant(tmp_path):
     generate(tmp_path, [v], eval_views=2, size=(48, 36), progress=lambda m: None)
     rows = load_rows(tmp_path)
     assert len(rows) == 2 and rows[0]["settings"]["restyle"] == 5 and rows[0]["nerf"].endswith("-x5")
+    # its ground-truth renders are of the restyled scene, not of the scene's own look
+    from PIL import Image
+
+    from flynerf.shared import geometry
+    from flynerf.shared.messages import CapturePose, Intrinsics
+    from flynerf.sim.world import get_scene, render, restyle
+
+    assert add_truth_rows(tmp_path, size=(48, 36), progress=lambda m: None) == 2
+    truth = [r for r in load_rows(tmp_path) if r.get("truth")][0]
+    pose = CapturePose.from_dict(truth["pose"], 0)
+    c2w = geometry.cam2world_from_yaw_pitch(pose.position_m, pose.yaw_deg, pose.pitch_deg)
+    got = np.asarray(Image.open(tmp_path / truth["path"]), np.float32) / 255
+    intr = Intrinsics(48, 36, *([0.5 * 48 / np.tan(np.radians(69.4) / 2)] * 2), 24, 18)
+    want, plain = (render(s, c2w, intr).rgb for s in (restyle(get_scene("rubble", 1), 5), get_scene("rubble", 1)))
+    assert np.abs(got - want).max() < 1 / 255 + 1e-6 and np.abs(got - plain).mean() > 0.02
