@@ -89,6 +89,20 @@ class MissionConfig:
     eval_min_distance_m: float = 2.0  #: held-out poses keep this far from every captured pose
     candidate_eval_max: int = 60  #: candidate poses also scored against ground truth
     baselines: bool = True
+    oracle_baseline: bool = False
+    """simulation only: one more arm, the same filter and pose selection fed the *true* quality
+    of every candidate (its flight-I render against the ground truth:
+    :func:`flynerf.ground.mission.simtruth.truth_quality`) instead of the evaluator's map, and
+    trained like the baselines. It says how much of the plan's gain, or of its shortfall, lies
+    in the map and how much in what the planner does with it; the report gives the map's
+    rank correlation with the truth beside it. Measured by hand before it was an arm (default
+    preset, the same flight I; held-out 10% PSNR of II, rise from I, lead over random /
+    farthest-point), evaluator map against true map: courtyard s0 18.79 +0.99 +0.11/+1.12
+    against 19.68 +1.79 +1.05/+1.90; tower_yard s1 16.96 +3.96 +3.06/+0.67 against 16.62
+    +3.61 +2.27/+0.29; monument s2 16.93 +2.71 +1.10/+0.70 against 16.81 +2.62 +0.96/+0.63.
+    Only courtyard's plan is held back by the map; on the other two a perfect map plans no
+    better, and farthest-point coverage stays within a dB of either. Off by default: it costs
+    a training run (``train_s_II``) and a ground-truth render of every candidate."""
     # waiting on the drone
     flight_timeout_s: float = 900.0
 

@@ -247,6 +247,8 @@ class Mission:
         if self.truth is not None:
             # while the drone flies the plan: held-out poses and ground truth, flight I's
             # evaluation, and the first baseline (its size is the plan's, known already)
+            if c.baselines and c.oracle_baseline:
+                self.stage("oracle_map", self._oracle_map)
             self.stage("heldout_poses", self._heldout_poses)
             self.stage("eval_I", lambda: self._eval_model("I"))
             if c.baselines:
@@ -258,7 +260,9 @@ class Mission:
             self.stage("eval_II", lambda: self._eval_model("II"))
             if c.baselines:
                 self.stage("baseline_farthest", lambda: self._baseline("farthest"))
-                for kind in ("random", "farthest"):
+                if c.oracle_baseline:
+                    self.stage("baseline_oracle", lambda: self._baseline("oracle"))
+                for kind in self._baseline_kinds():
                     self.stage(f"eval_{kind}", lambda kind=kind: self._eval_model(kind))
             self.stage("evaluate", self._evaluate)
         self.stage("exports", self._exports)
@@ -445,18 +449,61 @@ class Mission:
                 pos += [np.array(fr["transform_matrix"])[:3, 3] for fr in json.loads(p.read_text())["frames"]]
         return np.array(pos).reshape(-1, 3)
 
+    def _baseline_kinds(self) -> tuple[str, ...]:
+        return ("random", "farthest") + (("oracle",) if self.cfg.baselines and self.cfg.oracle_baseline else ())
+
     def _baseline_selection(self, kind: str) -> list[int]:
-        """Candidate indices of a baseline: as many as the plan captures, at random or by
-        farthest-point coverage of the candidate set (seeded away from the survey)."""
+        """Candidate indices of a baseline: as many as the plan captures, at random, by
+        farthest-point coverage of the candidate set (seeded away from the survey), or — the
+        oracle — chosen as the plan's were, by the same filter and selection, from the true
+        quality map (at most as many: a true map may hold fewer low candidates)."""
         c = self.cfg
         n = self.records["plan"]["captures"]
         cands, _ = self.quality()
         n = min(n, len(cands))
         if kind == "random":
             return [int(i) for i in np.random.default_rng(c.seed + 1).choice(len(cands), size=n, replace=False)]
+        if kind == "oracle":
+            from flynerf.ground.planner import FilterConfig, select_poses, spatial_filter
+
+            q = np.array([r["quality"] for r in json.loads((self.out / "quality" / "oracle.json").read_text())["candidates"]])
+            region = spatial_filter(cands.grid(q), FilterConfig(c.threshold, c.max_jump, c.min_region)).regions[
+                tuple(cands.index.T)]
+            return select_poses(q, region, cands.positions, n, c.pose_spacing_m, within=c.selection,
+                                cameras=self._captured_positions([c.survey_flight]))
+        if kind != "farthest":
+            raise ValueError(f"unknown baseline {kind!r}")
         from flynerf.ground.planner import farthest_point
 
         return farthest_point(cands.positions, n, self._captured_positions([c.survey_flight]))
+
+    def _oracle_map(self) -> dict:
+        """The true quality map (simulation only): every candidate's flight-I render, as the
+        quality map stored it, against the ground truth; ``quality/oracle.json``."""
+        from PIL import Image
+        from scipy.stats import spearmanr
+
+        from flynerf.ground.metrics import psnr, ssim
+
+        from .simtruth import truth_quality
+
+        body = json.loads((self.out / "quality" / "quality.json").read_text())
+        intr = self.intrinsics()
+        rows = []
+        for r in body["candidates"]:
+            img = np.asarray(Image.open(self.out / "quality" / r["render"]).convert("RGB"), np.float32) / 255.0
+            gt = self.truth.render(CapturePose.from_dict(r["pose"], r["i"]), intr)
+            rows.append({"i": r["i"], "psnr": round(psnr(img, gt), 4), "ssim": round(ssim(img, gt), 5)})
+        true_psnr = np.array([r["psnr"] for r in rows], float)
+        q = truth_quality(true_psnr, self.cfg.threshold)
+        for r, v in zip(rows, q):
+            r["quality"] = float(v)
+        _json(self.out / "quality" / "oracle.json", {"rule": "truth_quality(psnr, threshold)", "candidates": rows})
+        mapped = np.array([r.get("quality", r["probability"]) for r in body["candidates"]], float)
+        rho = spearmanr(mapped, true_psnr).statistic if len(rows) > 2 else float("nan")
+        return {"candidates": len(rows), "low": int((q < self.cfg.threshold).sum()),
+                "map_spearman_psnr": round(float(rho), 3), "psnr_q10": round(float(np.quantile(true_psnr, 0.1)), 3)
+                if len(rows) else None}
 
     def _heldout_poses(self) -> dict:
         """Held-out poses far from every pose any arm trains on: the survey, the plan and
@@ -465,8 +512,8 @@ class Mission:
         cands, _ = self.quality()
         plan = json.loads((self.out / "plan.json").read_text())
         used = [self._captured_positions([c.survey_flight]), np.array([p["position_m"] for p in plan["poses"]])]
-        for kind in ("random", "farthest"):
-            used.append(cands.positions[self._baseline_selection(kind)])
+        for kind in self._baseline_kinds():
+            used.append(cands.positions[self._baseline_selection(kind)].reshape(-1, 3))
         used = np.concatenate([u.reshape(-1, 3) for u in used])
         poses = self.truth.heldout_poses(c.eval_poses, np.array([c.geofence_lo, c.geofence_hi]), self._look_at(),
                                          used, c.eval_min_distance_m, c.min_alt_m, c.seed + 1000)
@@ -488,8 +535,10 @@ class Mission:
         c = self.cfg
         sel = self._baseline_selection(kind)
         cands, _ = self.quality()
-        folder = self.out / "baselines" / kind
-        self.truth.capture_dataset([cands.poses[i] for i in sel], self.intrinsics(), folder)
+        folder = None
+        if sel:  # (the oracle's true map may hold no low region)
+            folder = self.out / "baselines" / kind
+            self.truth.capture_dataset([cands.poses[i] for i in sel], self.intrinsics(), folder)
         data = self._training_set(kind, [c.survey_flight], extra=folder)
         info = self._train(kind, data, c.train_s_II, warm_from=self.out / "runs" / "I")
         return {**info, "extra_images": len(sel), "candidates": sel}

@@ -19,7 +19,8 @@ from flynerf.ground.metrics import quantiles
 
 __all__ = ["write_report", "summary_numbers", "by_altitude"]
 
-COLOURS = {"I": "#888888", "II": "#d62728", "random": "#1f77b4", "farthest": "#2ca02c"}
+COLOURS = {"I": "#888888", "II": "#d62728", "random": "#1f77b4", "farthest": "#2ca02c", "oracle": "#9467bd"}
+ARMS = ("I", "II", "random", "farthest", "oracle")  #: every model a mission may train, in report order
 
 
 def _plt():
@@ -178,11 +179,13 @@ def write_report(m) -> dict:
         ev = json.loads((out / "eval" / "metrics.json").read_text())
         q = summary_numbers(m)
         numbers["metrics"] = q
-        for model in ("I", "II", "random", "farthest"):
+        for model in ARMS:
             key = f"heldout/{model}"
             if key in q:
                 for qq in ("q25", "q10", "q05"):
                     numbers[f"psnr_{qq}_{model}"] = q[key][f"psnr_{qq}"]
+        if "oracle_map" in rec:
+            numbers["oracle_map_spearman_psnr"] = rec["oracle_map"]["map_spearman_psnr"]
         for model in ("I", "II"):
             if f"candidates/{model}" in q:
                 numbers[f"psnr_q10_{model}_candidates"] = q[f"candidates/{model}"]["psnr_q10"]
@@ -194,13 +197,18 @@ def write_report(m) -> dict:
         body.append("<h2>Table II: PSNR quantiles (dB)</h2><p>held-out poses (no flight captured there); candidate "
                     "poses beside them. I = survey only; II = survey + the evaluator-driven plan; random / farthest = "
                     "survey + the same number of extra images at random candidates / by farthest-point coverage, "
-                    "trained identically to II.</p><table border=1 cellpadding=4><tr><th>poses/model</th><th>n</th>"
+                    "trained identically to II; oracle (when run) = survey + the extra images the same filter and "
+                    "selection pick from the true quality map (simulation's ground truth), trained the same way.</p><table border=1 cellpadding=4><tr><th>poses/model</th><th>n</th>"
                     "<th>q0.25</th><th>q0.10</th><th>q0.05</th><th>mean</th><th>SSIM q0.10</th><th>SSIM mean</th></tr>"
                     + "".join(rows) + "</table>")
+        if "oracle_map" in rec:
+            body.append(f"<p>The quality map against the truth: Spearman rank correlation "
+                        f"{rec['oracle_map']['map_spearman_psnr']:.3f} with the true PSNR of the "
+                        f"{rec['oracle_map']['candidates']} candidates' flight-I renders.</p>")
         from flynerf.shared.survey import load_poses
 
         heights = [p.position_m[2] for p in load_poses(out / "eval" / "heldout_poses.json")]
-        models = [k for k in ("I", "II", "random", "farthest") if f"heldout/{k}" in ev["views"]]
+        models = [k for k in ARMS if f"heldout/{k}" in ev["views"]]
         alt = by_altitude(heights, {k: [r["psnr"] for r in ev["views"][f"heldout/{k}"]] for k in models})
         numbers["heldout_psnr_by_altitude"] = alt
         body.append("<h2>Held-out PSNR by altitude (mean, dB)</h2><table border=1 cellpadding=4><tr><th>altitude</th>"
@@ -229,7 +237,7 @@ def write_report(m) -> dict:
         body.append("<h2>Before / after (the paper's Table I)</h2><table border=1><tr><th>ground truth</th>"
                     "<th>flight I</th><th>flight II</th></tr>" + "".join(cells) + "</table>")
     rows = []
-    for name in ("I", "II", "random", "farthest"):
+    for name in ARMS:
         r = rec.get(f"train_{name}") or rec.get(f"baseline_{name}")
         if not r:
             continue
@@ -257,5 +265,6 @@ def write_report(m) -> dict:
             "</style></head><body>" + "".join(body) + "</body></html>")
     (out / "report.html").write_text(page)
     (out / "report.json").write_text(json.dumps(numbers, indent=1))
-    keys = [k for k in numbers if k.startswith(("psnr_", "inputs_"))] + ["n_survey_images", "n_extra_images", "scene", "seed"]
+    keys = [k for k in numbers if k.startswith(("psnr_", "inputs_", "oracle_"))] + ["n_survey_images", "n_extra_images",
+                                                                                  "scene", "seed"]
     return {"report": str(out / "report.html"), **{k: numbers[k] for k in keys}}

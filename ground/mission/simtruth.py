@@ -18,7 +18,23 @@ from flynerf.shared.messages import CapturePose, Intrinsics
 from flynerf.shared.nsformat import FrameEntry, transforms_body
 from flynerf.shared.survey import facing
 
-__all__ = ["SimTruth"]
+__all__ = ["SimTruth", "truth_quality"]
+
+
+def truth_quality(psnr_db, threshold: float = 0.7, at_db: float = 20.0, scale_db: float = 2.0) -> np.ndarray:
+    """A quality in (0, 1) from renders' true PSNR, for the oracle arm (``MissionConfig.oracle_baseline``):
+    logistic in dB, rising by one logit per ``scale_db``, and equal to ``threshold`` at ``at_db``
+    (the PSNR bound of the evaluator's label rule), so the filter's threshold falls where the
+    evaluator's own labels would put it. Infinite PSNR (an exact render) gives 1."""
+    if scale_db <= 0:
+        raise ValueError(f"scale_db must be positive, got {scale_db}")
+    if not 0.0 < threshold < 1.0:
+        raise ValueError(f"threshold is a probability in (0, 1), got {threshold}")
+    p = np.asarray(psnr_db, float)
+    if np.isnan(p).any():
+        raise ValueError("a PSNR is NaN")
+    z = (np.minimum(p, 1e3) - at_db) / scale_db + np.log(threshold / (1 - threshold))
+    return 1.0 / (1.0 + np.exp(-z))
 
 
 class SimTruth:

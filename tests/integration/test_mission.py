@@ -13,7 +13,8 @@ from ..conftest import wait_for
 
 TINY = ["--quality", "quick", "--survey-poses", "12", "--downscale", "24",
         "--set", "train_s_I=12", "--set", "train_s_II=6", "--set", "candidate_increment_m=8",
-        "--set", "max_extra=4", "--set", "eval_poses=6", "--set", "candidate_eval_max=6"]
+        "--set", "max_extra=4", "--set", "eval_poses=6", "--set", "candidate_eval_max=6",
+        "--set", "oracle_baseline=true"]
 
 
 @pytest.mark.timeout(420)
@@ -36,6 +37,11 @@ def test_demo_mission_end_to_end_then_rerun_skips(procs, tmp_path):
     assert stages["send"]["accepted"] and stages["send"]["signed"]
     assert stages["flight_II"]["frames"] == stages["plan"]["captures"] == result["n_extra_images"]
     assert stages["baseline_random"]["extra_images"] == stages["baseline_farthest"]["extra_images"] == result["n_extra_images"]
+    # the oracle arm: the same selection from the true map, at most as many extra images
+    assert 0 <= stages["baseline_oracle"]["extra_images"] <= result["n_extra_images"]
+    assert isinstance(result["psnr_q10_oracle"], float) and -1 <= result["oracle_map_spearman_psnr"] <= 1
+    oracle = json.loads((m / "quality" / "oracle.json").read_text())["candidates"]
+    assert len(oracle) == stages["quality"]["scored"] and all(0 < r["quality"] < 1 for r in oracle)
     page = (m / "report.html").read_text()
     assert page.count("data:image/png;base64,") >= 5 and "Table II" in page and "Input filter" in page and "by altitude" in page
     assert result["inputs_used_I"] + result["inputs_rejected_I"] == 12 and isinstance(result["inputs_rejected_II"], int)
@@ -54,7 +60,8 @@ def test_demo_mission_end_to_end_then_rerun_skips(procs, tmp_path):
             assert e in r.stdout, (e, r.stdout[-2000:], r.stderr[-1000:])
     # a rerun on the same folder skips every stage (no drone is needed for that)
     r = subprocess.run([sys.executable, "-m", "flynerf", "ground", "mission", "--out", str(m), "--sim-scene",
-                        "courtyard", "--quality", "quick", "--json", "--no-multicast-scouting"],
+                        "courtyard", "--quality", "quick", "--set", "oracle_baseline=true", "--json",
+                        "--no-multicast-scouting"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
     assert r.stdout.count("done before, skipped") == len(list((m / "stages").glob("*.json")))
