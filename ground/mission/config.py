@@ -44,7 +44,23 @@ class MissionConfig:
     farthest 19.46 / 17.62; monument s2 I 13.38 / 14.34, II 17.03 / 17.10, random 16.19 /
     16.22, farthest 15.71 / 17.02. Every baseline gains, flight II little (its low captures
     had taught the grid that sky already): the plan's lead over the baselines shrinks, and
-    the flight-II map itself is better on two scenes of three. Still off by default."""
+    the flight-II map itself is better on two scenes of three. Still off by default.
+    Measured again with 160 held-out poses and the band just under the horizon left to the
+    environment map too (``horizon_margin_deg`` 3; before it, that band was grey fog and most
+    of the worst views' error), held-out 10% PSNR off / on: courtyard s0 I 17.80 / 19.77,
+    II 18.79 / 21.10, random 18.68 / 21.11, farthest 17.67 / 20.63; tower_yard s1 I 12.99 /
+    15.21, II 16.96 / 18.68, random 13.90 / 18.30, farthest 16.29 / 18.52; monument s2 I
+    14.22 / 16.37, II 16.93 / 16.73, random 15.83 / 17.52, farthest 16.22 / 17.34. Flight
+    II's map gains 2.3 and 1.7 dB on two scenes and holds on the third, but the plan no
+    longer earns it: each baseline gains more, the rise from I shrinks (courtyard +1.33,
+    tower_yard +3.48, monument +0.36) and on monument the plan trails both baselines — the
+    evaluator, trained on renders with the fog, misreads the clean ones. Off by default
+    until the evaluator is trained on open-sky renders."""
+    horizon_margin_deg: float = 3.0
+    """with ``open_sky``: how far under the horizon the environment map draws too
+    (:attr:`flynerf.ground.nerf.sampler.SamplerConfig.horizon_margin_deg`). Flight I of the
+    three demo missions, retrained 100 s with the open sky, held-out 10% PSNR at 0 / 3
+    degrees: courtyard 19.20 / 19.83, tower_yard 14.47 / 15.26, monument 13.50 / 16.30 dB"""
     seed: int = 0
     input_filter: bool = True  #: drop blurred / badly exposed frames before training (counts in the report)
     # candidates, quality map and filter
@@ -107,6 +123,8 @@ class MissionConfig:
     flight_timeout_s: float = 900.0
 
     def __post_init__(self):
+        if not 0.0 <= self.horizon_margin_deg < 90.0:
+            raise ValueError(f"horizon_margin_deg must lie in [0, 90) degrees, got {self.horizon_margin_deg}")
         if not 0.0 <= self.coverage_weight <= 1.0:
             raise ValueError(f"coverage_weight must lie in [0, 1] (0 = the evaluator alone), got {self.coverage_weight}")
         if self.selection not in ("worst", "spread"):

@@ -212,7 +212,8 @@ class Mission:
         ds = load_dataset(data, holdout_every=0)
         run = self.out / "runs" / name
         dev = self.cfg.device
-        cfg = with_open_sky(TrainConfig(seed=self.cfg.seed, device=dev), self.cfg.open_sky and self._roi() is not None)
+        cfg = with_open_sky(TrainConfig(seed=self.cfg.seed, device=dev), self.cfg.open_sky and self._roi() is not None,
+                            self.cfg.horizon_margin_deg)
         if (run / "config.json").is_file():  # a station killed mid-training: go on from its checkpoint
             tr = resume(run, ds, log=lambda m: None, device=dev)
             self.say(f"  resuming {name} at step {tr.step} ({tr.elapsed_s:.0f} s done)")

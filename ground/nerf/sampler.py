@@ -61,10 +61,28 @@ class SamplerConfig:
     of the worst held-out views). Wrong for things outside the box that rise above the
     camera: they are drawn by the environment map, as if infinitely far."""
 
+    horizon_margin_deg: float = 0.0
+    """with ``open_sky`` and ``sky_from_horizon``: the environment map also draws rays that
+    leave the box descending by less than this many degrees. For a drone's views (the mission
+    sets 3: ``MissionConfig.horizon_margin_deg``) they reach the ground far away (from 2 m up,
+    38 m; from 10 m, 190 m), where a view's position hardly changes what it shows; painted on
+    the contracted grid instead, the band under the horizon came out grey fog wherever no
+    training view had stood (the simulator's scenes, whose ground ends 60 m
+    out and shows the sky beyond: rendered 0.55 grey where the truth was 0.77-0.91, the bulk
+    of the worst held-out views' error once the sky above was the map's). Flight I of the
+    three demo missions retrained 100 s with the open sky, 160 held-out poses, 10% PSNR at
+    0 / 1.5 / 3 / 4.5 / 6 degrees: courtyard 19.20 / 19.40 / 19.83 / 19.77 / 17.74 dB
+    (6 degrees hands real ground to the map); tower_yard 14.47 -> 15.26 and monument
+    13.50 -> 16.30 at 3. Wrong for tall things far outside the box seen below the horizon
+    (a view from above them): they are drawn as if infinitely far. 0 by default: a handheld
+    walk's camera, 1.5 m up, sees real ground 30-60 m out in that band (``flynerf bench nerf
+    --data phone:monument --seconds 180``: 18.61 dB at 0, 18.34 at 3)."""
+
     def sky(self) -> np.ndarray:
-        """(grid z above which, direction z from which) samples beyond the box are skipped."""
+        """(grid z above which, direction z from which) samples beyond the box are skipped
+        (ray directions are unit vectors, so the second is the sine of an elevation)."""
         top = 1.0 if self.open_sky else np.inf
-        rising = 0.0 if self.open_sky and self.sky_from_horizon else np.inf
+        rising = -np.sin(np.radians(self.horizon_margin_deg)) if self.open_sky and self.sky_from_horizon else np.inf
         return np.array([top, rising], np.float64)
 
 

@@ -180,11 +180,16 @@ def rays_per_step_for(device: torch.device, free_bytes: int | None = None) -> in
     return 1 << (int(n).bit_length() - 1)
 
 
-def with_open_sky(cfg: TrainConfig, on: bool | None = True) -> TrainConfig:
+def with_open_sky(cfg: TrainConfig, on: bool | None = True, horizon_margin_deg: float | None = None) -> TrainConfig:
     """``cfg`` with the sampler's ``open_sky`` set (see :class:`.sampler.SamplerConfig`): for
     drone captures in a z-up frame whose region of interest reaches above everything in it;
-    None leaves it to :func:`apply_preset`."""
+    None leaves it to :func:`apply_preset`. ``horizon_margin_deg``, if given, sets how far
+    under the horizon the environment map draws too."""
+    if horizon_margin_deg is not None and not 0.0 <= horizon_margin_deg < 90.0:
+        raise ValueError(f"horizon_margin_deg must lie in [0, 90), got {horizon_margin_deg}")
     sampler = dataclasses.replace(cfg.model.sampler, open_sky=on)
+    if horizon_margin_deg is not None:
+        sampler = dataclasses.replace(sampler, horizon_margin_deg=float(horizon_margin_deg))
     return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, sampler=sampler))
 
 

@@ -234,18 +234,20 @@ def test_open_sky_leaves_what_is_above_the_box_to_the_environment_map():
         assert acc[True, fast][1] > 0.99  # down: the grid either way
 
 
-def test_open_sky_from_the_horizon_up():
-    """A rising ray that leaves the box through its side is sky too (``sky_from_horizon``); a
-    falling one still meets the grid; with the top alone the rising one is fog."""
+@pytest.mark.parametrize("margin", [0.0, 3.0])
+def test_open_sky_from_the_horizon_up(margin):
+    """A rising ray that leaves the box through its side is sky too (``sky_from_horizon``), and
+    so is one falling by less than ``horizon_margin_deg``; a steeper one still meets the grid;
+    with the top alone the rising one is fog."""
     from flynerf.ground.nerf.model import NerfModel, SceneNorm
 
     norm = SceneNorm((0.0, 0.0, 0.0), 1.0, True, (1.0, 1.0, 0.5))
-    o = torch.tensor([[1.2, 0.0, 0.0], [1.2, 0.0, 0.0]])  # beside the box, below its top
-    d = torch.tensor([[1.0, 0.0, 0.05], [1.0, 0.0, -0.05]])
+    o = torch.tensor([[1.2, 0.0, 0.0]] * 3)  # beside the box, below its top
+    d = torch.tensor([[1.0, 0.0, 0.05], [1.0, 0.0, -0.035], [1.0, 0.0, -0.2]])  # +2.9, -2.0, -11.3 degrees
     d = d / d.norm(dim=1, keepdim=True)
     for horizon in (False, True):
         cfg = ModelConfig(field=FieldConfig(res_schedule=(16,)), appearance=False,
-                          sampler=SamplerConfig(open_sky=True, sky_from_horizon=horizon))
+                          sampler=SamplerConfig(open_sky=True, sky_from_horizon=horizon, horizon_margin_deg=margin))
         m = NerfModel(cfg, norm, 1, None)
         m.field.density.data.fill_(5.0)
         m.update_occupancy()
@@ -256,7 +258,11 @@ def test_open_sky_from_the_horizon_up():
                     assert acc[0] < 1e-6, (fast, acc)  # sky
                 else:
                     assert acc[0] > 0.99, (fast, acc)  # fog until it climbs past the top
-                assert acc[1] > 0.99, (horizon, fast, acc)
+                if horizon and margin > 2.0:
+                    assert acc[1] < 1e-6, (margin, fast, acc)  # just under the horizon: the map's
+                else:
+                    assert acc[1] > 0.99, (horizon, margin, fast, acc)
+                assert acc[2] > 0.99, (horizon, margin, fast, acc)
 
 
 def test_contrast_edges_and_subpixel_rays():

@@ -20,3 +20,17 @@ def test_truth_quality_refuses_bad_input():
         truth_quality([20.0], scale_db=0.0)
     with pytest.raises(ValueError, match="threshold"):
         truth_quality([20.0], threshold=1.0)
+
+
+def test_mission_and_trainer_refuse_a_horizon_margin_outside_0_90():
+    from flynerf.ground.mission.config import MissionConfig
+    from flynerf.ground.nerf.trainer import TrainConfig, with_open_sky
+
+    with pytest.raises(ValueError, match=r"horizon_margin_deg must lie in \[0, 90\)"):
+        MissionConfig(horizon_margin_deg=-1.0)
+    with pytest.raises(ValueError, match=r"horizon_margin_deg must lie in \[0, 90\)"):
+        with_open_sky(TrainConfig(), True, 95.0)
+    cfg = with_open_sky(TrainConfig(), True, 3.0)
+    assert cfg.model.sampler.open_sky and cfg.model.sampler.horizon_margin_deg == 3.0
+    assert np.isclose(cfg.model.sampler.sky()[1], -np.sin(np.radians(3.0)))
+    assert with_open_sky(TrainConfig(), False, 3.0).model.sampler.sky()[1] == np.inf  # no open sky, no margin
