@@ -354,12 +354,25 @@ class Mission:
 
         return load_quality(self.out / "quality" / "quality.json")
 
-    def _filter(self) -> dict:
+    def _spatial_filter(self, cands, quality):
+        """The filter over the candidate lattice (a FilterResult on the lattice)."""
         from flynerf.ground.planner import FilterConfig, spatial_filter
 
         c = self.cfg
+        return spatial_filter(cands.grid(quality), FilterConfig(c.threshold, c.max_jump, c.min_region))
+
+    def _select(self, quality, region, n: int) -> list[int]:
+        """Candidates to capture from a quality map and its low regions, at most ``n``."""
+        from flynerf.ground.planner import select_poses
+
+        c = self.cfg
+        cands, _ = self.quality()
+        return select_poses(quality, region, cands.positions, n, c.pose_spacing_m, within=c.selection,
+                            cameras=self._captured_positions([c.survey_flight]))
+
+    def _filter(self) -> dict:
         cands, probs = self.quality()
-        r = spatial_filter(cands.grid(probs), FilterConfig(c.threshold, c.max_jump, c.min_region))
+        r = self._spatial_filter(cands, probs)
         at = tuple(cands.index.T)
         low, outlier, region = r.low[at], r.outlier[at], r.regions[at]
         _json(self.out / "filter.json", {"low": low.tolist(), "outlier": outlier.tolist(), "region": region.tolist()})
@@ -393,14 +406,12 @@ class Mission:
             time.sleep(0.1)
 
     def _plan(self) -> dict:
-        from flynerf.ground.planner import Budget, LegChecker, plan_route, select_poses, write_qgc_plan
+        from flynerf.ground.planner import Budget, LegChecker, plan_route, write_qgc_plan
 
         c = self.cfg
         cands, probs = self.quality()
         f = json.loads((self.out / "filter.json").read_text())
-        region = np.array(f["region"], int)
-        sel = select_poses(probs, region, cands.positions, c.max_extra, c.pose_spacing_m, within=c.selection,
-                           cameras=self._captured_positions([c.survey_flight]))
+        sel = self._select(probs, np.array(f["region"], int), c.max_extra)
         if not sel:
             raise MissionError("no low-quality region survived the filter: nothing to re-capture "
                                "(the survey may already be good enough, or the threshold too low)")
@@ -465,13 +476,8 @@ class Mission:
         if kind == "random":
             return [int(i) for i in np.random.default_rng(c.seed + 1).choice(len(cands), size=n, replace=False)]
         if kind == "oracle":
-            from flynerf.ground.planner import FilterConfig, select_poses, spatial_filter
-
             q = np.array([r["quality"] for r in json.loads((self.out / "quality" / "oracle.json").read_text())["candidates"]])
-            region = spatial_filter(cands.grid(q), FilterConfig(c.threshold, c.max_jump, c.min_region)).regions[
-                tuple(cands.index.T)]
-            return select_poses(q, region, cands.positions, n, c.pose_spacing_m, within=c.selection,
-                                cameras=self._captured_positions([c.survey_flight]))
+            return self._select(q, self._spatial_filter(cands, q).regions[tuple(cands.index.T)], n)
         if kind != "farthest":
             raise ValueError(f"unknown baseline {kind!r}")
         from flynerf.ground.planner import farthest_point
@@ -514,7 +520,7 @@ class Mission:
         plan = json.loads((self.out / "plan.json").read_text())
         used = [self._captured_positions([c.survey_flight]), np.array([p["position_m"] for p in plan["poses"]])]
         for kind in self._baseline_kinds():
-            used.append(cands.positions[self._baseline_selection(kind)].reshape(-1, 3))
+            used.append(cands.positions[self._baseline_selection(kind)])
         used = np.concatenate([u.reshape(-1, 3) for u in used])
         poses = self.truth.heldout_poses(c.eval_poses, np.array([c.geofence_lo, c.geofence_hi]), self._look_at(),
                                          used, c.eval_min_distance_m, c.min_alt_m, c.seed + 1000)
