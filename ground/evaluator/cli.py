@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -66,6 +67,9 @@ def cmd_dataset(argv) -> int:
     p.add_argument("--restyled-nerfs", type=int, default=0,
                    help="more NeRFs of the training scenes with every surface and the sun drawn at random "
                         "(half sphere, half survey), so the data holds more looks than the scenes' own")
+    p.add_argument("--open-sky", type=float, nargs="?", const=3.0, default=None, metavar="MARGIN_DEG",
+                   help="train every NeRF with the open sky (sky from the horizon up, and MARGIN_DEG under it, "
+                        "default 3), as the mission trains with --set open_sky=true; off by default")
     p.add_argument("--views-per-nerf", type=int, default=64)
     p.add_argument("--max-steps", type=int, default=1500)
     p.add_argument("--size", default="128x96")
@@ -76,19 +80,26 @@ def cmd_dataset(argv) -> int:
     a = p.parse_args(argv)
     w, h = (int(x) for x in a.size.split("x"))
     say = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
+    if a.open_sky is not None and not 0.0 <= a.open_sky < 90.0:
+        raise SystemExit(f"flynerf evaluator dataset: --open-sky takes a margin in [0, 90) degrees, got {a.open_sky}")
+
+    def sky(vs):
+        return vs if a.open_sky is None else [dataclasses.replace(v, open_sky_margin_deg=a.open_sky) for v in vs]
+
     if a.heldout:
         if a.truth:
             raise SystemExit("flynerf evaluator dataset: --truth is for training data, not with --heldout")
         try:
-            variants = plan_heldout_variants(a.scenes, a.heldout, a.seed + 4242)
+            variants = sky(plan_heldout_variants(a.scenes, a.heldout, a.seed + 4242))
         except ValueError as e:
             raise SystemExit(f"flynerf evaluator dataset --heldout: {e}") from None
         print(generate(a.out, variants, a.views_per_nerf, (w, h), progress=say))
         return 0
     a.scenes = a.scenes or SPLITS["train"]
-    variants = (plan_variants(a.scenes, a.nerfs, a.seed, a.max_steps) + plan_coverage_variants(a.scenes, a.coverage_nerfs, a.seed)
-                + plan_coverage_variants(a.scenes, a.high_survey_nerfs, a.seed, tuple(a.survey_alt_offsets))
-                + plan_restyled_variants(a.scenes, a.restyled_nerfs, a.seed, a.max_steps))
+    variants = sky(plan_variants(a.scenes, a.nerfs, a.seed, a.max_steps)
+                   + plan_coverage_variants(a.scenes, a.coverage_nerfs, a.seed)
+                   + plan_coverage_variants(a.scenes, a.high_survey_nerfs, a.seed, tuple(a.survey_alt_offsets))
+                   + plan_restyled_variants(a.scenes, a.restyled_nerfs, a.seed, a.max_steps))
     manifest = generate(a.out, variants, a.views_per_nerf, (w, h), progress=say)
     if a.truth:
         add_truth_rows(a.out, (w, h), progress=say)

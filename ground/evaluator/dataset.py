@@ -19,6 +19,9 @@ truth (PSNR, SSIM) and labelled with the paper's rule. Two kinds of variant:
 
 Either kind may be *restyled* (:func:`plan_restyled_variants`): the training scene's geometry
 with every surface and the sun drawn at random, so the data is not five scenes' looks only.
+Any variant may be trained with the open sky (``open_sky_margin_deg``; ``flynerf evaluator
+dataset --open-sky``), as the mission trains with ``--set open_sky=true``: its renders show the
+environment map's clean sky where the others show the grid's fog.
 
 Layout: ``OUT/renders/<nerf>_<k>.png``, ``OUT/rows/<nerf>.jsonl`` (one row per render: scene,
 scene seed, NeRF settings, pose, PSNR, SSIM, label, path) and ``OUT/manifest.csv`` rebuilt from
@@ -60,13 +63,18 @@ class NerfVariant:
     coverage: str = "sphere"  #: "sphere" or "survey" (see the module docstring)
     survey_alt_offset_m: float = 0.0  #: survey coverage: fly this much above the mission's survey altitude
     restyle: int = 0  #: > 0: the scene's surfaces and sun re-drawn with this seed (``sim.world.restyle``)
+    open_sky_margin_deg: float | None = None
+    """None: the trainer's preset (off for the simulator's datasets, which declare their box);
+    a number: the NeRF is trained with the open sky and this horizon margin, as the mission
+    trains with ``--set open_sky=true`` (``MissionConfig.horizon_margin_deg``)"""
 
     @property
     def name(self) -> str:
         return (f"{self.scene}-s{self.scene_seed}-v{self.n_views}-t{self.train_steps}-p{self.pose_noise_m:g}"
                 f"-g{self.gain:g}-n{self.noise_std:g}-r{self.seed}" + ("" if self.coverage == "sphere" else f"-c{self.coverage}")
                 + (f"-a{self.survey_alt_offset_m:g}" if self.survey_alt_offset_m else "")
-                + (f"-x{self.restyle}" if self.restyle else ""))
+                + (f"-x{self.restyle}" if self.restyle else "")
+                + (f"-o{self.open_sky_margin_deg:g}" if self.open_sky_margin_deg is not None else ""))
 
 
 def plan_variants(scenes: list[str], n_nerfs: int, seed: int = 0, max_steps: int = 1500,
@@ -175,7 +183,7 @@ def _one(v: NerfVariant, out: Path, eval_views: int, size: tuple[int, int], rule
     from flynerf.ground.metrics import psnr, ssim
     from flynerf.ground.nerf.data import load_dataset
     from flynerf.ground.nerf.render import render_view
-    from flynerf.ground.nerf.trainer import TrainConfig, Trainer
+    from flynerf.ground.nerf.trainer import TrainConfig, Trainer, with_open_sky
     from flynerf.shared import geometry
     from flynerf.shared.messages import CapturePose, Intrinsics
     from flynerf.sim.camera import CameraRealism
@@ -203,7 +211,10 @@ def _one(v: NerfVariant, out: Path, eval_views: int, size: tuple[int, int], rule
                 fr["transform_matrix"][2][3] += float(rng.normal(0, v.pose_noise_m))
             (Path(tmp) / "transforms.json").write_text(json.dumps(body))
         ds = load_dataset(tmp, holdout_every=0)
-        tr = Trainer(ds, TrainConfig(seed=v.seed), log=lambda m: None)
+        cfg = TrainConfig(seed=v.seed)
+        if v.open_sky_margin_deg is not None:
+            cfg = with_open_sky(cfg, True, v.open_sky_margin_deg)
+        tr = Trainer(ds, cfg, log=lambda m: None)
         tr.fit(steps=v.train_steps, progress=False)
     rows = []
     for k, pose in enumerate(eval_poses):

@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import numpy as np
@@ -148,3 +149,26 @@ def test_generate_a_restyled_variant(tmp_path):
     intr = Intrinsics(48, 36, *([0.5 * 48 / np.tan(np.radians(69.4) / 2)] * 2), 24, 18)
     want, plain = (render(s, c2w, intr).rgb for s in (restyle(get_scene("rubble", 1), 5), get_scene("rubble", 1)))
     assert np.abs(got - want).max() < 1 / 255 + 1e-6 and np.abs(got - plain).mean() > 0.02
+
+
+def test_generate_an_open_sky_variant(tmp_path):
+    """--open-sky trains the variant's NeRF as the mission does with its open sky: the row says
+    so, and the renders are not those of the same variant without it."""
+    v = NerfVariant("village", 2, 6, 12, seed=1, coverage="survey")
+    sky = dataclasses.replace(v, open_sky_margin_deg=3.0)
+    assert sky.name == v.name + "-o3"
+    for variant, out in ((v, tmp_path / "plain"), (sky, tmp_path / "sky")):
+        generate(out, [variant], eval_views=2, size=(48, 36), progress=lambda m: None)
+    plain, open_ = load_rows(tmp_path / "plain"), load_rows(tmp_path / "sky")
+    assert open_[0]["settings"]["open_sky_margin_deg"] == 3.0 and plain[0]["settings"]["open_sky_margin_deg"] is None
+    from PIL import Image
+
+    a, b = (np.asarray(Image.open(d / r[0]["path"]), np.float32) for d, r in ((tmp_path / "plain", plain), (tmp_path / "sky", open_)))
+    assert np.abs(a - b).mean() > 1e-3
+
+
+def test_cli_dataset_refuses_a_bad_open_sky_margin(tmp_path):
+    from flynerf.ground.evaluator.cli import cmd_dataset
+
+    with pytest.raises(SystemExit, match=r"--open-sky takes a margin in \[0, 90\)"):
+        cmd_dataset(["--out", str(tmp_path / "d"), "--open-sky", "120"])
