@@ -198,7 +198,8 @@ def write_report(m) -> dict:
                     "poses beside them. I = survey only; II = survey + the evaluator-driven plan; random / farthest = "
                     "survey + the same number of extra images at random candidates / by farthest-point coverage, "
                     "trained identically to II; oracle (when run) = survey + the extra images the same filter and "
-                    "selection pick from the true quality map (simulation's ground truth), trained the same way.</p><table border=1 cellpadding=4><tr><th>poses/model</th><th>n</th>"
+                    "selection pick from the true quality map (simulation's ground truth), trained the same way.</p>"
+                    "<table border=1 cellpadding=4><tr><th>poses/model</th><th>n</th>"
                     "<th>q0.25</th><th>q0.10</th><th>q0.05</th><th>mean</th><th>SSIM q0.10</th><th>SSIM mean</th></tr>"
                     + "".join(rows) + "</table>")
         if "oracle_map" in rec:
