@@ -87,8 +87,9 @@ class MissionConfig:
     pose_spacing_m: float = 6.0  #: extra poses in one region keep this apart (halved when they do not fit)
     selection: str = "worst"
     """how a low region's share of the budget is picked (:func:`flynerf.ground.planner.select_poses`):
-    'worst' (lowest quality first, ``pose_spacing_m`` apart) or 'spread' (quality-weighted
-    farthest point from the survey's cameras). Demos, default preset, held-out 10% PSNR of
+    'worst' (lowest quality first, ``pose_spacing_m`` apart), 'spread' (quality-weighted
+    farthest point from the survey's cameras) or 'cover' (no per-region shares: greedy coverage
+    of every low candidate's deficit ``1 - quality`` with a kernel of radius ``pose_spacing_m``). Demos, default preset, held-out 10% PSNR of
     flight II worst / spread: courtyard s0 20.18 / 20.16, monument s2 16.48 / 16.62,
     tower_yard s1 16.95 / 16.44 — no winner, so 'worst' stays. With 32 extra images both
     trail the baselines on monument (16.16 / 16.50 against random 17.63 / 17.92): 'worst'
@@ -127,8 +128,8 @@ class MissionConfig:
             raise ValueError(f"horizon_margin_deg must lie in [0, 90) degrees, got {self.horizon_margin_deg}")
         if not 0.0 <= self.coverage_weight <= 1.0:
             raise ValueError(f"coverage_weight must lie in [0, 1] (0 = the evaluator alone), got {self.coverage_weight}")
-        if self.selection not in ("worst", "spread"):
-            raise ValueError(f"selection must be 'worst' or 'spread', got {self.selection!r}")
+        if self.selection not in ("worst", "spread", "cover"):
+            raise ValueError(f"selection must be 'worst', 'spread' or 'cover', got {self.selection!r}")
         if not 0.0 < self.threshold < 1.0:
             raise ValueError(f"threshold is a probability in (0, 1), got {self.threshold}")
 

@@ -9,6 +9,12 @@
   member with the largest ``(1 - probability) x distance to the nearest camera`` (the flights'
   cameras so far and the poses already chosen), so a region spanning several altitudes is
   seen from each rather than filled from its worst layer up.
+  ``within="cover"`` ignores the shares and covers the low regions' *deficit* as a whole:
+  each low candidate ``j`` owes ``1 - probability_j``; a capture at ``i`` pays off a fraction
+  ``exp(-(d_ij / min_spacing_m)^2)`` of what ``j`` still owes (its own debt entirely); the next
+  capture is the one that pays off the most (a greedy maximum coverage, within ``1 - 1/e`` of
+  the best set). It goes to the middle of a large, deep region before the rim of a small one,
+  and a region's second pose waits until its first has paid off its neighbourhood.
 * **Legs**: a leg is flown straight when it stays inside the geofence with ``margin_m`` of the
   NeRF's free space; otherwise over the top (climb to ``transit_alt_m``, cross, descend) when
   that is clear, with the transit points sent as non-capturing waypoints; otherwise it is
@@ -106,6 +112,25 @@ def _spread_worst(members, probs, positions, k: int, min_spacing_m: float) -> li
         spacing /= 2
 
 
+def _cover_deficit(members, probs, positions, k: int, radius_m: float) -> list[int]:
+    """``k`` of ``members`` by greedy coverage of their deficit ``1 - probability`` with a
+    Gaussian kernel of ``radius_m`` (see the module docstring)."""
+    m = np.asarray(members, int)
+    owed = 1.0 - np.clip(np.asarray(probs, float)[m], 0.0, 1.0)
+    p = np.asarray(positions, float)[m]
+    d = np.linalg.norm(p[:, None] - p[None], axis=2)
+    pay = np.exp(-(d / max(radius_m, 1e-6)) ** 2)
+    free = np.ones(len(m), bool)
+    chosen = []
+    for _ in range(min(k, len(m))):
+        gain = np.where(free, pay @ owed, -np.inf)
+        i = int(np.argmax(gain))
+        chosen.append(int(m[i]))
+        free[i] = False
+        owed = owed * (1.0 - pay[i])
+    return chosen
+
+
 def farthest_point(positions: np.ndarray, k: int, cameras=None, weights=None) -> list[int]:
     """``k`` indices into ``positions`` (N, 3) by (weighted) farthest point: each next one
     maximises ``weight x distance to the nearest of cameras (M, 3) and those already chosen``
@@ -130,13 +155,16 @@ def select_poses(probs: np.ndarray, region_of: np.ndarray, positions: np.ndarray
     """Candidate indices to capture. ``region_of``: region label per candidate (0 = not low);
     ``within``: how a region's share is picked, ``"worst"`` (lowest probability first, spaced
     ``min_spacing_m``) or ``"spread"`` (quality-weighted farthest point from ``cameras``, the
-    positions already captured from)."""
-    if within not in ("worst", "spread"):
-        raise ValueError(f"within must be 'worst' or 'spread', got {within!r}")
+    positions already captured from); or ``"cover"``, no shares: greedy coverage of every low
+    candidate's deficit, ``min_spacing_m`` being the kernel's radius."""
+    if within not in ("worst", "spread", "cover"):
+        raise ValueError(f"within must be 'worst', 'spread' or 'cover', got {within!r}")
     cams = np.asarray(cameras if cameras is not None else [], float).reshape(-1, 3)
     regions = [r for r in np.unique(region_of) if r > 0]
     if not regions or max_poses <= 0:
         return []
+    if within == "cover":
+        return _cover_deficit(np.where(np.isin(region_of, regions))[0], probs, positions, max_poses, min_spacing_m)
     members = {r: np.where(region_of == r)[0] for r in regions}
     # worst first: lowest mean probability
     regions.sort(key=lambda r: float(np.mean(probs[members[r]])))

@@ -152,6 +152,25 @@ def test_spread_selection_covers_a_region_across_its_altitudes():
         select_poses(probs, region, pos, 4, within="best")
 
 
+def test_cover_selection_goes_where_the_deficit_is():
+    # a large deep region (a 5 x 5 patch at 0.2) and a small shallow one (two candidates at 0.6)
+    big = [[x, y, 4.0] for x in range(0, 20, 4) for y in range(0, 20, 4)]
+    small = [[60.0, 0, 4], [64.0, 0, 4]]
+    pos = np.array(big + small, float)
+    probs = np.array([0.2] * 25 + [0.6, 0.6])
+    region = np.array([1] * 25 + [2, 2])
+    sel = select_poses(probs, region, pos, 3, min_spacing_m=6.0, within="cover")
+    assert len(sel) == 3 and len(set(sel)) == 3
+    assert sel[0] == 12  # the middle of the big region pays off most of it
+    assert all(i < 25 for i in sel)  # its rim still owes more than the small region
+    assert all(np.linalg.norm(pos[a] - pos[b]) > 4 for a in sel for b in sel if a != b)  # not grid neighbours
+    many = select_poses(probs, region, pos, 12, min_spacing_m=6.0, within="cover")
+    assert {25, 26} & set(many)  # with more poses the small region gets its turn
+    assert sorted(select_poses(probs, region, pos, 100, within="cover")) == list(range(27))  # all, at most
+    # a sure-good candidate outside the regions is never chosen
+    assert select_poses(probs, np.zeros(27, int), pos, 3, within="cover") == []
+
+
 def test_farthest_point_starts_away_from_the_cameras_and_spreads():
     pos = np.array([[0.0, 0, 0], [1, 0, 0], [10, 0, 0], [5, 0, 0]])
     assert farthest_point(pos, 3, cameras=[[0.0, 0, 0]]) == [2, 3, 1]
