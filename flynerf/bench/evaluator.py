@@ -3,7 +3,7 @@
 The held-out scenes are the ones its model card names. Their renders come from ``--data``
 (a folder made by ``flynerf evaluator dataset``, with ``--heldout`` for the simulator's test
 scenes); when it holds none for those scenes, a small held-out set is generated first into the
-cache (``--nerfs-per-scene`` NeRFs of varied quality per scene, once: about two minutes a NeRF on
+cache, its NeRFs trained with the open sky when the card says the model's were (``--nerfs-per-scene`` NeRFs of varied quality per scene, once: about two minutes a NeRF on
 a 2-core CPU). Scoring speed is
 onnxruntime batch scoring including preprocessing, best of three passes.
 """
@@ -11,6 +11,7 @@ onnxruntime batch scoring including preprocessing, best of three passes.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -28,7 +29,8 @@ def main(argv: list[str]) -> int:
 
     p = argparse.ArgumentParser(prog="flynerf bench evaluator", description=__doc__.split("\n\n")[0])
     p.add_argument("--model", type=Path, default=None, help="ONNX model (default: the shipped one)")
-    p.add_argument("--data", type=Path, default=Path.home() / ".cache" / "flynerf" / "evaluator-heldout")
+    p.add_argument("--data", type=Path, default=None,
+                   help="held-out renders (default: a cache folder, generated once; one per kind of sky)")
     p.add_argument("--nerfs-per-scene", type=int, default=4)
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
@@ -37,6 +39,9 @@ def main(argv: list[str]) -> int:
     test_scenes = card.get("test_scenes")
     if not test_scenes:
         raise SystemExit(f"flynerf bench evaluator: {path.parent}/model.json names no held-out scenes")
+    sky = card.get("open_sky_margin_deg")
+    if a.data is None:
+        a.data = Path.home() / ".cache" / "flynerf" / ("evaluator-heldout" + (f"-o{sky:g}" if sky is not None else ""))
     rows = [r for r in (load_rows(a.data) if a.data.is_dir() else []) if r["scene"] in test_scenes and not r.get("truth")]
     if not rows:
         print(f"no held-out renders in {a.data}: generating them (once)", file=sys.stderr)
@@ -46,6 +51,8 @@ def main(argv: list[str]) -> int:
             variants = plan_heldout_variants([s for s in SPLITS["test"] if s in test_scenes], a.nerfs_per_scene)
         else:
             variants = plan_variants(test_scenes, a.nerfs_per_scene * len(test_scenes), seed=4242)
+        if sky is not None:
+            variants = [dataclasses.replace(v, open_sky_margin_deg=sky) for v in variants]
         generate(a.data, variants, progress=lambda m: print(m, file=sys.stderr, flush=True))
         rows = [r for r in load_rows(a.data) if r["scene"] in test_scenes and not r.get("truth")]
     scorer = Scorer(path)

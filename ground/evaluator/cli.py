@@ -234,14 +234,16 @@ def cmd_ship(argv) -> int:
     from collections import Counter
 
     from .dataset import load_rows
-    from .onnx_io import default_model_path
 
     p = argparse.ArgumentParser(prog="flynerf evaluator ship", description=cmd_ship.__doc__)
     p.add_argument("model", type=Path, help="folder written by 'flynerf evaluator train'")
     p.add_argument("--data", type=Path, required=True, help="the dataset it was trained from")
     p.add_argument("--commands", default="", help="the commands that made it, for the card")
+    p.add_argument("--dest", type=Path, default=Path(__file__).parent / "models",
+                   help="where evaluator.onnx, model.json and MODEL_CARD.md go (default: the package's, what "
+                        "a fresh install scores with; elsewhere, for the mission's --model)")
     a = p.parse_args(argv)
-    dest = Path(__file__).parent / "models"
+    dest = a.dest
     dest.mkdir(exist_ok=True)
     onnx_path = dest / "evaluator.onnx"
     cmd_export([str(a.model), "--out", str(onnx_path)])
@@ -253,7 +255,9 @@ def cmd_ship(argv) -> int:
     per_scene = Counter(r["scene"] for r in rows)
     lows = Counter(r["scene"] for r in rows if r["label"] == 0)
     nerfs = len({r["nerf"] for r in rows})
-    card = {"test_scenes": rep["test_scenes"], "train_scenes": sorted(set(per_scene) - set(rep["test_scenes"])),
+    skies = {r["settings"].get("open_sky_margin_deg") for r in rows}
+    card = {"open_sky_margin_deg": skies.pop() if len(skies) == 1 else None,
+            "test_scenes": rep["test_scenes"], "train_scenes": sorted(set(per_scene) - set(rep["test_scenes"])),
             "renders": len(rows), "nerfs": nerfs, "low_fraction": round(sum(lows.values()) / max(1, len(rows)), 3),
             "n_train_balanced": rep["n_train"], "params": rep["params"], "model": body["model"],
             "preprocess": body["preprocess"], "held_out": {k: rep[k] for k in ("accuracy", "roc_auc", "confusion",
@@ -268,6 +272,10 @@ def cmd_ship(argv) -> int:
              "ground truth: NeRFs of deliberately varied quality (views, training length, pose noise, dark and noisy",
              "inputs) rendered on a sphere band around the scene, and NeRFs of the mission's own survey rendered where",
              "the mission's held-out poses are drawn (good where the survey saw, bad where it did not).",
+             *([f"Every NeRF was trained with the open sky (the sky above the scene's bounds and up to "
+                f"{card['open_sky_margin_deg']:g} degrees under the horizon drawn by the environment map), as the "
+                "mission trains with `--set open_sky=true`: the model has seen clean-sky renders, not fog."]
+               if card["open_sky_margin_deg"] is not None else []),
              *([f"The held-out scenes' renders are a dataset of their own (`{Path(rep['test_data']).name}/`, made by",
                 "`flynerf evaluator dataset --heldout`): the simulator's test scenes, the ones the mission is",
                 "demonstrated on; every training scene was trained on."] if rep.get("test_data") else []), "",
@@ -287,7 +295,7 @@ def cmd_ship(argv) -> int:
     lines += [f"  - {r['bin']}: n = {r['n']}, mean score {r['mean_score']}, high {r['frac_high']}" for r in rep["reliability"]]
     lines += ["", "## How it was made", "", "```", a.commands or "(see the closing note)", "```", ""]
     (dest / "MODEL_CARD.md").write_text("\n".join(lines))
-    print(default_model_path())
+    print(onnx_path)
     return 0
 
 

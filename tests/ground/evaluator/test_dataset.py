@@ -172,3 +172,37 @@ def test_cli_dataset_refuses_a_bad_open_sky_margin(tmp_path):
 
     with pytest.raises(SystemExit, match=r"--open-sky takes a margin in \[0, 90\)"):
         cmd_dataset(["--out", str(tmp_path / "d"), "--open-sky", "120"])
+
+
+def test_ship_records_the_sky_its_nerfs_were_trained_with(tmp_path):
+    """A model trained on open-sky renders says so in its card (the mission and the benchmark
+    must render what it learned from); a mixed dataset records none."""
+    from PIL import Image
+
+    from flynerf.ground.evaluator.cli import cmd_ship, cmd_train
+
+    rng = np.random.default_rng(0)
+    (tmp_path / "d" / "renders").mkdir(parents=True)
+    rows = []
+    for scene in ("arch_plaza", "containers"):
+        for k in range(12):
+            label = k % 2
+            img = np.full((36, 48, 3), 0.5) + (0.0 if label else rng.normal(0, 0.3, (36, 48, 3)))
+            path = f"renders/{scene}-{k}.png"
+            Image.fromarray((np.clip(img, 0, 1) * 255).astype(np.uint8)).save(tmp_path / "d" / path)
+            v = NerfVariant(scene, 0, 6, 10, seed=k, open_sky_margin_deg=3.0)
+            rows.append({"path": path, "scene": scene, "nerf": v.name, "settings": dataclasses.asdict(v),
+                         "psnr": 25.0 if label else 12.0, "ssim": 0.9 if label else 0.3, "label": label})
+    (tmp_path / "d" / "rows").mkdir()
+    (tmp_path / "d" / "rows" / "all.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert cmd_train([str(tmp_path / "d"), "--out", str(tmp_path / "m"), "--epochs", "1",
+                      "--test-scenes", "containers"]) == 0
+    assert cmd_ship([str(tmp_path / "m"), "--data", str(tmp_path / "d"), "--dest", str(tmp_path / "ship")]) == 0
+    card = json.loads((tmp_path / "ship" / "model.json").read_text())
+    assert card["open_sky_margin_deg"] == 3.0 and card["test_scenes"] == ["containers"]
+    assert "trained with the open sky" in (tmp_path / "ship" / "MODEL_CARD.md").read_text()
+    assert (tmp_path / "ship" / "evaluator.onnx").is_file()
+    rows[0]["settings"]["open_sky_margin_deg"] = None  # one fog render: the card cannot name one sky
+    (tmp_path / "d" / "rows" / "all.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert cmd_ship([str(tmp_path / "m"), "--data", str(tmp_path / "d"), "--dest", str(tmp_path / "ship")]) == 0
+    assert json.loads((tmp_path / "ship" / "model.json").read_text())["open_sky_margin_deg"] is None
