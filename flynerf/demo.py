@@ -45,6 +45,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--downscale", type=float, default=12.0, help="sim camera: D435i 1920x1080 / this")
     p.add_argument("--survey-poses", type=int, default=None, help="survey poses (default by --quality)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a mission setting")
+    p.add_argument("--evaluator", type=Path, default=None,
+                   help="evaluator ONNX model (default: the shipped one), e.g. from 'flynerf evaluator ship --dest'")
     p.add_argument("--json", action="store_true", help="print one JSON line of results at the end")
     p.add_argument("--rerun", default=None, metavar="TARGET",
                    help="live view in Rerun: 'spawn', HOST:PORT of a viewer, or FILE.rrd (needs flynerf[rerun])")
@@ -58,6 +60,8 @@ def main(argv: list[str]) -> int:
         scene = get_scene(a.scene)
     except KeyError as e:
         raise SystemExit(f"flynerf demo: {e}") from None
+    if a.evaluator is not None and not a.evaluator.is_file():
+        raise SystemExit(f"flynerf demo: --evaluator {a.evaluator}: no such file")
     out = a.out or Path("demo-out") / f"{a.scene}-s{a.seed}-{a.quality}"
     out.mkdir(parents=True, exist_ok=True)
     (out / "keys").mkdir(exist_ok=True)
@@ -97,6 +101,7 @@ def main(argv: list[str]) -> int:
                         "--plan-key", str(key), f"--geofence={_csv(lo)},{_csv(hi)}",
                         "--listen", f"tcp/127.0.0.1:{zport}", *z])
         sets = [x for s in a.set for x in ("--set", s)] + (["--rerun", a.rerun] if a.rerun else [])
+        sets += ["--evaluator", str(a.evaluator.resolve())] if a.evaluator else []
         ground = subprocess.Popen(py + ["ground", "mission", "--out", str(out / "mission"), "--sim-scene", a.scene,
                                         "--quality", a.quality, "--seed", str(a.seed), "--plan-key", str(key),
                                         "--connect", f"tcp/127.0.0.1:{zport}", *z, "--json", *sets],

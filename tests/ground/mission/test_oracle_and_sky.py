@@ -34,3 +34,11 @@ def test_mission_and_trainer_refuse_a_horizon_margin_outside_0_90():
     assert cfg.model.sampler.open_sky and cfg.model.sampler.horizon_margin_deg == 3.0
     assert np.isclose(cfg.model.sampler.sky()[1], -np.sin(np.radians(3.0)))
     assert with_open_sky(TrainConfig(), False, 3.0).model.sampler.sky()[1] == np.inf  # no open sky, no margin
+
+
+def test_demo_refuses_a_missing_evaluator_before_starting_anything(tmp_path):
+    from flynerf.demo import main
+
+    with pytest.raises(SystemExit, match="--evaluator .*no such file"):
+        main(["--scene", "courtyard", "--out", str(tmp_path / "d"), "--evaluator", str(tmp_path / "none.onnx")])
+    assert not (tmp_path / "d").exists()
