@@ -7,6 +7,7 @@ exporter (with ``external_data=False``) is the way forward once onnxscript is a 
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -81,6 +82,13 @@ class Scorer:
         if METADATA_KEY not in meta:
             raise ValueError(f"{path} has no {METADATA_KEY!r} metadata: not a FlyNeRF evaluator")
         self.prep = Preprocess.from_json(meta[METADATA_KEY])
+        card = path.parent / "model.json"  # its model card, where it was shipped with one
+        self.card = json.loads(card.read_text()) if card.is_file() else {}
+
+    @property
+    def open_sky_margin_deg(self) -> float | None:
+        """The horizon margin of the open sky its training NeRFs had (None: fog, or not known)."""
+        return self.card.get("open_sky_margin_deg")
 
     def score(self, images, batch_size: int = 64) -> np.ndarray:
         """Probabilities (N,) that each image (N, H, W, 3; uint8 or float in [0, 1]) is high quality."""

@@ -342,7 +342,13 @@ class Mission:
                                    coverage=coverage, coverage_weight=w)
         rows = json.loads((self.out / "quality" / "quality.json").read_text())["candidates"]
         probs = np.array([r["probability"] for r in rows], float)
+        sky = getattr(self.scorer, "open_sky_margin_deg", None)
+        if (sky is not None) != bool(self.cfg.open_sky):
+            self.say(f"  note: the evaluator learned from renders {'with' if sky is not None else 'without'} the open sky, "
+                     f"this mission's NeRF has it {'on' if self.cfg.open_sky else 'off'} (--set open_sky="
+                     f"{'true' if sky is not None else 'false'} renders what it learned)")
         out = {"scored": len(quality), "low": int((quality < self.cfg.threshold).sum()),
+               "evaluator_open_sky_margin_deg": sky,
                "mean_probability": float(np.mean(probs)) if len(probs) else None, "coverage_weight": w}
         if coverage is not None and rows:
             out["mean_coverage"] = round(float(np.mean([r["coverage"] for r in rows])), 4)

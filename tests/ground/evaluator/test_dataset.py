@@ -201,7 +201,9 @@ def test_ship_records_the_sky_its_nerfs_were_trained_with(tmp_path):
     card = json.loads((tmp_path / "ship" / "model.json").read_text())
     assert card["open_sky_margin_deg"] == 3.0 and card["test_scenes"] == ["containers"]
     assert "trained with the open sky" in (tmp_path / "ship" / "MODEL_CARD.md").read_text()
-    assert (tmp_path / "ship" / "evaluator.onnx").is_file()
+    from flynerf.ground.evaluator import Scorer
+
+    assert Scorer(tmp_path / "ship" / "evaluator.onnx").open_sky_margin_deg == 3.0  # what the mission checks
     rows[0]["settings"]["open_sky_margin_deg"] = None  # one fog render: the card cannot name one sky
     (tmp_path / "d" / "rows" / "all.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     assert cmd_ship([str(tmp_path / "m"), "--data", str(tmp_path / "d"), "--dest", str(tmp_path / "ship")]) == 0
