@@ -212,7 +212,7 @@ class Mission:
         ds = load_dataset(data, holdout_every=0)
         run = self.out / "runs" / name
         dev = self.cfg.device
-        cfg = with_open_sky(TrainConfig(seed=self.cfg.seed, device=dev), self.cfg.open_sky and self._roi() is not None,
+        cfg = with_open_sky(TrainConfig(seed=self.cfg.seed, device=dev), self._open_sky(),
                             self.cfg.horizon_margin_deg)
         if (run / "config.json").is_file():  # a station killed mid-training: go on from its checkpoint
             tr = resume(run, ds, log=lambda m: None, device=dev)
@@ -225,6 +225,10 @@ class Mission:
                       should_stop=self.stop.is_set)
         return {"run": str(run.relative_to(self.out)), "images": len(ds.train_idx),
                 "inputs_rejected": dict(getattr(self, "rejected_inputs", {})), **info}
+
+    def _open_sky(self) -> bool:
+        """Whether the NeRFs draw the sky from the environment map (needs a region of interest)."""
+        return bool(self.cfg.open_sky and self._roi() is not None)
 
     def model(self, name: str):
         from flynerf.ground.nerf.trainer import load_run
@@ -343,10 +347,10 @@ class Mission:
         rows = json.loads((self.out / "quality" / "quality.json").read_text())["candidates"]
         probs = np.array([r["probability"] for r in rows], float)
         sky = getattr(self.scorer, "open_sky_margin_deg", None)
-        if (sky is not None) != bool(self.cfg.open_sky):
+        if (sky is not None) != self._open_sky():
             self.say(f"  note: the evaluator learned from renders {'with' if sky is not None else 'without'} the open sky, "
-                     f"this mission's NeRF has it {'on' if self.cfg.open_sky else 'off'} (--set open_sky="
-                     f"{'true' if sky is not None else 'false'} renders what it learned)")
+                     f"this mission's NeRF has it {'on' if self._open_sky() else 'off'}"
+                     + (" (--set open_sky=true renders what it learned)" if sky is not None and self._roi() else ""))
         out = {"scored": len(quality), "low": int((quality < self.cfg.threshold).sum()),
                "evaluator_open_sky_margin_deg": sky,
                "mean_probability": float(np.mean(probs)) if len(probs) else None, "coverage_weight": w}
