@@ -54,8 +54,17 @@ class MissionConfig:
     II's map gains 2.3 and 1.7 dB on two scenes and holds on the third, but the plan no
     longer earns it: each baseline gains more, the rise from I shrinks (courtyard +1.33,
     tower_yard +3.48, monument +0.36) and on monument the plan trails both baselines — the
-    evaluator, trained on renders with the fog, misreads the clean ones. Off by default
-    until the evaluator is trained on open-sky renders."""
+    evaluator, trained on renders with the fog, misreads the clean ones.
+    Then with an evaluator trained on open-sky renders (57 NeRFs of the training scenes, the
+    shipped model's recipe, ``flynerf evaluator dataset --open-sky``; not shipped: held-out
+    accuracy 0.648, ROC AUC 0.655 on open-sky renders of the test scenes, against 0.621 /
+    0.693 for the shipped model on the same renders), ``--set open_sky=true --evaluator
+    MODEL``, held-out 10% PSNR I / II / random / farthest: courtyard s0 19.76 / 20.49 /
+    21.52 / 20.90, tower_yard s1 14.33 / 18.64 / 18.56 / 18.62, monument s2 16.17 / 17.11 /
+    17.13 / 17.08. Flight II is better than with the fog on every scene (+1.7, +1.7, +0.2 dB),
+    but the plan only ties the baselines, and the rise from I reaches 2.5 dB on tower_yard
+    alone (with the fog: tower_yard and monument). 14-16 of its 16 captures went to the 2 m
+    layer. Off by default."""
     horizon_margin_deg: float = 3.0
     """with ``open_sky``: how far under the horizon the environment map draws too
     (:attr:`flynerf.ground.nerf.sampler.SamplerConfig.horizon_margin_deg`). Flight I of the
