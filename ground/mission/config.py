@@ -63,8 +63,11 @@ class MissionConfig:
     21.52 / 20.90, tower_yard s1 14.33 / 18.64 / 18.56 / 18.62, monument s2 16.17 / 17.11 /
     17.13 / 17.08. Flight II is better than with the fog on every scene (+1.7, +1.7, +0.2 dB),
     but the plan only ties the baselines, and the rise from I reaches 2.5 dB on tower_yard
-    alone (with the fog: tower_yard and monument). 14-16 of its 16 captures went to the 2 m
-    layer. Off by default."""
+    alone (with the fog: tower_yard and monument). The map (Spearman of the evaluator's
+    probability with the true PSNR at 60 candidates, against the fog-trained evaluator's with
+    the open sky): courtyard 0.11 / 0.29, tower_yard 0.48 / -0.12, monument 0.54 / 0.38; on
+    courtyard and tower_yard 14 and 15 of the 16 captures went to the 2 m layer, and the
+    worst held-out views after flight II are then higher up. Off by default."""
     horizon_margin_deg: float = 3.0
     """with ``open_sky``: how far under the horizon the environment map draws too
     (:attr:`flynerf.ground.nerf.sampler.SamplerConfig.horizon_margin_deg`). Flight I of the
