@@ -3,8 +3,8 @@
 The held-out scenes are the ones its model card names. Their renders come from ``--data``
 (a folder made by ``flynerf evaluator dataset``, with ``--heldout`` for the simulator's test
 scenes); when it holds none for those scenes, a small held-out set is generated first into the
-cache, its NeRFs trained with the open sky when the card says the model's were (``--nerfs-per-scene`` NeRFs of varied quality per scene, once: about two minutes a NeRF on
-a 2-core CPU). Scoring speed is
+cache (``--nerfs-per-scene`` NeRFs of varied quality per scene, once: about two minutes a NeRF on
+a 2-core CPU), its NeRFs trained with the open sky when the card says the model's were. Scoring speed is
 onnxruntime batch scoring including preprocessing, best of three passes.
 """
 

@@ -241,7 +241,7 @@ def cmd_ship(argv) -> int:
     p.add_argument("--commands", default="", help="the commands that made it, for the card")
     p.add_argument("--dest", type=Path, default=Path(__file__).parent / "models",
                    help="where evaluator.onnx, model.json and MODEL_CARD.md go (default: the package's, what "
-                        "a fresh install scores with; elsewhere, for the mission's --model)")
+                        "a fresh install scores with; elsewhere, for 'flynerf demo --evaluator')")
     a = p.parse_args(argv)
     dest = a.dest
     dest.mkdir(exist_ok=True)

@@ -100,9 +100,9 @@ class MissionConfig:
     selection: str = "worst"
     """how a low region's share of the budget is picked (:func:`flynerf.ground.planner.select_poses`):
     'worst' (lowest quality first, ``pose_spacing_m`` apart), 'spread' (quality-weighted
-    farthest point from the survey's cameras) or 'cover' (no per-region shares: greedy coverage
-    of every low candidate's deficit ``1 - quality`` with a kernel of radius ``pose_spacing_m``). Demos, default preset, held-out 10% PSNR of
-    flight II worst / spread: courtyard s0 20.18 / 20.16, monument s2 16.48 / 16.62,
+    farthest point from the survey's cameras) or 'cover' (no per-region shares: greedy
+    coverage of every low candidate's deficit ``1 - quality`` with a kernel of radius
+    ``pose_spacing_m``). Demos, default preset, held-out 10% PSNR of flight II worst / spread: courtyard s0 20.18 / 20.16, monument s2 16.48 / 16.62,
     tower_yard s1 16.95 / 16.44 — no winner, so 'worst' stays. With 32 extra images both
     trail the baselines on monument (16.16 / 16.50 against random 17.63 / 17.92): 'worst'
     put all 32 at 2 m, 'spread' 26"""
