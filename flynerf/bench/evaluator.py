@@ -4,8 +4,8 @@ The held-out scenes are the ones its model card names. Their renders come from `
 (a folder made by ``flynerf evaluator dataset``, with ``--heldout`` for the simulator's test
 scenes); when it holds none for those scenes, a small held-out set is generated first into the
 cache (``--nerfs-per-scene`` NeRFs of varied quality per scene, once: about two minutes a NeRF on
-a 2-core CPU), its NeRFs trained with the open sky when the card says the model's were. Scoring speed is
-onnxruntime batch scoring including preprocessing, best of three passes.
+a 2-core CPU), its NeRFs trained with the open sky when the card says the model's were.
+Scoring speed is onnxruntime batch scoring including preprocessing, best of three passes.
 """
 
 from __future__ import annotations
