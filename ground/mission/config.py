@@ -105,7 +105,10 @@ class MissionConfig:
     ``pose_spacing_m``). Demos, default preset, held-out 10% PSNR of flight II worst / spread: courtyard s0 20.18 / 20.16, monument s2 16.48 / 16.62,
     tower_yard s1 16.95 / 16.44 — no winner, so 'worst' stays. With 32 extra images both
     trail the baselines on monument (16.16 / 16.50 against random 17.63 / 17.92): 'worst'
-    put all 32 at 2 m, 'spread' 26"""
+    put all 32 at 2 m, 'spread' 26. 'cover', the same flights I replanned (held-out 10% PSNR
+    of II, lead over random / farthest), worst against cover: courtyard s0 18.79 +0.11/+1.12
+    against 18.74 +0.15/+1.03, tower_yard s1 16.96 +3.06/+0.67 against 16.39 +2.16/-0.32,
+    monument s2 16.93 +1.10/+0.70 against 16.61 +0.64/+0.16 — 'worst' stays"""
     speed_mps: float = 5.0
     order: str = "2opt"
     battery_s: float = 900.0
