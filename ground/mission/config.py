@@ -100,15 +100,25 @@ class MissionConfig:
     selection: str = "worst"
     """how a low region's share of the budget is picked (:func:`flynerf.ground.planner.select_poses`):
     'worst' (lowest quality first, ``pose_spacing_m`` apart), 'spread' (quality-weighted
-    farthest point from the survey's cameras) or 'cover' (no per-region shares: greedy
+    farthest point from the survey's cameras), 'cover' (no per-region shares: greedy
     coverage of every low candidate's deficit ``1 - quality`` with a kernel of radius
-    ``pose_spacing_m``). Demos, default preset, held-out 10% PSNR of flight II worst / spread: courtyard s0 20.18 / 20.16, monument s2 16.48 / 16.62,
+    ``pose_spacing_m``) or 'blend' (no shares: weighted farthest point over every candidate,
+    the low regions weighted up; ``blend_floor``). Demos, default preset, held-out 10% PSNR of
+    flight II worst / spread: courtyard s0 20.18 / 20.16, monument s2 16.48 / 16.62,
     tower_yard s1 16.95 / 16.44 — no winner, so 'worst' stays. With 32 extra images both
     trail the baselines on monument (16.16 / 16.50 against random 17.63 / 17.92): 'worst'
     put all 32 at 2 m, 'spread' 26. 'cover', the same flights I replanned (held-out 10% PSNR
     of II, lead over random / farthest), worst against cover: courtyard s0 18.79 +0.11/+1.12
     against 18.74 +0.15/+1.03, tower_yard s1 16.96 +3.06/+0.67 against 16.39 +2.16/-0.32,
     monument s2 16.93 +1.10/+0.70 against 16.61 +0.64/+0.16 — 'worst' stays"""
+    blend_floor: float = 0.5
+    """``selection='blend'``: the weight of a candidate outside the low regions in the weighted
+    farthest point over every candidate (a low one weighs ``floor + (1 - floor)(1 - quality)``);
+    1 = the farthest-point baseline itself. Measured at 0.5, replanning the three default demos
+    from the same flight I (held-out 10% PSNR of II, worst against blend; 'worst' replanned
+    the same way as a control gave 19.64 / 17.19 / 16.78): courtyard s0 19.68 against 19.32,
+    tower_yard s1 16.90 against 16.59, monument s2 16.82 against 16.50 — worse on all three,
+    so 'worst' stays"""
     speed_mps: float = 5.0
     order: str = "2opt"
     battery_s: float = 900.0
@@ -143,8 +153,12 @@ class MissionConfig:
             raise ValueError(f"horizon_margin_deg must lie in [0, 90) degrees, got {self.horizon_margin_deg}")
         if not 0.0 <= self.coverage_weight <= 1.0:
             raise ValueError(f"coverage_weight must lie in [0, 1] (0 = the evaluator alone), got {self.coverage_weight}")
-        if self.selection not in ("worst", "spread", "cover"):
-            raise ValueError(f"selection must be 'worst', 'spread' or 'cover', got {self.selection!r}")
+        from flynerf.ground.planner.route import WITHIN
+
+        if self.selection not in WITHIN:
+            raise ValueError(f"selection must be one of {', '.join(map(repr, WITHIN))}, got {self.selection!r}")
+        if not 0.0 <= self.blend_floor <= 1.0:
+            raise ValueError(f"blend_floor must lie in [0, 1] (1 = farthest-point coverage), got {self.blend_floor}")
         if not 0.0 < self.threshold < 1.0:
             raise ValueError(f"threshold is a probability in (0, 1), got {self.threshold}")
 

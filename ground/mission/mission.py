@@ -378,7 +378,7 @@ class Mission:
         c = self.cfg
         cands, _ = self.quality()
         return select_poses(quality, region, cands.positions, n, c.pose_spacing_m, within=c.selection,
-                            cameras=self._captured_positions([c.survey_flight]))
+                            cameras=self._captured_positions([c.survey_flight]), floor=c.blend_floor)
 
     def _filter(self) -> dict:
         cands, probs = self.quality()

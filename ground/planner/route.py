@@ -15,6 +15,11 @@
   capture is the one that pays off the most (a greedy maximum coverage, within ``1 - 1/e`` of
   the best set). It goes to the middle of a large, deep region before the rim of a small one,
   and a region's second pose waits until its first has paid off its neighbourhood.
+  ``within="blend"`` ignores the shares too and picks over *every* candidate by weighted
+  farthest point from the cameras: a low-region member weighs ``floor + (1 - floor) x
+  (1 - probability)``, any other candidate ``floor``. ``floor=1`` is plain farthest-point
+  coverage (the mission's baseline); towards 0 it is 'spread' without shares. The plan keeps
+  the views that cover the whole volume while leaning them towards the evaluator's worries.
 * **Legs**: a leg is flown straight when it stays inside the geofence with ``margin_m`` of the
   NeRF's free space; otherwise over the top (climb to ``transit_alt_m``, cross, descend) when
   that is clear, with the transit points sent as non-capturing waypoints; otherwise it is
@@ -37,7 +42,9 @@ from flynerf.shared.messages import CapturePose
 
 from .occupancy import OccupancyMap
 
-__all__ = ["Budget", "LegChecker", "Route", "farthest_point", "select_poses", "plan_route"]
+__all__ = ["Budget", "LegChecker", "Route", "WITHIN", "farthest_point", "select_poses", "plan_route"]
+
+WITHIN = ("worst", "spread", "cover", "blend")  #: the ways :func:`select_poses` picks
 
 
 @dataclass(frozen=True)
@@ -151,20 +158,29 @@ def farthest_point(positions: np.ndarray, k: int, cameras=None, weights=None) ->
 
 
 def select_poses(probs: np.ndarray, region_of: np.ndarray, positions: np.ndarray, max_poses: int,
-                 min_spacing_m: float = 6.0, within: str = "worst", cameras=None) -> list[int]:
+                 min_spacing_m: float = 6.0, within: str = "worst", cameras=None,
+                 floor: float = 0.5) -> list[int]:
     """Candidate indices to capture. ``region_of``: region label per candidate (0 = not low);
     ``within``: how a region's share is picked, ``"worst"`` (lowest probability first, spaced
     ``min_spacing_m``) or ``"spread"`` (quality-weighted farthest point from ``cameras``, the
     positions already captured from); or ``"cover"``, no shares: greedy coverage of every low
-    candidate's deficit, ``min_spacing_m`` being the kernel's radius."""
-    if within not in ("worst", "spread", "cover"):
-        raise ValueError(f"within must be 'worst', 'spread' or 'cover', got {within!r}")
+    candidate's deficit, ``min_spacing_m`` being the kernel's radius; or ``"blend"``, no
+    shares: weighted farthest point over all candidates, ``floor`` the weight of one outside
+    the low regions (see the module docstring)."""
+    if within not in WITHIN:
+        raise ValueError(f"within must be one of {', '.join(map(repr, WITHIN))}, got {within!r}")
+    if not 0.0 <= floor <= 1.0:
+        raise ValueError(f"floor must lie in [0, 1], got {floor}")
     cams = np.asarray(cameras if cameras is not None else [], float).reshape(-1, 3)
     regions = [r for r in np.unique(region_of) if r > 0]
     if not regions or max_poses <= 0:
         return []
     if within == "cover":
         return _cover_deficit(np.where(np.isin(region_of, regions))[0], probs, positions, max_poses, min_spacing_m)
+    if within == "blend":
+        deficit = np.where(np.asarray(region_of) > 0, 1.0 - np.clip(np.asarray(probs, float), 0.0, 1.0), 0.0)
+        w = floor + (1.0 - floor) * deficit + 1e-9  # (floor 0: a sure-good candidate still ranks by distance)
+        return farthest_point(positions, max_poses, cams, w)
     members = {r: np.where(region_of == r)[0] for r in regions}
     # worst first: lowest mean probability
     regions.sort(key=lambda r: float(np.mean(probs[members[r]])))

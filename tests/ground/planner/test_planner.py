@@ -171,6 +171,28 @@ def test_cover_selection_goes_where_the_deficit_is():
     assert select_poses(probs, np.zeros(27, int), pos, 3, within="cover") == []
 
 
+def test_blend_selection_leans_farthest_point_towards_the_low_regions():
+    # a line of candidates 0..19 m, cameras at x = 0; one low region at x = 8..11 (rated 0.1)
+    pos = np.array([[x, 0.0, 4.0] for x in range(20)], float)
+    probs = np.full(20, 0.9)
+    probs[8:12] = 0.1
+    region = np.zeros(20, int)
+    region[8:12] = 1
+    cams = np.array([[0.0, 0, 4]])
+    # floor 1: the plain farthest-point baseline, the map ignored
+    assert select_poses(probs, region, pos, 5, within="blend", cameras=cams, floor=1.0) == farthest_point(pos, 5, cams)
+    # a low floor: the low region's far end first (weight 0.91 x 11 m beats 0.1 x 19 m)
+    sel = select_poses(probs, region, pos, 3, within="blend", cameras=cams, floor=0.1)
+    assert sel[0] == 11
+    # floor 0.6: the far, well-rated end wins the first (0.6 x 19 > 0.96 x 11), the region the next
+    sel = select_poses(probs, region, pos, 2, within="blend", cameras=cams, floor=0.6)
+    assert sel[0] == 19 and sel[1] in range(8, 12)
+    assert sorted(select_poses(probs, region, pos, 100, within="blend", cameras=cams)) == list(range(20))
+    assert select_poses(probs, np.zeros(20, int), pos, 3, within="blend", cameras=cams) == []  # no low region
+    with pytest.raises(ValueError, match="floor"):
+        select_poses(probs, region, pos, 3, within="blend", floor=1.5)
+
+
 def test_farthest_point_starts_away_from_the_cameras_and_spreads():
     pos = np.array([[0.0, 0, 0], [1, 0, 0], [10, 0, 0], [5, 0, 0]])
     assert farthest_point(pos, 3, cameras=[[0.0, 0, 0]]) == [2, 3, 1]
