@@ -25,7 +25,14 @@ class MissionConfig:
     device: str = "cpu"
     """where the station trains and renders: cpu, cuda or cuda:N (``--set device=cuda``)"""
     train_s_I: float = 100.0
-    train_s_II: float = 60.0  #: flight II (and each baseline) continues from flight I's model this long
+    train_s_II: float = 60.0
+    """flight II (and each baseline) continues from flight I's model this long. 80 s, measured
+    on the three default demos from the same flight I (held-out 10% PSNR; rise from I, lead
+    over random / farthest), 60 against 80: courtyard s0 +2.34 +1.65/+2.42 against +2.50
+    +1.58/+2.53, tower_yard s1 +4.17 +3.15/+0.85 against +4.48 +3.10/+0.62, monument s2 +2.48
+    +0.80/+0.61 against +2.33 +0.59/+0.32: flight II moves by -0.14 to +0.31 dB, the
+    baselines by as much or more, and the demo takes about a minute longer (three such
+    trainings), so 60 stays"""
     open_sky: bool = False
     """with a region of interest: nothing but sky above its top outside it, so the NeRF's
     environment map shows the sky (SamplerConfig.open_sky; the world frame is z-up ENU).
