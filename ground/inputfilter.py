@@ -5,8 +5,12 @@
   is not "blurred" for having less contrast; measured on the demo's plan flight, the raw
   variance of the Laplacian rejected 3 such sharp frames of 16, this keeps them). Absolute
   values depend on the scene, so a frame is blurred when its sharpness is below
-  ``min_sharpness_ratio`` times the median of its flight (a relative test: a whole flight is
-  never thrown away for being of a soft scene).
+  ``min_sharpness_ratio`` times the median of the frames it is judged with (a relative test:
+  a whole flight is never thrown away for being of a soft scene). The mission judges a
+  training set's frames together, every flight at once: a capture plan's flight is short and
+  mixed (on courtyard seed 3, six close-ups of fine texture at 6.4 against ten plain views at
+  0.2 to 1.8), and judged alone it lost five sharp plain views of 16 (0.22 to 0.37, sharper
+  than the survey's median, 0.26) as "blurred".
 * **Exposure**: the mean grey level outside ``[min_mean, max_mean]``, or more than
   ``max_clipped`` of the pixels at 0 or 255.
 """
