@@ -81,7 +81,9 @@ class MissionConfig:
     three demo missions, retrained 100 s with the open sky, held-out 10% PSNR at 0 / 3
     degrees: courtyard 19.20 / 19.83, tower_yard 14.47 / 15.26, monument 13.50 / 16.30 dB"""
     seed: int = 0
-    input_filter: bool = True  #: drop blurred / badly exposed frames before training (counts in the report)
+    input_filter: bool = True
+    """drop blurred / badly exposed frames before training, a training set's flights judged
+    together (:mod:`flynerf.ground.inputfilter`; counts in the report)"""
     # candidates, quality map and filter
     candidate_increment_m: float = 4.0
     min_alt_m: float = 2.0
