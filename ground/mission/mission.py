@@ -182,12 +182,12 @@ class Mission:
         self.rejected_inputs = Counter()
         sources = [self.out / "data" / self.cfg.drone_id / f for f in flights] + ([extra] if extra else [])
         bodies = [json.loads((src / "transforms.json").read_text()) for src in sources]
-        # the input filter judges every frame against the whole training set, not its flight alone
-        imgs = [np.asarray(Image.open(src / f["file_path"]).convert("RGB")) for src, b in zip(sources, bodies)
-                for f in b["frames"]]
-        keep_all, why = filter_frames(imgs) if self.cfg.input_filter else ([True] * len(imgs), [""] * len(imgs))
-        del imgs
-        self.rejected_inputs.update(w for w in why if w)
+        n = sum(len(b["frames"]) for b in bodies)
+        keep_all = [True] * n
+        if self.cfg.input_filter:  # every frame judged against the whole training set, not its flight alone
+            keep_all, why = filter_frames([np.asarray(Image.open(src / f["file_path"]).convert("RGB"))
+                                           for src, b in zip(sources, bodies) for f in b["frames"]])
+            self.rejected_inputs.update(w for w in why if w)
         at = 0
         for src, body in zip(sources, bodies):
             rel = Path("../..") / src.relative_to(self.out)
