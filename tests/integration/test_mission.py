@@ -37,6 +37,9 @@ def test_demo_mission_end_to_end_then_rerun_skips(procs, tmp_path):
     assert stages["send"]["accepted"] and stages["send"]["signed"]
     assert stages["flight_II"]["frames"] == stages["plan"]["captures"] == result["n_extra_images"]
     assert stages["baseline_random"]["extra_images"] == stages["baseline_farthest"]["extra_images"] == result["n_extra_images"]
+    # the first arm to train (random, while the drone flies) sets the step budget of the rest
+    steps = {k: stages[k]["steps"] for k in ("baseline_random", "train_II", "baseline_farthest", "baseline_oracle")}
+    assert steps["baseline_random"] > 0 and len(set(steps.values())) == 1, steps
     # the oracle arm: the same selection from the true map, at most as many extra images
     assert 0 <= stages["baseline_oracle"]["extra_images"] <= result["n_extra_images"]
     assert isinstance(result["psnr_q10_oracle"], float) and -1 <= result["oracle_map_spearman_psnr"] <= 1
