@@ -246,12 +246,14 @@ def write_report(m) -> dict:
         numbers[f"inputs_used_{name}"] = r.get("images")
         numbers[f"inputs_rejected_{name}"] = int(sum(rej.values()))
         why = ", ".join(f"{k}: {v}" for k, v in sorted(rej.items())) or "none"
-        rows.append(f"<tr><td>{name}</td><td>{r.get('images')}</td><td>{sum(rej.values())}</td><td>{html.escape(why)}</td></tr>")
+        rows.append(f"<tr><td>{name}</td><td>{r.get('images')}</td><td>{r.get('steps')}</td><td>{sum(rej.values())}</td>"
+                    f"<td>{html.escape(why)}</td></tr>")
     if rows:
         body.append("<h2>Input filter</h2><p>frames dropped before training (blurred: variance of the Laplacian "
-                    "below a fraction of the flight's median; exposure: mean grey level or clipped pixels out of "
+                    "below a fraction of the training set's median; exposure: mean grey level or clipped pixels out of "
                     f"range){'' if c.input_filter else ' — the filter was off for this mission'}.</p><table border=1 "
-                    "cellpadding=4><tr><th>model</th><th>images trained on</th><th>rejected</th><th>why</th></tr>"
+                    "cellpadding=4><tr><th>model</th><th>images trained on</th><th>training steps</th><th>rejected</th>"
+                    "<th>why</th></tr>"
                     + "".join(rows) + "</table>")
     w = c.coverage_weight
     what = ("the evaluator's probability" if w == 0 else
