@@ -182,25 +182,22 @@ class Mission:
         self.rejected_inputs = Counter()
         sources = [self.out / "data" / self.cfg.drone_id / f for f in flights] + ([extra] if extra else [])
         bodies = [json.loads((src / "transforms.json").read_text()) for src in sources]
-        n = sum(len(b["frames"]) for b in bodies)
-        keep_all = [True] * n
+        items = [(src, body, f) for src, body in zip(sources, bodies) for f in body["frames"]]
+        keep = [True] * len(items)
         if self.cfg.input_filter:  # every frame judged against the whole training set, not its flight alone
-            keep_all, why = filter_frames([np.asarray(Image.open(src / f["file_path"]).convert("RGB"))
-                                           for src, b in zip(sources, bodies) for f in b["frames"]])
+            keep, why = filter_frames([np.asarray(Image.open(src / f["file_path"]).convert("RGB"))
+                                       for src, _, f in items])
             self.rejected_inputs.update(w for w in why if w)
-        at = 0
-        for src, body in zip(sources, bodies):
-            rel = Path("../..") / src.relative_to(self.out)
-            keep, at = keep_all[at:at + len(body["frames"])], at + len(body["frames"])
-            for f, kept in zip(body["frames"], keep):
-                if not kept:
-                    continue
-                f = dict(f)
-                f["file_path"] = str(rel / f["file_path"])
-                for k in ("fl_x", "fl_y", "cx", "cy", "w", "h", "camera_model", "k1", "k2", "p1", "p2"):
-                    if k in body and k not in f:
-                        f[k] = body[k]
-                frames.append(f)
+        for (src, body, f), kept in zip(items, keep):
+            if not kept:
+                continue
+            f = dict(f)
+            f["file_path"] = str(Path("../..") / src.relative_to(self.out) / f["file_path"])
+            for k in ("fl_x", "fl_y", "cx", "cy", "w", "h", "camera_model", "k1", "k2", "p1", "p2"):
+                if k in body and k not in f:
+                    f[k] = body[k]
+            frames.append(f)
+        for body in bodies:
             top = top or {k: v for k, v in body.items() if k != "frames"}
         body = {**(top or {}), "frames": frames}
         for k in ("fl_x", "fl_y", "cx", "cy", "w", "h", "k1", "k2", "p1", "p2"):
