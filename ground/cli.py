@@ -63,6 +63,9 @@ def _overrides(items: list[str]) -> dict:
         if not sep or key not in types:
             raise SystemExit(f"flynerf ground mission: --set takes FIELD=VALUE with FIELD one of {', '.join(types)}")
         default = getattr(MissionConfig(), key)
+        if "None" in str(types[key]) and value.lower() in ("none", "null"):  # an optional setting turned off
+            out[key] = None
+            continue
         try:
             out[key] = type(default)(value) if not isinstance(default, bool) else value.lower() in ("1", "true", "yes")
         except (TypeError, ValueError):

@@ -105,10 +105,13 @@ def _drone(i: int, body) -> DroneEntry:
     if not isinstance(sets, dict):
         raise ConfigError(f"{where}.set must be an object of mission settings")
     fields = {f.name: getattr(MissionConfig(), f.name) for f in dataclasses.fields(MissionConfig)}
+    optional = {f.name for f in dataclasses.fields(MissionConfig) if "None" in str(f.type)}
     for k, v in sets.items():
         if k not in fields or k in ("drone_id", "station_id"):
             raise ConfigError(f"{where}.set.{k}: not a mission setting")
         d = fields[k]
+        if v is None and k in optional:
+            continue
         if d is not None and not isinstance(d, tuple) and not (isinstance(v, type(d)) or (isinstance(d, float) and isinstance(v, int))):
             raise ConfigError(f"{where}.set.{k} must be {type(d).__name__}, got {v!r}")
     try:

@@ -24,15 +24,27 @@ class MissionConfig:
     # NeRF
     device: str = "cpu"
     """where the station trains and renders: cpu, cuda or cuda:N (``--set device=cuda``)"""
-    train_s_I: float = 100.0
-    train_s_II: float = 60.0
-    """flight II (and each baseline) continues from flight I's model this long. 80 s, measured
+    steps_I: int | None = 1000
+    """flight I's training budget in steps, stopped early at ``train_s_I`` seconds (None: by
+    time alone). Steps, so that a seed's mission comes out the same on a quiet machine and a
+    busy one: trained 100 s, the same survey (courtyard s0) took 685 steps in one run and 1112
+    in another, and its held-out 10% PSNR rise from I to II read +2.38 dB in one and +0.87
+    in the other. A quiet 2-core CPU does 1000 in about 70 s (tower_yard) to 115 s
+    (monument)"""
+    train_s_I: float = 150.0
+    """flight I's time limit (with ``steps_I``: the steps come first on a quiet machine)"""
+    steps_II: int | None = 350
+    """the first arm's training budget in steps (random, which trains while the drone flies
+    plan II; with no baselines, flight II), stopped early at ``train_s_II`` seconds; every
+    other arm then trains exactly as many steps as it did (:meth:`Mission._arm_budget`). 350
+    is what 60 s gave, 311 to 448 steps, before the budget was in steps"""
+    train_s_II: float = 90.0
+    """the first arm's time limit (with ``steps_II``). Measured by time alone, 80 s against 60 s
     on the three default demos from the same flight I (held-out 10% PSNR; rise from I, lead
-    over random / farthest), 60 against 80: courtyard s0 +2.34 +1.65/+2.42 against +2.50
-    +1.58/+2.53, tower_yard s1 +4.17 +3.15/+0.85 against +4.48 +3.10/+0.62, monument s2 +2.48
-    +0.80/+0.61 against +2.33 +0.59/+0.32: flight II moves by -0.14 to +0.31 dB, the
-    baselines by as much or more, and the demo takes about a minute longer (three such
-    trainings), so 60 stays"""
+    over random / farthest): courtyard s0 +2.34 +1.65/+2.42 against +2.50 +1.58/+2.53,
+    tower_yard s1 +4.17 +3.15/+0.85 against +4.48 +3.10/+0.62, monument s2 +2.48 +0.80/+0.61
+    against +2.33 +0.59/+0.32: flight II moves by -0.14 to +0.31 dB, the baselines by as much
+    or more, so the arms' budget stayed at about 60 s worth of steps"""
     open_sky: bool = False
     """with a region of interest: nothing but sky above its top outside it, so the NeRF's
     environment map shows the sky (SamplerConfig.open_sky; the world frame is z-up ENU).
@@ -158,6 +170,13 @@ class MissionConfig:
     flight_timeout_s: float = 900.0
 
     def __post_init__(self):
+        for name in ("steps_I", "steps_II"):
+            v = getattr(self, name)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
+                raise ValueError(f"{name} must be a whole number of steps >= 1, or None to train by time alone, got {v!r}")
+        for name in ("train_s_I", "train_s_II"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be a positive number of seconds, got {getattr(self, name)!r}")
         if not 0.0 <= self.horizon_margin_deg < 90.0:
             raise ValueError(f"horizon_margin_deg must lie in [0, 90) degrees, got {self.horizon_margin_deg}")
         if not 0.0 <= self.coverage_weight <= 1.0:
@@ -173,10 +192,10 @@ class MissionConfig:
 
 
 PRESETS = {
-    "quick": dict(train_s_I=40.0, train_s_II=25.0, candidate_increment_m=5.0, max_extra=10, eval_poses=60,
+    "quick": dict(steps_I=400, train_s_I=60.0, steps_II=150, train_s_II=40.0, candidate_increment_m=5.0, max_extra=10, eval_poses=60,
                   candidate_eval_max=30),
     "default": {},
-    "full": dict(train_s_I=240.0, train_s_II=150.0, candidate_increment_m=3.0, max_extra=24, eval_poses=240,
+    "full": dict(steps_I=2400, train_s_I=360.0, steps_II=900, train_s_II=220.0, candidate_increment_m=3.0, max_extra=24, eval_poses=240,
                  candidate_eval_max=120),
 }
 

@@ -207,20 +207,22 @@ class Mission:
         _json(root / "transforms.json", body)
         return root
 
-    def _arm_steps(self) -> int | None:
-        """The step budget of flight II's training and of every baseline's but the first to
-        train (simulation): that one trains ``train_s_II`` seconds and the rest as many steps,
-        so the arms are compared at the same optimisation effort. (By time alone, on a shared
-        CPU, one demo's flight II and baselines took 240 to 372 steps, and the same flight I
-        685 or 1112 in two runs.) None while no arm has trained: train by time."""
+    def _arm_budget(self) -> dict:
+        """The training budget of flight II and of every baseline: the first of them to train
+        (random, while the drone flies plan II; flight II when there are no baselines) trains
+        ``steps_II`` steps, or until ``train_s_II`` seconds if that comes first; every other
+        one then trains exactly as many steps as it did, with no time limit, so the arms are
+        compared at the same optimisation effort. (By time alone, on a shared CPU, one demo's
+        flight II and baselines took 240 to 372 steps.)"""
         for name in ("baseline_random", "train_II", "baseline_farthest", "baseline_oracle"):
             if self.records.get(name, {}).get("steps"):
-                return int(self.records[name]["steps"])
-        return None
+                return {"steps": int(self.records[name]["steps"])}
+        return {"steps": self.cfg.steps_II, "seconds": self.cfg.train_s_II}
 
-    def _train(self, name: str, data: Path, seconds: float, warm_from: Path | None = None,
-               steps: int | None = None) -> dict:
-        """Train run ``name`` on ``data`` for ``seconds`` or, when given, ``steps``."""
+    def _train(self, name: str, data: Path, seconds: float | None = None, steps: int | None = None,
+               warm_from: Path | None = None) -> dict:
+        """Train run ``name`` on ``data`` for ``steps`` steps or ``seconds``, whichever budget
+        is used first (either may be None, not both)."""
         from flynerf.ground.nerf.data import load_dataset
         from flynerf.ground.nerf.trainer import TrainConfig, Trainer, resume, warm_start, with_open_sky
 
@@ -236,7 +238,7 @@ class Mission:
             tr = warm_start(warm_from, ds, log=lambda m: None, device=dev)
         else:
             tr = Trainer(ds, cfg, log=lambda m: None)
-        info = tr.fit(seconds=None if steps else seconds, steps=steps, progress=False, checkpoint_dir=run,
+        info = tr.fit(seconds=seconds, steps=steps, progress=False, checkpoint_dir=run,
                       checkpoint_every_s=30, should_stop=self.stop.is_set)
         return {"run": str(run.relative_to(self.out)), "images": len(ds.train_idx),
                 "inputs_rejected": dict(getattr(self, "rejected_inputs", {})), **info}
@@ -258,7 +260,7 @@ class Mission:
 
         resolve_device(c.device)  # a station told to train on a GPU it lacks says so before the flight
         self.stage("flight_I", lambda: self._wait_flight(c.survey_flight))
-        self.stage("train_I", lambda: self._train("I", self._training_set("I", [c.survey_flight]), c.train_s_I))
+        self.stage("train_I", lambda: self._train("I", self._training_set("I", [c.survey_flight]), c.train_s_I, c.steps_I))
         self.stage("candidates", self._candidates)
         self.stage("quality", self._quality)
         self.stage("filter", self._filter)
@@ -275,8 +277,7 @@ class Mission:
                 self.stage("baseline_random", lambda: self._baseline("random"))
         self.stage("flight_II", lambda: self._wait_flight(c.plan_id))
         self.stage("train_II", lambda: self._train("II", self._training_set("II", [c.survey_flight, c.plan_id]),
-                                                   c.train_s_II, warm_from=self.out / "runs" / "I",
-                                                   steps=self._arm_steps()))
+                                                   warm_from=self.out / "runs" / "I", **self._arm_budget()))
         if self.truth is not None:
             self.stage("eval_II", lambda: self._eval_model("II"))
             if c.baselines:
@@ -565,7 +566,7 @@ class Mission:
     def _baseline(self, kind: str) -> dict:
         """The same number of extra images as the plan, at the baseline's poses, rendered by
         the sim camera, trained the same way as flight II (from flight I's model, the same
-        budget: :meth:`_arm_steps`)."""
+        budget: :meth:`_arm_budget`)."""
         c = self.cfg
         sel = self._baseline_selection(kind)
         cands, _ = self.quality()
@@ -574,7 +575,7 @@ class Mission:
             folder = self.out / "baselines" / kind
             self.truth.capture_dataset([cands.poses[i] for i in sel], self.intrinsics(), folder)
         data = self._training_set(kind, [c.survey_flight], extra=folder)
-        info = self._train(kind, data, c.train_s_II, warm_from=self.out / "runs" / "I", steps=self._arm_steps())
+        info = self._train(kind, data, warm_from=self.out / "runs" / "I", **self._arm_budget())
         return {**info, "extra_images": len(sel), "candidates": sel}
 
     def _eval_model(self, name: str) -> dict:

@@ -147,13 +147,13 @@ class NerfModel(torch.nn.Module):
     def refine_rays(self, o: torch.Tensor, d: torch.Tensor, img: torch.Tensor):
         # ray geometry stays float32 under mixed precision: a bfloat16 direction is off by ~0.2 %
         with torch.autocast(o.device.type, enabled=False):
-            delta = self.pose_delta[img].float()
+            delta = _rows(self.pose_delta, img).float()
             rot = _rotvec_to_matrix(delta[:, :3])
             return o + delta[:, 3:] / self.norm.half_size, (rot @ d.float()[..., None])[..., 0]
 
     def appearance_of(self, img: torch.Tensor) -> torch.Tensor:
         """Images' colour transforms, centred on their mean (see the module docstring)."""
-        return self.appearance[img] - self.appearance.mean(0)
+        return _rows(self.appearance, img) - self.appearance.mean(0)
 
     def apply_appearance(self, rgb: torch.Tensor, img: torch.Tensor) -> torch.Tensor:
         a = self.appearance_of(img)
@@ -251,6 +251,15 @@ class NerfModel(torch.nn.Module):
         if img is not None and self.cfg.appearance:
             rgb = self.apply_appearance(rgb, img)
         return RenderResult(rgb, depth, acc, len(rid), dist)
+
+
+def _rows(table: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """``table[idx]`` whose backward sums each row's gradient in a fixed order: indexing's own
+    backward (an accumulating ``index_put_``) adds them in the threads' order on a CPU, and a
+    last-bit difference in the image terms grew into a different model within 20 steps, so two
+    trainings of the same seed and steps disagreed. ``index_select``'s backward is
+    ``index_add_``, deterministic on a CPU."""
+    return torch.index_select(table, 0, idx)
 
 
 class _FusedRender(torch.autograd.Function):

@@ -45,6 +45,8 @@ def test_relative_paths_are_from_the_config_folder(tmp_path):
     ({**GOOD, "drones": [{"id": "a", "quality": "best"}]}, "quality must be one of"),
     ({**GOOD, "drones": [{"id": "a", "set": {"nope": 1}}]}, r"set\.nope: not a mission setting"),
     ({**GOOD, "drones": [{"id": "a", "set": {"max_extra": "many"}}]}, r"set\.max_extra must be int"),
+    ({**GOOD, "drones": [{"id": "a", "set": {"steps_I": 0}}]}, r"set: steps_I must be a whole number of steps >= 1"),
+    ({**GOOD, "drones": [{"id": "a", "set": {"steps_I": 500.0}}]}, r"set\.steps_I must be int"),
     ({**GOOD, "drones": [{"id": "a", "set": {"coverage_weight": 2.0}}]}, r"set: coverage_weight must lie in \[0, 1\]"),
     ({**GOOD, "drones": [{"id": "a", "colour": "red"}]}, r"unknown key\(s\) colour"),
     ({**GOOD, "zenoh": {"port": 1}}, "zenoh takes only"),
@@ -60,3 +62,8 @@ def test_not_json5(tmp_path):
     p.write_text("{station_id: ")
     with pytest.raises(ConfigError, match="not valid JSON5"):
         load_config(p)
+
+
+def test_an_optional_setting_may_be_turned_off_with_null(tmp_path):
+    cfg = load_config(write(tmp_path, {**GOOD, "drones": [{"id": "a", "set": {"steps_I": None, "steps_II": 200}}]}))
+    assert cfg.drones[0].set == {"steps_I": None, "steps_II": 200}

@@ -52,3 +52,22 @@ def test_mission_refuses_an_unknown_selection_or_a_blend_floor_outside_0_1():
     with pytest.raises(ValueError, match=r"blend_floor must lie in \[0, 1\]"):
         MissionConfig(selection="blend", blend_floor=-0.1)
     assert MissionConfig(selection="blend", blend_floor=1.0).blend_floor == 1.0
+
+
+def test_mission_training_budgets_are_whole_steps_or_none_and_positive_seconds():
+    from flynerf.ground.cli import _overrides
+    from flynerf.ground.mission.config import MissionConfig, preset
+
+    for bad in (0, -5, 1.5, True, "100"):
+        with pytest.raises(ValueError, match="steps_I must be a whole number of steps >= 1, or None"):
+            MissionConfig(steps_I=bad)
+    with pytest.raises(ValueError, match="train_s_II must be a positive number of seconds"):
+        MissionConfig(train_s_II=0.0)
+    assert MissionConfig(steps_I=None, steps_II=None).steps_I is None  # by time alone
+    assert _overrides(["steps_I=none", "steps_II=200"]) == {"steps_I": None, "steps_II": 200}
+    with pytest.raises(SystemExit, match="--set steps_II: cannot read '2.5'"):
+        _overrides(["steps_II=2.5"])
+    # every preset budgets in steps, with a time limit over them
+    for name in ("quick", "default", "full"):
+        c = preset(name)
+        assert c.steps_I > c.steps_II > 0 and c.train_s_I > c.train_s_II > 0

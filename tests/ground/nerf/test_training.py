@@ -324,6 +324,21 @@ def test_antialiasing_trains_and_changes_only_high_contrast_pixels(tiny_blender)
     assert changed.any() and not (changed & ~edges).any()
 
 
+def test_the_same_seed_and_steps_train_the_same_model(tiny_scene):
+    # on a multi-core CPU: the image terms' gradient used to be summed in the threads' order,
+    # and a last-bit difference grew into a different model within 20 steps
+    ds = load_dataset(tiny_scene, holdout_every=0)
+    # 4096 rays: enough for the CPU to split the gradient sums over threads
+    cfg = TrainConfig(rays_per_step=4096, model=ModelConfig(field=FieldConfig(res_schedule=(24, 32), upsample_at=(0.5,))))
+    models = []
+    for _ in range(2):
+        tr = Trainer(ds, cfg, log=lambda m: None)
+        tr.fit(steps=60, progress=False)
+        models.append({k: v.detach().clone() for k, v in tr.model.named_parameters()})
+    for k, a in models[0].items():
+        assert torch.equal(a, models[1][k]), k
+
+
 def test_appearance_absorbs_an_exposure_change(tiny_scene, tmp_path):
     # half the frames 25 % darker, as a camera with auto exposure gives them: the per-image
     # transforms at the default regularisation must take most of that on themselves
