@@ -438,13 +438,17 @@ class Mission:
         c = self.cfg
         cands, probs = self.quality()
         f = json.loads((self.out / "filter.json").read_text())
-        sel = self._select(probs, np.array(f["region"], int), c.max_extra)
-        if not sel:
-            raise MissionError("no low-quality region survived the filter: nothing to re-capture "
-                               "(the survey may already be good enough, or the threshold too low)")
         legs = LegChecker(self.occupancy(), np.array([c.geofence_lo, c.geofence_hi], float), margin_m=c.clearance_m)
-        budget = Budget(max_poses=c.max_extra, speed_mps=c.speed_mps, battery_s=c.battery_s)
         start = self._start_position()
+        reach = legs.reachable(start, cands.positions)  # no leg joins the others to the drone
+        region = np.where(reach, np.array(f["region"], int), 0)
+        sel = self._select(probs, region, c.max_extra)
+        if not sel:
+            why = (f" ({int(((np.array(f['region']) > 0) & ~reach).sum())} low candidates lie where no leg from the "
+                   "drone reaches)" if (np.array(f["region"]) > 0).any() else "")
+            raise MissionError("no low-quality region survived the filter: nothing to re-capture "
+                               f"(the survey may already be good enough, or the threshold too low){why}")
+        budget = Budget(max_poses=c.max_extra, speed_mps=c.speed_mps, battery_s=c.battery_s)
         poses = [cands.poses[i] for i in sel]
         route = plan_route(start, poses, probs[sel], legs, budget, order=c.order)
         if not route.captures:
@@ -453,7 +457,8 @@ class Mission:
         other = plan_route(start, poses, probs[sel], legs, budget, order="subsequent" if c.order == "2opt" else "2opt")
         plan_poses = route.poses
         _json(self.out / "plan.json", {"start": start.tolist(), "poses": [p.to_dict() for p in plan_poses],
-                                       "candidates": [int(sel[k]) for k in route.captures]})
+                                       "candidates": [int(sel[k]) for k in route.captures],
+                                       "reachable": reach.tolist()})
         origin = self._origin_lla()
         if origin is not None:
             write_qgc_plan(self.out / "plan.plan", plan_poses, origin, c.speed_mps,
@@ -461,6 +466,7 @@ class Mission:
         else:
             self.say("  no global position from the drone yet: plan.plan (QGroundControl) not written")
         return {"captures": len(route.captures), "waypoints": len(plan_poses), "path_m": round(route.path_m, 1),
+                "unreachable_candidates": int((~reach).sum()),
                 "origin_lla": list(origin) if origin is not None else None,
                 "flight_s": round(route.flight_s, 1), "dropped": route.dropped, "order": c.order,
                 f"path_m_{'subsequent' if c.order == '2opt' else '2opt'}": round(other.path_m, 1)}
@@ -492,24 +498,27 @@ class Mission:
         return ("random", "farthest") + (("oracle",) if self.cfg.baselines and self.cfg.oracle_baseline else ())
 
     def _baseline_selection(self, kind: str) -> list[int]:
-        """Candidate indices of a baseline: as many as the plan captures, at random, by
+        """Candidate indices of a baseline, among those a leg from the drone reaches (as the
+        plan's are): as many as the plan captures, at random, by
         farthest-point coverage of the candidate set (seeded away from the survey), or — the
         oracle — chosen as the plan's were, by the same filter and selection, from the true
         quality map (at most as many: a true map may hold fewer low candidates)."""
         c = self.cfg
         n = self.records["plan"]["captures"]
         cands, _ = self.quality()
-        n = min(n, len(cands))
+        reach = np.asarray(json.loads((self.out / "plan.json").read_text()).get("reachable", [True] * len(cands)), bool)
+        pool = np.flatnonzero(reach)  # the candidates the plan could choose from: a leg from the drone reaches them
+        n = min(n, len(pool))
         if kind == "random":
-            return [int(i) for i in np.random.default_rng(c.seed + 1).choice(len(cands), size=n, replace=False)]
+            return [int(i) for i in np.random.default_rng(c.seed + 1).choice(pool, size=n, replace=False)]
         if kind == "oracle":
             q = np.array([r["quality"] for r in json.loads((self.out / "quality" / "oracle.json").read_text())["candidates"]])
-            return self._select(q, self._spatial_filter(cands, q).regions[tuple(cands.index.T)], n)
+            return self._select(q, np.where(reach, self._spatial_filter(cands, q).regions[tuple(cands.index.T)], 0), n)
         if kind != "farthest":
             raise ValueError(f"unknown baseline {kind!r}")
         from flynerf.ground.planner import farthest_point
 
-        return farthest_point(cands.positions, n, self._captured_positions([c.survey_flight]))
+        return [int(pool[k]) for k in farthest_point(cands.positions[pool], n, self._captured_positions([c.survey_flight]))]
 
     def _oracle_map(self) -> dict:
         """The true quality map (simulation only): every candidate's flight-I render, as the

@@ -22,8 +22,12 @@
   the views that cover the whole volume while leaning them towards the evaluator's worries.
 * **Legs**: a leg is flown straight when it stays inside the geofence with ``margin_m`` of the
   NeRF's free space; otherwise over the top (climb to ``transit_alt_m``, cross, descend) when
-  that is clear, with the transit points sent as non-capturing waypoints; otherwise it is
-  not flyable.
+  that is clear; otherwise along the shortest path through the occupancy map's free cells
+  (those with ``margin_m`` of clearance inside the geofence, 6-connected), cut down to the
+  fewest straight, clear pieces. The turning points are sent as non-capturing waypoints. A
+  leg is not flyable only when its ends lie in different pockets of free space. (Before the
+  search, a capture under an overhang of the NeRF's density had no leg out but the one it
+  came in by, and the route stopped there: one courtyard plan lost 7 of its 16 poses.)
 * **Order**: nearest neighbour from the drone's position, then 2-opt over the open path
   (``order="2opt"``); ``order="subsequent"`` keeps the candidates' own order (the paper's
   ordering, kept to compare against).
@@ -83,7 +87,87 @@ class LegChecker:
         up, over = np.array([a[0], a[1], z]), np.array([b[0], b[1], z])
         if self.straight(a, up) and self.straight(up, over) and self.straight(over, b):
             return [up, over, b]
-        return None
+        return self._search(a, b)
+
+    def reachable(self, a, points) -> np.ndarray:
+        """Whether each of ``points`` (N, 3) lies in the same pocket of free space as ``a``
+        (so that some leg joins them)."""
+        pts = np.asarray(points, float).reshape(-1, 3)
+        if self.occupancy is None:
+            return np.array([self.inside(a) and self.inside(p) for p in pts], bool)
+        labels = self._free_space()[0]
+        la = self._label_at(labels, a)
+        return np.array([la > 0 and self._label_at(labels, p) == la for p in pts], bool)
+
+    # -- the search through the free cells
+
+    def _free_space(self):
+        """(labels, node, graph): the free cells' 6-connected pockets (0 = not free), each free
+        cell's node number (-1 = none) and the graph of unit moves between them (metres)."""
+        if getattr(self, "_free", None) is None:
+            from scipy import ndimage, sparse
+
+            occ = self.occupancy
+            shape = occ.occupied.shape
+            centres = [occ.lo[i] + np.arange(shape[i]) * occ.cell_m for i in range(3)]
+            inside = [(c >= self.geofence[0][i]) & (c <= self.geofence[1][i]) for i, c in enumerate(centres)]
+            free = (occ.clearance_m >= self.margin_m) & inside[0][:, None, None] & inside[1][None, :, None] & inside[2][None, None, :]
+            labels, _ = ndimage.label(free)
+            node = np.full(shape, -1, np.int64)
+            node[free] = np.arange(int(free.sum()))
+            rows, cols = [], []
+            for ax in range(3):
+                a = [slice(None)] * 3
+                b = [slice(None)] * 3
+                a[ax], b[ax] = slice(0, -1), slice(1, None)
+                both = free[tuple(a)] & free[tuple(b)]
+                rows.append(node[tuple(a)][both])
+                cols.append(node[tuple(b)][both])
+            r, c = np.concatenate(rows), np.concatenate(cols)
+            n = int(free.sum())
+            graph = sparse.coo_matrix((np.full(len(r), occ.cell_m), (r, c)), shape=(n, n)).tocsr()
+            self._free = (labels, node, graph)
+            self._trees = {}
+            self._node_cell = np.argwhere(free)  # node -> cell (node numbers follow C order, as argwhere does)
+        return self._free
+
+    def _cell(self, p) -> tuple[int, int, int] | None:
+        occ = self.occupancy
+        idx = np.round((np.asarray(p, float) - occ.lo) / occ.cell_m).astype(int)
+        if np.any(idx < 0) or np.any(idx >= np.array(occ.occupied.shape)):
+            return None
+        return tuple(int(i) for i in idx)
+
+    def _label_at(self, labels, p) -> int:
+        c = self._cell(p)
+        return 0 if c is None else int(labels[c])
+
+    def _search(self, a, b) -> list[np.ndarray] | None:
+        if self.occupancy is None or not (self.inside(a) and self.inside(b)):
+            return None
+        from scipy.sparse.csgraph import dijkstra
+
+        labels, node, graph = self._free_space()
+        ca, cb = self._cell(a), self._cell(b)
+        if ca is None or cb is None or labels[ca] == 0 or labels[ca] != labels[cb]:
+            return None
+        src, dst = int(node[ca]), int(node[cb])
+        if src not in self._trees:
+            self._trees[src] = dijkstra(graph, directed=False, indices=src, return_predecessors=True)[1]
+        pred = self._trees[src]
+        cells = [dst]
+        while cells[-1] != src:
+            cells.append(int(pred[cells[-1]]))
+        occ = self.occupancy
+        pts = [a] + [occ.lo + self._node_cell[k] * occ.cell_m for k in cells[::-1][1:-1]] + [b]
+        out, i = [], 0
+        while i < len(pts) - 1:  # the farthest point still in straight, clear sight
+            j = next((j for j in range(len(pts) - 1, i, -1) if self.straight(pts[i], pts[j])), None)
+            if j is None:
+                return None
+            out.append(np.asarray(pts[j], float))
+            i = j
+        return out
 
     def cost(self, a, b) -> float:
         p = self.path(a, b)

@@ -232,6 +232,45 @@ def test_blocked_leg_goes_over_the_top_with_transit_waypoints():
     assert all(legs.straight(pts[i], pts[i + 1]) for i in range(len(pts) - 1))
 
 
+def wall_map(door=True):
+    """A wall across the volume (x = 0), floor to ceiling, with a doorway near y = -3 (or none)."""
+    occ = np.zeros((20, 20, 10), bool)
+    occ[9:11, :, :] = True
+    if door:
+        occ[9:11, 1:8, 0:7] = False
+    return OccupancyMap.from_occupied((-5, -5, 0), 0.5, occ)
+
+
+def test_a_leg_through_a_wall_goes_round_by_the_free_cells_in_clear_straight_pieces():
+    legs = LegChecker(wall_map(), np.array([[-5, -5, 0], [5, 5, 5]], float), margin_m=0.5, transit_alt_m=4.5)
+    a, b = np.array([-3.0, 3.0, 1.5]), np.array([3.0, 3.0, 1.5])
+    assert not legs.straight(a, b)  # through the wall, and nothing over it
+    way = legs.path(a, b)
+    assert way is not None and np.allclose(way[-1], b)
+    pts = [a] + way
+    assert all(legs.straight(pts[i], pts[i + 1]) for i in range(len(pts) - 1))
+    assert 2 <= len(way) <= 4  # cut down to a few turns, not one waypoint per cell
+    assert any(-4.5 < p[1] < -1.0 for p in way)  # by the doorway
+    assert legs.cost(a, b) < 16.0  # about the way round (2 x 6.7 m), not a detour
+    assert legs.reachable(a, [b, [3.0, -3.0, 3.0]]).all()
+    # two captures either side of the wall: the route flies both, by the doorway
+    poses = [CapturePose(tuple(b), 90.0, 0.0), CapturePose((-3.0, -4.0, 1.5), 0.0, 0.0)]
+    r = plan_route(a, poses, np.array([0.2, 0.3]), legs, Budget(max_poses=5))
+    assert sorted(r.captures) == [0, 1] and "no clear leg" not in r.dropped
+    flown = [a] + [np.array(p.position_m) for p in r.poses]
+    assert all(legs.straight(flown[i], flown[i + 1]) for i in range(len(flown) - 1))
+
+
+def test_a_pocket_no_leg_reaches_is_not_reachable_and_is_dropped():
+    legs = LegChecker(wall_map(door=False), np.array([[-5, -5, 0], [5, 5, 5]], float), margin_m=0.5, transit_alt_m=4.5)
+    a, b = np.array([-3.0, 3.0, 1.5]), np.array([3.0, 3.0, 1.5])
+    assert legs.path(a, b) is None and not np.isfinite(legs.cost(a, b))
+    assert list(legs.reachable(a, [b, [-3.0, -3.0, 3.0], [0.0, 0.0, 2.0]])) == [False, True, False]  # (in the wall)
+    r = plan_route(a, [CapturePose(tuple(b), 90.0, 0.0), CapturePose((-3.0, -3.0, 3.0), 0.0, 0.0)],
+                   np.array([0.2, 0.3]), legs, Budget(max_poses=5))
+    assert r.captures == [1] and r.dropped["no clear leg"] == 1
+
+
 def test_budget_and_geofence_drop_poses():
     poses = poses_ring(10) + [CapturePose((50.0, 0.0, 3.0), 0.0, 0.0)]
     legs = LegChecker(None, np.array([[-20, -20, 0], [20, 20, 15]], float))
