@@ -68,6 +68,10 @@ class TrainConfig:
     lets a real camera's exposure through (frames 25 % darker: their transforms take a 0.79
     ratio of it, 0.75 being all; ``test_appearance_absorbs_an_exposure_change``)"""
     seed: int = 0
+    """the rays drawn and the sample jitter. On a CPU the same seed, data and step budget train
+    the same model, bit for bit, on a machine with the same thread count
+    (``test_the_same_seed_and_steps_train_the_same_model``); a time budget does not (the
+    steps it buys vary with the machine's load)"""
     device: str = "cpu"
     """'cpu', 'cuda' or 'cuda:N' (the torch backend runs there; the numba kernels are CPU-only)"""
     mixed_precision: bool | None = None
