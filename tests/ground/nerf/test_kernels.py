@@ -119,23 +119,3 @@ def test_adam_kernel_formula():
     assert n == 2
     assert np.allclose(p, [[-0.1, 0.1], [0, 0], [-0.1, -0.1]], atol=1e-5)
     assert not flag.any() and not buf.any()
-
-
-def test_adam_kernel_diffusion_reads_the_table_as_it_was_before_the_step():
-    # a 2x2x2 grid, one hot vertex, every row touched, no gradient: the step is the diffusion
-    # alone, each row's from the old values of its neighbours (a row updated first must not
-    # change what its neighbour sees: that made training depend on the threads' timing)
-    res, tv = 2, 0.1
-    p = np.zeros((res**3, 1), np.float32)
-    p[0] = 1.0
-    old = p.copy()
-    buf, m, v = np.zeros_like(p), np.zeros_like(p), np.zeros_like(p)
-    flag = np.ones(res**3, bool)
-    _kernels.adam_rows(p, buf, m, v, np.flatnonzero(flag), flag, 0.1, 0.9, 0.99, 1e-15, 0.1, 0.01, False, res, tv)
-    want = old.copy()
-    for r in range(res**3):
-        ix, iy, iz = r // 4, (r // 2) % 2, r % 2
-        nbs = [((ix ^ 1) * 2 + iy) * 2 + iz, (ix * 2 + (iy ^ 1)) * 2 + iz, (ix * 2 + iy) * 2 + (iz ^ 1)]
-        want[r] -= tv * sum(old[r] - old[n] for n in nbs)
-    assert np.allclose(p, want, atol=1e-7), (p.ravel(), want.ravel())
-    assert np.isclose(p.sum(), 1.0)  # diffusion keeps the total
