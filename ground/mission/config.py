@@ -94,8 +94,9 @@ class MissionConfig:
     degrees: courtyard 19.20 / 19.83, tower_yard 14.47 / 15.26, monument 13.50 / 16.30 dB"""
     seed: int = 0
     input_filter: bool = True
-    """drop blurred / badly exposed frames before training, a training set's flights judged
-    together (:mod:`flynerf.ground.inputfilter`; counts in the report)"""
+    """drop blurred / badly exposed frames before training; blurred means less sharp than both
+    its own flight and the whole training set allow (:mod:`flynerf.ground.inputfilter`;
+    counts in the report)"""
     # candidates, quality map and filter
     candidate_increment_m: float = 4.0
     min_alt_m: float = 2.0

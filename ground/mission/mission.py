@@ -184,9 +184,9 @@ class Mission:
         bodies = [json.loads((src / "transforms.json").read_text()) for src in sources]
         items = [(src, body, f) for src, body in zip(sources, bodies) for f in body["frames"]]
         keep = [True] * len(items)
-        if self.cfg.input_filter:  # every frame judged against the whole training set, not its flight alone
+        if self.cfg.input_filter:  # blurred: against its flight and against the whole training set
             keep, why = filter_frames([np.asarray(Image.open(src / f["file_path"]).convert("RGB"))
-                                       for src, _, f in items])
+                                       for src, _, f in items], groups=[str(src) for src, _, _ in items])
             self.rejected_inputs.update(w for w in why if w)
         for (src, body, f), kept in zip(items, keep):
             if not kept:

@@ -37,9 +37,11 @@ def test_a_dim_low_contrast_view_is_not_called_blurred():
     assert keep[6] and why[7] == "blurred"
 
 
-def test_the_mission_judges_a_plan_flight_against_the_whole_training_set(tmp_path):
-    # a short plan flight that mixes close-ups of fine texture with plain views (as sharp as
-    # the survey's): judged alone, its median is the close-ups' and the plain views would go
+def soft(seed, sigma):
+    return ndimage.gaussian_filter(textured(seed).astype(float), (sigma, sigma, 0)).astype(np.uint8)
+
+
+def _mission_with(tmp_path, flights):
     import json
 
     from PIL import Image
@@ -47,11 +49,6 @@ def test_the_mission_judges_a_plan_flight_against_the_whole_training_set(tmp_pat
     from flynerf.ground.mission.config import MissionConfig
     from flynerf.ground.mission.mission import Mission
 
-    def soft(seed, sigma):
-        return ndimage.gaussian_filter(textured(seed).astype(float), (sigma, sigma, 0)).astype(np.uint8)
-
-    flights = {"survey": [soft(i, 1.5) for i in range(8)],
-               "plan1": [textured(10 + i) for i in range(4)] + [soft(20 + i, 1.5) for i in range(3)] + [soft(30, 3)]}
     for name, imgs in flights.items():
         d = tmp_path / "data" / "drone1" / name
         (d / "images").mkdir(parents=True)
@@ -61,9 +58,35 @@ def test_the_mission_judges_a_plan_flight_against_the_whole_training_set(tmp_pat
             frames.append({"file_path": f"images/{k:03d}.png", "transform_matrix": np.eye(4).tolist()})
         (d / "transforms.json").write_text(json.dumps({"fl_x": 50.0, "fl_y": 50.0, "cx": 40.0, "cy": 30.0, "w": 80,
                                                        "h": 60, "frames": frames}))
-    assert filter_frames(flights["plan1"])[0] == [True] * 4 + [False] * 4  # the plan flight on its own
     m = Mission(tmp_path, MissionConfig())
     body = json.loads((m._training_set("II", ["survey", "plan1"]) / "transforms.json").read_text())
-    kept = [f["file_path"] for f in body["frames"]]
+    return m, [f["file_path"] for f in body["frames"]]
+
+
+def test_the_mission_judges_a_plan_flight_against_the_whole_training_set(tmp_path):
+    # a short plan flight that mixes close-ups of fine texture with plain views (as sharp as
+    # the survey's): judged alone, its median is the close-ups' and the plain views would go
+    flights = {"survey": [soft(i, 1.5) for i in range(8)],
+               "plan1": [textured(10 + i) for i in range(4)] + [soft(20 + i, 1.5) for i in range(3)] + [soft(30, 3)]}
+    assert filter_frames(flights["plan1"])[0] == [True] * 4 + [False] * 4  # the plan flight on its own
+    m, kept = _mission_with(tmp_path, flights)
     assert len(kept) == 8 + 7 and not any(p.endswith("plan1/images/007.png") for p in kept)
     assert m.rejected_inputs == {"blurred": 1}  # the one truly blurred frame
+
+
+def test_the_mission_judges_a_plan_flight_against_its_own_frames_too(tmp_path):
+    # a plan that goes where the survey did not sees plainer things than the survey (tower_yard:
+    # low views of plain walls and sky): judged with the survey alone, most of it would go
+    flights = {"survey": [textured(i) for i in range(8)],
+               "plan1": [soft(20 + i, 1.5) for i in range(7)] + [textured(40)]}
+    everything = flights["survey"] + flights["plan1"]
+    assert sum(filter_frames(everything)[0]) == 9  # one median over both flights: 7 plan views go
+    groups = ["survey"] * 8 + ["plan1"] * 8
+    assert all(filter_frames(everything, groups=groups)[0])
+    m, kept = _mission_with(tmp_path, flights)
+    assert len(kept) == 16 and m.rejected_inputs == {}
+    # a frame blurred within its own flight and against the whole set still goes
+    keep, why = filter_frames(everything + [soft(50, 3)], groups=groups + ["plan1"])
+    assert keep == [True] * 16 + [False] and why[-1] == "blurred"
+    with pytest.raises(ValueError, match="a label per frame: 2 labels for 16 frames"):
+        filter_frames(everything, groups=["a", "b"])
