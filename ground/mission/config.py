@@ -29,8 +29,9 @@ class MissionConfig:
     time alone). Steps, so that a seed's mission comes out the same on a quiet machine and a
     busy one: trained 100 s, the same survey (courtyard s0) took 685 steps in one run and 1112
     in another, and its held-out 10% PSNR rise from I to II read +2.38 dB in one and +0.87
-    in the other. A quiet 2-core CPU does 1000 in about 70 s (tower_yard) to 115 s
-    (monument)"""
+    in the other. A quiet 2-core CPU does 1000 in 86 s (tower_yard s1), 90 s (monument s2)
+    and 99 s (courtyard s0); 1459 on tower_yard s1 planned no better (flight II 13.65 against
+    13.995 dB held-out 10% PSNR, one run each, before the input filter's fix)"""
     train_s_I: float = 150.0
     """flight I's time limit (with ``steps_I``: the steps come first on a quiet machine)"""
     steps_II: int | None = 350

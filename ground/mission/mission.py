@@ -440,7 +440,7 @@ class Mission:
         f = json.loads((self.out / "filter.json").read_text())
         legs = LegChecker(self.occupancy(), np.array([c.geofence_lo, c.geofence_hi], float), margin_m=c.clearance_m)
         start = self._start_position()
-        reach = legs.reachable(start, cands.positions)  # no leg joins the others to the drone
+        reach = legs.reachable(start, cands.positions)  # the candidates some leg from the drone reaches
         region = np.where(reach, np.array(f["region"], int), 0)
         sel = self._select(probs, region, c.max_extra)
         if not sel:
