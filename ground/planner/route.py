@@ -95,15 +95,15 @@ class LegChecker:
         pts = np.asarray(points, float).reshape(-1, 3)
         if self.occupancy is None:
             return np.array([self.inside(a) and self.inside(p) for p in pts], bool)
-        labels = self._free_space()[0]
-        la = self._label_at(labels, a)
-        return np.array([la > 0 and self._label_at(labels, p) == la for p in pts], bool)
+        la = self._label_at(a)
+        return np.array([la > 0 and self._label_at(p) == la for p in pts], bool)
 
     # -- the search through the free cells
 
     def _free_space(self):
-        """(labels, node, graph): the free cells' 6-connected pockets (0 = not free), each free
-        cell's node number (-1 = none) and the graph of unit moves between them (metres)."""
+        """(labels, node, graph, cells, trees), built once: the free cells' 6-connected pockets
+        (0 = not free), each free cell's node number (-1 = none), the graph of unit moves
+        between them (metres), each node's cell, and the shortest-path trees found so far."""
         if getattr(self, "_free", None) is None:
             from scipy import ndimage, sparse
 
@@ -126,9 +126,8 @@ class LegChecker:
             r, c = np.concatenate(rows), np.concatenate(cols)
             n = int(free.sum())
             graph = sparse.coo_matrix((np.full(len(r), occ.cell_m), (r, c)), shape=(n, n)).tocsr()
-            self._free = (labels, node, graph)
-            self._trees = {}
-            self._node_cell = np.argwhere(free)  # node -> cell (node numbers follow C order, as argwhere does)
+            # node numbers follow C order, as argwhere does: row k is node k's cell
+            self._free = (labels, node, graph, np.argwhere(free), {})
         return self._free
 
     def _cell(self, p) -> tuple[int, int, int] | None:
@@ -138,28 +137,28 @@ class LegChecker:
             return None
         return tuple(int(i) for i in idx)
 
-    def _label_at(self, labels, p) -> int:
+    def _label_at(self, p) -> int:
         c = self._cell(p)
-        return 0 if c is None else int(labels[c])
+        return 0 if c is None else int(self._free_space()[0][c])
 
     def _search(self, a, b) -> list[np.ndarray] | None:
         if self.occupancy is None or not (self.inside(a) and self.inside(b)):
             return None
         from scipy.sparse.csgraph import dijkstra
 
-        labels, node, graph = self._free_space()
+        labels, node, graph, node_cell, trees = self._free_space()
         ca, cb = self._cell(a), self._cell(b)
         if ca is None or cb is None or labels[ca] == 0 or labels[ca] != labels[cb]:
             return None
         src, dst = int(node[ca]), int(node[cb])
-        if src not in self._trees:
-            self._trees[src] = dijkstra(graph, directed=False, indices=src, return_predecessors=True)[1]
-        pred = self._trees[src]
+        if src not in trees:
+            trees[src] = dijkstra(graph, directed=False, indices=src, return_predecessors=True)[1]
+        pred = trees[src]
         cells = [dst]
         while cells[-1] != src:
             cells.append(int(pred[cells[-1]]))
         occ = self.occupancy
-        pts = [a] + [occ.lo + self._node_cell[k] * occ.cell_m for k in cells[::-1][1:-1]] + [b]
+        pts = [a] + [occ.lo + node_cell[k] * occ.cell_m for k in cells[::-1][1:-1]] + [b]
         out, i = [], 0
         while i < len(pts) - 1:  # the farthest point still in straight, clear sight
             j = next((j for j in range(len(pts) - 1, i, -1) if self.straight(pts[i], pts[j])), None)
