@@ -207,6 +207,60 @@ def grid_backward(xg, res, bound, g_d, g_c, buf_d, buf_c, flag):
         _scatter(xg, p, res, bound, g_d, g_c, buf_d, buf_c, flag)
 
 
+@njit(cache=True, inline="always")
+def _adam_row(param, buf, m, v, r, lr, b1, b2, eps, c1, c2, res, tv):
+    nc = param.shape[1]
+    rr = res * res
+    ix, iy, iz = r // rr, (r // res) % res, r % res
+    for c in range(nc):
+        g = buf[r, c]
+        smooth = 0.0
+        if tv > 0:
+            p0 = param[r, c]
+            acc = 0.0
+            if ix > 0:
+                acc += p0 - param[r - rr, c]
+            if ix < res - 1:
+                acc += p0 - param[r + rr, c]
+            if iy > 0:
+                acc += p0 - param[r - res, c]
+            if iy < res - 1:
+                acc += p0 - param[r + res, c]
+            if iz > 0:
+                acc += p0 - param[r - 1, c]
+            if iz < res - 1:
+                acc += p0 - param[r + 1, c]
+            smooth = tv * acc
+        mm = b1 * m[r, c] + (1 - b1) * g
+        vv = b2 * v[r, c] + (1 - b2) * g * g
+        m[r, c] = mm
+        v[r, c] = vv
+        param[r, c] -= lr * (mm / c1) / (np.sqrt(vv / c2) + eps) + smooth
+        buf[r, c] = 0.0
+
+
+ADAM_CHUNKS = 16
+
+
+@njit(cache=True)
+def adam_chunk_starts(rows, res, n_chunks):
+    """Where each of the sweep's chunks starts in ``rows`` (and where the last ends).
+
+    A chunk is a run of whole x-slabs of the grid (never empty as a slab range, whether or not
+    it holds rows), cut near equal shares of the rows. A row's x-neighbours lie in its own slab's
+    neighbours, so they are in its own chunk or the next one over, never two chunks away."""
+    n = rows.shape[0]
+    k_n = min(n_chunks, res)
+    rr = res * res
+    slab = np.empty(k_n + 1, np.int64)
+    slab[0] = 0
+    slab[k_n] = res
+    for k in range(1, k_n):
+        q = rows[min(n - 1, k * n // k_n)] // rr if n > 0 else 0
+        slab[k] = min(max(q, slab[k - 1] + 1), res - (k_n - k))
+    return np.searchsorted(rows, slab * rr)
+
+
 @njit(cache=True, parallel=True)
 def adam_rows(param, buf, m, v, rows, flag, lr, b1, b2, eps, c1, c2, clear_flag, res, tv):
     """Adam on the given ``rows`` of ``param`` (the flagged ones: ``np.flatnonzero(flag)``,
@@ -216,47 +270,24 @@ def adam_rows(param, buf, m, v, rows, flag, lr, b1, b2, eps, c1, c2, clear_flag,
     each touched row's six grid neighbours: a diffusion step (stable for tv < 1/6), the grid
     engine's smoothness prior. It is kept out of Adam, whose step size ignores a gradient's scale.
 
-    The rows are stepped in place, in parallel: a row reads its neighbours as they are, some
-    already stepped (a Gauss-Seidel sweep within each thread's share of the sorted rows). A
-    neighbour in another thread's share could in principle be read before or after that
-    thread steps it; in practice a thread reaches the end of its share long after the next
-    thread passed the start of its own, and trainings repeat bit for bit
-    (``test_the_same_seed_and_steps_train_the_same_model``). Two deterministic variants were
-    measured and not kept: a separate diffusion pass from the table before the step (Jacobi)
-    and red-black passes; both trained tower_yard's flight I (1000 steps) 35-40 % slower
-    (113 and 108 s against 80 s) to the same held-out PSNR."""
-    nc = param.shape[1]
-    rr = res * res
-    for j in prange(rows.shape[0]):
-        r = rows[j]
-        ix, iy, iz = r // rr, (r // res) % res, r % res
-        for c in range(nc):
-            g = buf[r, c]
-            smooth = 0.0
-            if tv > 0:
-                p0 = param[r, c]
-                acc = 0.0
-                if ix > 0:
-                    acc += p0 - param[r - rr, c]
-                if ix < res - 1:
-                    acc += p0 - param[r + rr, c]
-                if iy > 0:
-                    acc += p0 - param[r - res, c]
-                if iy < res - 1:
-                    acc += p0 - param[r + res, c]
-                if iz > 0:
-                    acc += p0 - param[r - 1, c]
-                if iz < res - 1:
-                    acc += p0 - param[r + 1, c]
-                smooth = tv * acc
-            mm = b1 * m[r, c] + (1 - b1) * g
-            vv = b2 * v[r, c] + (1 - b2) * g * g
-            m[r, c] = mm
-            v[r, c] = vv
-            param[r, c] -= lr * (mm / c1) / (np.sqrt(vv / c2) + eps) + smooth
-            buf[r, c] = 0.0
-        if clear_flag:
-            flag[r] = False
+    The rows are stepped in place, a Gauss-Seidel sweep: a row reads its neighbours as they are,
+    those before it in the sweep already stepped. The sorted rows are cut into
+    :data:`ADAM_CHUNKS` chunks of whole x-slabs (:func:`adam_chunk_starts`); the even chunks are
+    swept in parallel, then the odd ones, each chunk in order by one thread. No thread reads a
+    row another thread is writing, so a training repeats bit for bit whatever the threads'
+    timing and their number. (Stepping all rows in parallel, in place, let a row read a
+    neighbour that another thread had or had not yet stepped: on a 2-core CI machine two
+    trainings of the same seed and steps disagreed. A separate diffusion pass from the table as
+    it was (Jacobi) trained tower_yard's flight I 35-40 % slower to the same held-out PSNR.)"""
+    starts = adam_chunk_starts(rows, res, ADAM_CHUNKS)
+    n_chunks = starts.shape[0] - 1
+    for parity in range(2):
+        for h in prange((n_chunks + 1 - parity) // 2):
+            k = 2 * h + parity
+            for j in range(starts[k], starts[k + 1]):
+                _adam_row(param, buf, m, v, rows[j], lr, b1, b2, eps, c1, c2, res, tv)
+                if clear_flag:
+                    flag[rows[j]] = False
     return rows.shape[0]
 
 

@@ -119,3 +119,46 @@ def test_adam_kernel_formula():
     assert n == 2
     assert np.allclose(p, [[-0.1, 0.1], [0, 0], [-0.1, -0.1]], atol=1e-5)
     assert not flag.any() and not buf.any()
+
+
+def test_adam_sweep_chunks_keep_x_neighbours_out_of_a_same_parity_chunk():
+    # the even chunks are swept at once, then the odd: a row's x-neighbour must never sit in
+    # another chunk of its own parity, or two threads would write and read it together
+    rng = np.random.default_rng(0)
+    for res, n in ((5, 7), (16, 0), (16, 3), (40, 2000), (40, 60000)):
+        rows = np.unique(rng.integers(0, res**3, n))
+        starts = _kernels.adam_chunk_starts(rows, res, _kernels.ADAM_CHUNKS)
+        assert starts[0] == 0 and starts[-1] == len(rows) and np.all(np.diff(starts) >= 0)
+        chunk_of_slab = {}
+        for k in range(len(starts) - 1):
+            for r in rows[starts[k]:starts[k + 1]]:
+                chunk_of_slab.setdefault(r // res**2, set()).add(k)
+        assert all(len(ks) == 1 for ks in chunk_of_slab.values())
+        owner = {s: ks.pop() for s, ks in chunk_of_slab.items()}
+        for s, k in owner.items():
+            for nb in (s - 1, s + 1):
+                if nb in owner:
+                    assert owner[nb] == k or abs(owner[nb] - k) == 1, (res, n, s, nb)
+
+
+def test_adam_kernel_diffusion_is_the_documented_in_place_sweep():
+    # every row touched, no gradient: the step is the diffusion alone, each row's from its
+    # neighbours as the sweep left them (even chunks, then odd, each in row order)
+    res, tv = 6, 0.1
+    rng = np.random.default_rng(1)
+    p = rng.standard_normal((res**3, 2)).astype(np.float32)
+    want = p.astype(np.float64)
+    buf, m, v = np.zeros_like(p), np.zeros_like(p), np.zeros_like(p)
+    rows = np.arange(res**3)
+    flag = np.ones(res**3, bool)
+    starts = _kernels.adam_chunk_starts(rows, res, _kernels.ADAM_CHUNKS)
+    order = [j for par in (0, 1) for k in range(par, len(starts) - 1, 2) for j in range(starts[k], starts[k + 1])]
+    for r in order:
+        ix, iy, iz = r // res**2, (r // res) % res, r % res
+        nbs = [((ix + dx) * res + iy + dy) * res + iz + dz
+               for dx, dy, dz in ((-1, 0, 0), (1, 0, 0), (0, -1, 0), (0, 1, 0), (0, 0, -1), (0, 0, 1))
+               if 0 <= ix + dx < res and 0 <= iy + dy < res and 0 <= iz + dz < res]
+        want[r] -= tv * sum(want[r] - want[nb] for nb in nbs)
+    _kernels.adam_rows(p, buf, m, v, rows, flag, 0.1, 0.9, 0.99, 1e-15, 0.1, 0.01, True, res, tv)
+    assert np.allclose(p, want, atol=1e-5)
+    assert not flag.any()
