@@ -64,12 +64,16 @@ class OccupancyMap:
             occ &= inside[0][:, None, None] & inside[1][None, :, None] & inside[2][None, None, :]
         return cls.from_occupied(lo + 0.5 * cell_m, cell_m, occ)
 
-    def clearance(self, points) -> np.ndarray:
-        """Clearance (m) at each point (nearest cell); 0 outside the map."""
+    def cells(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """Each point's nearest cell (N x 3 indices) and whether that cell lies in the map."""
         p = np.atleast_2d(np.asarray(points, float))
         idx = np.round((p - self.lo) / self.cell_m).astype(int)
-        inside = np.all((idx >= 0) & (idx < np.array(self.occupied.shape)), axis=1)
-        out = np.zeros(len(p))
+        return idx, np.all((idx >= 0) & (idx < np.array(self.occupied.shape)), axis=1)
+
+    def clearance(self, points) -> np.ndarray:
+        """Clearance (m) at each point (nearest cell); 0 outside the map."""
+        idx, inside = self.cells(points)
+        out = np.zeros(len(idx))
         i = idx[inside]
         out[inside] = self.clearance_m[i[:, 0], i[:, 1], i[:, 2]]
         return out

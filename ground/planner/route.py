@@ -131,11 +131,8 @@ class LegChecker:
         return self._free
 
     def _cell(self, p) -> tuple[int, int, int] | None:
-        occ = self.occupancy
-        idx = np.round((np.asarray(p, float) - occ.lo) / occ.cell_m).astype(int)
-        if np.any(idx < 0) or np.any(idx >= np.array(occ.occupied.shape)):
-            return None
-        return tuple(int(i) for i in idx)
+        idx, inside = self.occupancy.cells(p)
+        return tuple(int(i) for i in idx[0]) if inside[0] else None
 
     def _label_at(self, p) -> int:
         c = self._cell(p)
