@@ -539,8 +539,58 @@ def train_backward(counts, cap, g_rgb, g_acc, g_dist, out_rgb, out_acc, basis, n
 
 
 @njit(cache=True)
-def grid_backward_slots(xg, counts, cap, res, bound, g_d, g_c, buf_d, buf_c, flag):
-    """:func:`grid_backward` over the slotted samples of :func:`train_forward`."""
-    for r in range(counts.shape[0]):
+def slot_slab_shares(xg, counts, cap, res, bound, n_shares):
+    """Cut the grid's x-slabs into ``n_shares`` runs (``n_shares + 1`` slab bounds) of about
+    equal numbers of slotted samples (counted on every 8th ray)."""
+    hist = np.zeros(res, np.int64)
+    for r in range(0, counts.shape[0], 8):
         for i in range(counts[r]):
-            _scatter(xg, r * cap + i, res, bound, g_d, g_c, buf_d, buf_c, flag)
+            ix, _ = _cell(xg[r * cap + i, 0], res, bound)
+            hist[ix] += 1
+    total = hist.sum()
+    bounds = np.full(n_shares + 1, res, np.int64)
+    bounds[0] = 0
+    k, run = 1, 0
+    for sx in range(res):
+        run += hist[sx]
+        while k < n_shares and run * n_shares >= k * total:
+            bounds[k] = sx + 1
+            k += 1
+    return bounds
+
+
+@njit(cache=True, parallel=True)
+def grid_backward_slots(xg, counts, cap, res, bound, g_d, g_c, buf_d, buf_c, flag, n_shares):
+    """:func:`grid_backward` over the slotted samples of :func:`train_forward`, in parallel
+    (``n_shares``: the number of threads, ``numba.get_num_threads()``).
+
+    Each thread owns a run of the grid's x-slabs (:func:`slot_slab_shares`) and goes through
+    every sample in order, adding only to the corner rows in its own slabs. A row so receives
+    its additions in the samples' order, as one thread going through them all would add them:
+    the sums are the same bit for bit whatever the number of threads (a scatter over samples
+    shared among threads would add in the threads' order, and need atomics)."""
+    nc = buf_c.shape[1]
+    bounds = slot_slab_shares(xg, counts, cap, res, bound, n_shares)
+    for k in prange(n_shares):
+        lo, hi = bounds[k], bounds[k + 1]
+        for r in range(counts.shape[0]):
+            for i in range(counts[r]):
+                p = r * cap + i
+                ix, fx = _cell(xg[p, 0], res, bound)
+                if ix + 1 < lo or ix >= hi:
+                    continue
+                iy, fy = _cell(xg[p, 1], res, bound)
+                iz, fz = _cell(xg[p, 2], res, bound)
+                for a in range(2):
+                    if ix + a < lo or ix + a >= hi:
+                        continue
+                    wa = fx if a else 1.0 - fx
+                    for b in range(2):
+                        wb = fy if b else 1.0 - fy
+                        for e in range(2):
+                            w = wa * wb * (fz if e else 1.0 - fz)
+                            row = ((ix + a) * res + iy + b) * res + iz + e
+                            flag[row] = True
+                            buf_d[row, 0] += w * g_d[p]
+                            for c in range(nc):
+                                buf_c[row, c] += w * g_c[p, c]

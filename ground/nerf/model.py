@@ -298,6 +298,8 @@ class _FusedRender(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, g_rgb, g_acc, g_depth, g_dist, _g_n):
+        import numba
+
         from . import _kernels
 
         counts, cap, rgb, acc, basis, xg, sigma, delta, col, trans, dsp, ts = ctx.saved
@@ -311,6 +313,7 @@ class _FusedRender(torch.autograd.Function):
         _kernels.train_backward(counts, cap, g_rgb, g_acc, g_dist, rgb, acc, basis, f.n_sh, sigma, delta, col, trans,
                                 dsp, ts, g_d, g_c)
         sink = f.ensure_grad_sink()
-        _kernels.grid_backward_slots(xg, counts, cap, f.res, f.bound, g_d, g_c, sink.density, sink.colour, sink.flag)
+        _kernels.grid_backward_slots(xg, counts, cap, f.res, f.bound, g_d, g_c, sink.density, sink.colour, sink.flag,
+                                     numba.get_num_threads())
         ctx.saved = None
         return None, None, None, None, None, None

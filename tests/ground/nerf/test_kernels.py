@@ -162,3 +162,24 @@ def test_adam_kernel_diffusion_is_the_documented_in_place_sweep():
     _kernels.adam_rows(p, buf, m, v, rows, flag, 0.1, 0.9, 0.99, 1e-15, 0.1, 0.01, True, res, tv)
     assert np.allclose(p, want, atol=1e-5)
     assert not flag.any()
+
+
+def test_parallel_slot_scatter_adds_in_the_samples_order_whatever_the_threads():
+    # the same sums, bit for bit, as one thread adding every sample in order (grid_backward over
+    # the filled slots), for any number of slab shares; and every x-slab owned by one share
+    rng = np.random.default_rng(2)
+    res, bound, cap, n_rays = 20, 1.0, 12, 300
+    counts = rng.integers(0, cap + 1, n_rays).astype(np.int64)
+    xg = (rng.standard_normal((n_rays * cap, 3)) * 0.5).clip(-1.2, 1.2).astype(np.float32)
+    g_d = rng.standard_normal(n_rays * cap).astype(np.float32)
+    g_c = rng.standard_normal((n_rays * cap, 3)).astype(np.float32)
+    filled = np.concatenate([r * cap + np.arange(c) for r, c in enumerate(counts)])
+    want = (np.zeros((res**3, 1), np.float32), np.zeros((res**3, 3), np.float32), np.zeros(res**3, bool))
+    _kernels.grid_backward(xg[filled], res, bound, g_d[filled], g_c[filled], *want)
+    for shares in (1, 2, 3, 7):
+        bounds = _kernels.slot_slab_shares(xg, counts, cap, res, bound, shares)
+        assert bounds[0] == 0 and bounds[-1] == res and np.all(np.diff(bounds) >= 0) and len(bounds) == shares + 1
+        got = (np.zeros((res**3, 1), np.float32), np.zeros((res**3, 3), np.float32), np.zeros(res**3, bool))
+        _kernels.grid_backward_slots(xg, counts, cap, res, bound, g_d, g_c, *got, shares)
+        for a, b in zip(got, want):
+            assert np.array_equal(a, b), shares
