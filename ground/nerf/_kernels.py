@@ -181,13 +181,18 @@ def grid_density(xg, res, bound, dens, out_d):
 
 
 @njit(cache=True, inline="always")
-def _scatter(xg, p, res, bound, g_d, g_c, buf_d, buf_c, flag):
-    """Add sample ``p``'s gradient to its 8 corner rows, trilinearly weighted; flag them."""
+def _scatter(xg, p, res, bound, g_d, g_c, buf_d, buf_c, flag, lo, hi):
+    """Add sample ``p``'s gradient to its 8 corner rows, trilinearly weighted; flag them.
+    Only the corners in x-slabs ``lo <= ix < hi`` (all of them: 0, res)."""
     nc = buf_c.shape[1]
     ix, fx = _cell(xg[p, 0], res, bound)
+    if ix + 1 < lo or ix >= hi:
+        return
     iy, fy = _cell(xg[p, 1], res, bound)
     iz, fz = _cell(xg[p, 2], res, bound)
     for a in range(2):
+        if ix + a < lo or ix + a >= hi:
+            continue
         wa = fx if a else 1.0 - fx
         for b in range(2):
             wb = fy if b else 1.0 - fy
@@ -204,7 +209,7 @@ def _scatter(xg, p, res, bound, g_d, g_c, buf_d, buf_c, flag):
 def grid_backward(xg, res, bound, g_d, g_c, buf_d, buf_c, flag):
     """Accumulate the gradient of the lookups into dense buffers; flag the rows touched."""
     for p in range(xg.shape[0]):
-        _scatter(xg, p, res, bound, g_d, g_c, buf_d, buf_c, flag)
+        _scatter(xg, p, res, bound, g_d, g_c, buf_d, buf_c, flag, 0, res)
 
 
 @njit(cache=True, inline="always")
@@ -569,28 +574,8 @@ def grid_backward_slots(xg, counts, cap, res, bound, g_d, g_c, buf_d, buf_c, fla
     its additions in the samples' order, as one thread going through them all would add them:
     the sums are the same bit for bit whatever the number of threads (a scatter over samples
     shared among threads would add in the threads' order, and need atomics)."""
-    nc = buf_c.shape[1]
     bounds = slot_slab_shares(xg, counts, cap, res, bound, n_shares)
     for k in prange(n_shares):
-        lo, hi = bounds[k], bounds[k + 1]
         for r in range(counts.shape[0]):
             for i in range(counts[r]):
-                p = r * cap + i
-                ix, fx = _cell(xg[p, 0], res, bound)
-                if ix + 1 < lo or ix >= hi:
-                    continue
-                iy, fy = _cell(xg[p, 1], res, bound)
-                iz, fz = _cell(xg[p, 2], res, bound)
-                for a in range(2):
-                    if ix + a < lo or ix + a >= hi:
-                        continue
-                    wa = fx if a else 1.0 - fx
-                    for b in range(2):
-                        wb = fy if b else 1.0 - fy
-                        for e in range(2):
-                            w = wa * wb * (fz if e else 1.0 - fz)
-                            row = ((ix + a) * res + iy + b) * res + iz + e
-                            flag[row] = True
-                            buf_d[row, 0] += w * g_d[p]
-                            for c in range(nc):
-                                buf_c[row, c] += w * g_c[p, c]
+                _scatter(xg, r * cap + i, res, bound, g_d, g_c, buf_d, buf_c, flag, bounds[k], bounds[k + 1])
