@@ -31,7 +31,9 @@ class MissionConfig:
     in another, and its held-out 10% PSNR rise from I to II read +2.38 dB in one and +0.87
     in the other. A quiet 2-core CPU does 1000 in 86 s (tower_yard s1), 90 s (monument s2)
     and 99 s (courtyard s0); 1459 on tower_yard s1 planned no better (flight II 13.65 against
-    13.995 dB held-out 10% PSNR, one run each, before the input filter's fix)"""
+    13.995 dB held-out 10% PSNR, one run each, before the input filter's fix). On a slower day
+    (the CI suite 15 min instead of 12) tower_yard took 120 s and courtyard reached the cap at
+    884 steps; with the gradient scatter in parallel, courtyard's 1000 took 128 s that day."""
     train_s_I: float = 150.0
     """flight I's time limit (with ``steps_I``: the steps come first on a quiet machine)"""
     steps_II: int | None = 350
