@@ -327,7 +327,7 @@ def test_antialiasing_trains_and_changes_only_high_contrast_pixels(tiny_blender)
 def test_the_same_seed_and_steps_train_the_same_model(tiny_scene):
     # on a multi-core CPU: the image terms' gradient used to be summed in the threads' order,
     # and the grid Adam's all-parallel in-place sweep let a row read a neighbour another thread
-    # had or had not stepped (2 runs in 3 disagreed on the 2-core CI machine); a last-bit
+    # had or had not stepped (CI failed on it; 2 runs in 3 disagreed on a 2-core machine); a last-bit
     # difference grew into a different model within 20 steps
     ds = load_dataset(tiny_scene, holdout_every=0)
     # 4096 rays: enough for the CPU to split the gradient sums over threads (2048 were not)
