@@ -401,7 +401,8 @@ def render_rays(o, d, t0, t1, step, occ, cells, bound, contracted, n_outer, far,
 @njit(cache=True, parallel=True)
 def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sky, near, inv_ext,
                   res, dens, col, basis, n_sh, shift, min_trans, cap,
-                  out_rgb, out_acc, out_depth, out_dist, counts, s_xg, s_sigma, s_delta, s_col, s_trans, s_dsp, s_t):
+                  out_rgb, out_acc, out_depth, out_dist, counts, s_xg, s_sigma, s_delta, s_col, s_trans, s_dsp, s_t,
+                  coarse, coarse_cells, block):
     """The training forward of :meth:`NerfModel.forward` fused per ray: the same jittered
     samples (``march``), the same stop once transmittance falls to ``min_trans`` (the samples
     the density-only pass would drop), foreground colour, opacity and depth.
@@ -410,8 +411,15 @@ def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer,
     them): grid point, density, segment length, colour, transmittance in front, the
     softplus slope d sigma / d raw, and the distance along the ray (-1 outside the box).
     ``out_dist``: each ray's distortion over its samples inside the box (see
-    :func:`.volume.distortion`)."""
+    :func:`.volume.distortion`).
+
+    Inside the box, a run of samples in an empty ``block``^3-cell block (``coarse``, the
+    occupancy max-pooled) is jumped, stopping one sample short of the block's far face: every
+    jumped sample lies in that block, so each would have failed the occupancy test — the
+    samples kept, and so every output, are the same as marching them all."""
     n = o.shape[0]
+    scale = cells / (2.0 * bound)
+    block_g = block / scale
     for r in prange(n):
         base = r * cap
         m = 0
@@ -424,17 +432,33 @@ def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer,
         te = _outer_start(o, r, t0, t1, near)
         total = n_inner + (n_outer if contracted else 0)
         tmp = np.zeros(3)
-        for k in range(total):
+        dgx, dgy, dgz = d[r, 0] * inv_ext[0], d[r, 1] * inv_ext[1], d[r, 2] * inv_ext[2]
+        k = -1
+        while k + 1 < total:
+            k += 1
             if k < n_inner:
                 t = t0[r] + (k + u[r]) * step
                 if t >= t1[r]:
                     continue
                 seg = step
+                x, y, z = _grid_point(o, d, r, t, inv_ext, contracted)  # the box is inside |x| <= 1
+                bi = min(max(int(np.floor((x + bound) * scale)), 0), cells - 1) // block
+                bj = min(max(int(np.floor((y + bound) * scale)), 0), cells - 1) // block
+                bk = min(max(int(np.floor((z + bound) * scale)), 0), cells - 1) // block
+                if not coarse[(bi * coarse_cells + bj) * coarse_cells + bk]:
+                    t_out = 1e30
+                    for g, dg, b in ((x, dgx, bi), (y, dgy, bj), (z, dgz, bk)):
+                        if abs(dg) > 1e-12:
+                            t_out = min(t_out, ((b + (1.0 if dg > 0 else 0.0)) * block_g - bound - g) / dg)
+                    k_next = min(int(np.floor((t + t_out - t0[r]) / step - u[r])) - 1, n_inner - 1)
+                    if k_next > k:
+                        k = k_next
+                    continue
             else:
                 t, seg = _outer(te, k - n_inner, n_outer, far)
                 if _above_sky(o, d, r, t, inv_ext, sky):
                     continue
-            x, y, z = _grid_point(o, d, r, t, inv_ext, contracted)
+                x, y, z = _grid_point(o, d, r, t, inv_ext, contracted)
             if not _occupied(x, y, z, occ, cells, bound):
                 continue
             if m == cap:  # cannot happen (cap >= the ray's sample count), kept as a bound

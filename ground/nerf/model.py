@@ -169,13 +169,14 @@ class NerfModel(torch.nn.Module):
     # -- rendering
 
     def _coarse_occupancy(self, block: int = 8):
-        """Occupancy of ``block``^3-cell blocks (cached per occupancy grid)."""
+        """Occupancy of ``block``^3-cell blocks, cached per occupancy grid: the cache holds the
+        grid tensor it was made from (an update replaces the tensor; an ``id`` alone could be
+        reused by the new one once the old is freed)."""
         occ = self.occupancy.occ
-        key = (id(occ), occ.shape)
-        if getattr(self, "_coarse_key", None) != key:
+        if getattr(self, "_coarse_src", None) is not occ or self._coarse[2] != block:
             c = torch.nn.functional.max_pool3d(occ.float()[None, None], block, stride=block, ceil_mode=True)[0, 0] > 0
             self._coarse = (c.contiguous().view(-1).numpy(), int(c.shape[0]), block)
-            self._coarse_key = key
+            self._coarse_src = occ
         return self._coarse
 
     @torch.no_grad()
@@ -290,7 +291,8 @@ class _FusedRender(torch.autograd.Function):
                                occ.occ.view(-1).numpy(), occ.res - 1, occ.bound, norm.contracted, sc.n_outer, sc.far,
                                sc.sky(), sc.near, 1.0 / np.asarray(norm.extent, np.float64), f.res, density.detach().numpy(),
                                colour.detach().numpy(), basis, f.n_sh, f.cfg.density_shift, sc.min_transmittance, cap,
-                               rgb, acc, depth, dist, counts, xg, sigma, delta, col, trans, dsp, ts)
+                               rgb, acc, depth, dist, counts, xg, sigma, delta, col, trans, dsp, ts,
+                               *model._coarse_occupancy())
         ctx.saved = (counts, cap, rgb, acc, basis, xg, sigma, delta, col, trans, dsp, ts)
         ctx.field = f
         return (torch.from_numpy(rgb), torch.from_numpy(acc), torch.from_numpy(depth), torch.from_numpy(dist),

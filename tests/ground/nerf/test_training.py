@@ -183,6 +183,46 @@ def test_fused_training_kernel_matches_the_torch_steps(sh_degree, contracted, op
         assert torch.allclose(a, b, atol=1e-4 * scale, rtol=1e-3), (name, float((a - b).abs().max()), scale)
 
 
+@pytest.mark.parametrize("contracted", [True, False])
+def test_the_fused_kernel_jumps_empty_blocks_without_losing_a_sample(contracted, monkeypatch):
+    """Training rays through a sparse field (two blobs in empty space): jumping runs of samples
+    in empty 8^3-cell blocks gives the same outputs and gradients, bit for bit, as testing every
+    sample (the block map forced all occupied)."""
+    from flynerf.ground.nerf.model import NerfModel, SceneNorm
+
+    cfg = ModelConfig(field=FieldConfig(res_schedule=(64,)), sampler=SamplerConfig())
+    m = NerfModel(cfg, SceneNorm((0.0, 0.0, 0.0), 1.0, contracted, (1.0, 1.0, 0.5)), 3, None)
+    g = torch.linspace(-m.field.bound, m.field.bound, m.field.res)
+    x, y, z = torch.meshgrid(g, g, g, indexing="ij")
+    blob = lambda c, r: ((x - c[0]) ** 2 + (y - c[1]) ** 2 + (z - c[2]) ** 2 < r * r)  # noqa: E731
+    inside = blob((0.3, 0.2, -0.1), 0.25) | blob((-0.4, -0.3, 0.2), 0.15)
+    m.field.density.data = torch.where(inside, 6.0, -30.0).reshape(-1, 1)
+    m.field.colour.data = torch.randn_like(m.field.colour)
+    m.update_occupancy()
+    coarse, cells, block = m._coarse_occupancy()
+    assert 0.005 < coarse.mean() < 0.5  # most blocks empty, some not
+    torch.manual_seed(4)
+    n = 400
+    o = torch.randn(n, 3) * torch.tensor([0.3, 0.3, 0.1]) + torch.tensor([0.0, -2.5, 0.4])
+    d = torch.nn.functional.normalize(torch.tensor([0.0, 2.5, -0.4]) + torch.randn(n, 3) * 0.35, dim=-1)
+    target = torch.rand(n, 3)
+    got = {}
+    for jump in (True, False):
+        if not jump:
+            monkeypatch.setattr(m, "_coarse_occupancy", lambda: (np.ones_like(coarse), cells, block))
+        m.field.grad_sink = None
+        m.zero_grad()
+        out = m(o, d, jitter=torch.Generator().manual_seed(7), fused=True)
+        (((out.rgb - target) ** 2).mean() + 0.3 * out.acc.mean()).backward()
+        s = m.field.grad_sink
+        got[jump] = [out.rgb.detach(), out.acc.detach(), out.depth.detach(), torch.tensor(out.n_samples),
+                     torch.from_numpy(s.density.copy()), torch.from_numpy(s.colour.copy())]
+    assert int(got[True][3]) > n // 2  # many rays cross the blobs
+    assert float(got[True][1].max()) > 0.5
+    for name, a, b in zip(["rgb", "acc", "depth", "samples", "density grad", "colour grad"], got[True], got[False]):
+        assert torch.equal(a, b), name
+
+
 def test_distortion_is_the_double_sum_and_prefers_one_thin_surface():
     """The per-ray distortion against its definition, sum_ij w_i w_j |t_i - t_j| + 1/3 sum w_i^2
     delta_i, over the inner samples only; and one thin surface costs less than two layers."""
