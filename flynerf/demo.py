@@ -135,8 +135,9 @@ def main(argv: list[str]) -> int:
     else:
         print(f"report: {result['report']}")
         for k in ("psnr_q25_I", "psnr_q10_I", "psnr_q05_I", "psnr_q25_II", "psnr_q10_II", "psnr_q05_II",
-                  "psnr_q10_random", "psnr_q10_farthest", "psnr_q10_oracle", "oracle_map_spearman_psnr",
+                  "psnr_q10_random", "psnr_q10_farthest", "psnr_q10_oracle", "psnr_q10_rise", "psnr_q10_lead_random",
+                  "psnr_q10_lead_farthest", "psnr_q10_lead_oracle", "oracle_map_spearman_psnr",
                   "n_survey_images", "n_extra_images", "wall_s"):
             if k in result:
-                print(f"  {k:18} {result[k]}")
+                print(f"  {k:24} {result[k]}")
     return 0

@@ -102,6 +102,11 @@ class MissionConfig:
     counts in the report)"""
     # candidates, quality map and filter
     candidate_increment_m: float = 4.0
+    """the candidate lattice's spacing (:class:`flynerf.ground.planner.CandidateConfig`). 3 m
+    (586 candidates in five layers, 2 / 5 / 8 / 11 / 14 m, instead of 251 in four), tried on
+    courtyard s0 from the same flight I, held-out 10% PSNR II / random / farthest: 18.15 /
+    18.05 / 17.67 against 19.34 / 18.18 / 18.04 at 4 m (one run each; the quality map took
+    2.2 times as long): the plan sent four captures to 11 m and kept most at 2 m"""
     min_alt_m: float = 2.0
     clearance_m: float = 1.5
     occupancy_cell_m: float = 0.5

@@ -166,6 +166,22 @@ def _cloud_figure(m) -> str:
     return _png(fig)
 
 
+def headline(numbers: dict) -> dict:
+    """The comparisons the mission is judged by, on the held-out 10% PSNR quantile: flight II's
+    rise over flight I (``psnr_q10_rise``) and its lead over each baseline trained with the same
+    number of extra images (``psnr_q10_lead_<arm>``), in dB; only those whose figures exist."""
+    out = {}
+    ii = numbers.get("psnr_q10_II")
+    if ii is None:
+        return out
+    if numbers.get("psnr_q10_I") is not None:
+        out["psnr_q10_rise"] = round(ii - numbers["psnr_q10_I"], 3)
+    for arm in ARMS:
+        if arm not in ("I", "II") and numbers.get(f"psnr_q10_{arm}") is not None:
+            out[f"psnr_q10_lead_{arm}"] = round(ii - numbers[f"psnr_q10_{arm}"], 3)
+    return out
+
+
 def write_report(m) -> dict:
     out = m.out
     rec = m.records
@@ -189,6 +205,7 @@ def write_report(m) -> dict:
         for model in ("I", "II"):
             if f"candidates/{model}" in q:
                 numbers[f"psnr_q10_{model}_candidates"] = q[f"candidates/{model}"]["psnr_q10"]
+        numbers.update(headline(numbers))
         rows = []
         for key, v in q.items():
             rows.append(f"<tr><td>{key}</td><td>{v['n']}</td><td>{v['psnr_q25']:.2f}</td><td>{v['psnr_q10']:.2f}</td>"
@@ -202,6 +219,11 @@ def write_report(m) -> dict:
                     "<table border=1 cellpadding=4><tr><th>poses/model</th><th>n</th>"
                     "<th>q0.25</th><th>q0.10</th><th>q0.05</th><th>mean</th><th>SSIM q0.10</th><th>SSIM mean</th></tr>"
                     + "".join(rows) + "</table>")
+        if "psnr_q10_rise" in numbers:
+            leads = [f"{numbers[k]:+.2f} dB over {k.rsplit('_', 1)[1]}" for k in
+                     ("psnr_q10_lead_random", "psnr_q10_lead_farthest", "psnr_q10_lead_oracle") if k in numbers]
+            body.append(f"<p><b>Held-out 10% PSNR: flight II {numbers['psnr_q10_rise']:+.2f} dB over flight I"
+                        + ("; " + ", ".join(leads) if leads else "") + ".</b></p>")
         if "oracle_map" in rec:
             body.append(f"<p>The quality map against the truth: Spearman rank correlation "
                         f"{rec['oracle_map']['map_spearman_psnr']:.3f} with the true PSNR of the "

@@ -30,6 +30,8 @@ def test_demo_mission_end_to_end_then_rerun_skips(procs, tmp_path):
     for k in ("psnr_q25_I", "psnr_q10_I", "psnr_q05_I", "psnr_q25_II", "psnr_q10_II", "psnr_q05_II",
               "psnr_q10_random", "psnr_q10_farthest", "wall_s"):
         assert isinstance(result[k], float), k
+    assert result["psnr_q10_rise"] == pytest.approx(result["psnr_q10_II"] - result["psnr_q10_I"], abs=2e-3)
+    assert result["psnr_q10_lead_farthest"] == pytest.approx(result["psnr_q10_II"] - result["psnr_q10_farthest"], abs=2e-3)
     assert result["n_survey_images"] == 12 and 1 <= result["n_extra_images"] <= 4
     assert result["scene"] == "courtyard" and result["seed"] == 0
     m = out / "mission"

@@ -1,8 +1,8 @@
-"""The report's per-altitude table, on hand-made numbers."""
+"""The report's per-altitude table and headline comparisons, on hand-made numbers."""
 
 import pytest
 
-from flynerf.ground.mission.report import by_altitude
+from flynerf.ground.mission.report import by_altitude, headline
 
 
 def test_bands_split_the_altitude_range_and_average_each_model():
@@ -21,3 +21,11 @@ def test_empty_bands_are_left_out_and_bad_input_is_refused():
         by_altitude([1.0, 2.0, 3.0], {"II": [1.0, 2.0]})
     with pytest.raises(ValueError, match="bands"):
         by_altitude([1.0], {"I": [1.0]}, bands=0)
+
+
+def test_the_headline_is_flight_II_against_flight_I_and_each_baseline_that_ran():
+    numbers = {"psnr_q10_I": 13.0, "psnr_q10_II": 17.6, "psnr_q10_random": 14.4, "psnr_q10_farthest": 17.9,
+               "psnr_q25_II": 19.0}
+    assert headline(numbers) == {"psnr_q10_rise": 4.6, "psnr_q10_lead_random": 3.2, "psnr_q10_lead_farthest": -0.3}
+    assert headline({**numbers, "psnr_q10_oracle": 17.0})["psnr_q10_lead_oracle"] == 0.6
+    assert headline({"psnr_q10_I": 13.0}) == {}  # no flight II yet: nothing to compare
