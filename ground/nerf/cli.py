@@ -56,7 +56,8 @@ def train_config(a):
 
 def add_train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=None, help="training steps")
-    p.add_argument("--seconds", type=float, default=None, help="training time budget")
+    p.add_argument("--seconds", type=float, default=None,
+                   help="training time budget (with --steps: a time limit only; the schedule follows the steps)")
     p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (a GPU runs the torch backend)")
     p.add_argument("--mixed-precision", choices=("auto", "on", "off"), default="auto",
                    help="bfloat16 autocast of the forward pass (auto: on CUDA only)")

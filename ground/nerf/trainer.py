@@ -388,7 +388,14 @@ class Trainer:
             checkpoint_dir: Path | None = None, checkpoint_every_s: float = 60.0,
             should_stop=None) -> dict:
         """Train until the time or step budget is used (counting what a resumed run used), or
-        until ``should_stop()`` is true (checked each step; the checkpoint is written then)."""
+        until ``should_stop()`` is true (checked each step; the checkpoint is written then).
+
+        With a step budget the schedule (learning-rate decay, grid upsampling) follows the steps
+        alone and ``seconds``, if given, only stops the run early: so the same seed, data and
+        steps train the same model on a quiet machine and a busy one. (When the schedule ran on
+        whichever budget was further along, the first seconds — compilation, a slow first step —
+        put the time ahead of the steps, and two runs of one survey, the same images and poses
+        and 400 steps each, trained different NeRFs.) With only a time budget it follows the time."""
         if seconds is None and steps is None:
             raise ValueError("give a time budget (seconds) or a step budget (steps)")
         sched = self.model.cfg.field.res_schedule
@@ -400,8 +407,8 @@ class Trainer:
         while True:
             now = time.perf_counter()
             self.elapsed_s = now - t_start
-            frac = max(self.elapsed_s / seconds if seconds else 0.0, self.step / steps if steps else 0.0)
-            if frac >= 1.0 or (should_stop is not None and should_stop()):
+            frac = self.step / steps if steps else self.elapsed_s / seconds
+            if frac >= 1.0 or (seconds and self.elapsed_s >= seconds) or (should_stop is not None and should_stop()):
                 break
             while self.level < len(ups) and self.level + 1 < len(sched) and frac >= ups[self.level]:
                 self.level += 1

@@ -11,8 +11,9 @@ DO_REPOSITION (goto), SET_MESSAGE_INTERVAL, Offboard position setpoints, and moc
 in the last 0.5 s, arming outside the geofence or on an empty battery, takeoff while disarmed.
 
 Kinematics are simple (a point mass that accelerates toward its target with capped speed and
-acceleration, yaw at a capped rate), on the vehicle's own clock; the battery drains with
-flight time; wind and pose noise can be added to what it reports.
+acceleration, yaw at a capped rate, an approach ending on the target itself), on the vehicle's
+own clock; the battery drains with flight time; wind and pose noise can be added to what it
+reports.
 """
 
 from __future__ import annotations
@@ -205,6 +206,19 @@ class SimVehicle:
 
     # -- physics
 
+    def _arrives(self, dt: float) -> bool:
+        """Whether this step ends the approach on the target itself: with no wind, once the target
+        is nearer than the braking profile's step (2 a dt^2, about 2 mm at 50 Hz). Without it the
+        point mass crept up on its target and then hovered within half a millimetre of it, never
+        on it; the survey's photos were taken 23 to 36 mm short of their waypoints, where the
+        moment of the photo left it, and two surveys of one seed differed by up to 8 mm. (The stop
+        is one step from about 0.16 m/s, more than the acceleration cap allows, over a fraction of
+        a millimetre.)"""
+        s, c = self.s, self.cfg
+        if any(c.wind_mps) or s.target is None:
+            return False
+        return float(np.linalg.norm(s.target - s.pos)) <= 2.0 * c.max_accel_mps2 * dt * dt
+
     def _physics(self, dt: float) -> None:
         s, c = self.s, self.cfg
         if s.armed and not s.landed:
@@ -221,6 +235,8 @@ class SimVehicle:
             s.target = np.array([s.pos[0], s.pos[1], 0.0])
         if not s.armed or s.target is None:
             s.vel[:] = 0
+        elif self._arrives(dt):
+            s.pos, s.vel = s.target.astype(float), np.zeros(3)
         else:
             err = s.target - s.pos
             dist = np.linalg.norm(err)

@@ -4,6 +4,7 @@ import asyncio
 import math
 import socket
 
+import numpy as np
 import pytest
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
@@ -101,3 +102,32 @@ def test_refusals_are_clear_errors():
             await act.arm()
 
     fly(arm_outside, outside)
+
+
+def test_an_approach_ends_on_the_target_itself_and_stays_there():
+    # the point mass used to circle its target a few millimetres off, so where a photo caught
+    # it depended on the moment; now the last step lands on it (without wind)
+    v = SimVehicle(udp_port(), VehicleConfig())
+    try:
+        s = v.s
+        s.armed, s.landed, s.mode = True, False, "HOLD"
+        s.pos, s.target = np.array([0.0, 0.0, -5.0]), np.array([3.0, -2.0, -6.5])
+        dt = 1.0 / v.cfg.rate_hz
+        for _ in range(int(10 / dt)):
+            v._physics(dt)
+        assert np.array_equal(s.pos, s.target) and not s.vel.any()
+        for _ in range(50):
+            v._physics(dt)
+        assert np.array_equal(s.pos, s.target)
+    finally:
+        v.stop()
+    windy = SimVehicle(udp_port(), VehicleConfig(wind_mps=(0.5, 0.0, 0.0)))
+    try:
+        s = windy.s
+        s.armed, s.landed, s.mode = True, False, "HOLD"
+        s.pos, s.target = np.array([0.0, 0.0, -5.0]), np.array([3.0, -2.0, -6.5])
+        for _ in range(500):
+            windy._physics(dt)
+        assert not np.array_equal(s.pos, s.target)  # wind: no snapping onto the target
+    finally:
+        windy.stop()

@@ -381,6 +381,37 @@ def test_the_same_seed_and_steps_train_the_same_model(tiny_scene):
         assert torch.equal(a, models[1][k]), k
 
 
+def test_a_time_limit_beside_a_step_budget_does_not_move_the_schedule(tiny_scene, monkeypatch):
+    # a slow start (compilation, a first step of seconds) used to put the time ahead of the steps,
+    # and the learning-rate decay and upsampling followed it: two runs of one survey, the same
+    # images and steps, trained different NeRFs
+    import types
+
+    from flynerf.ground.nerf import trainer as trainer_mod
+
+    ds = load_dataset(tiny_scene, holdout_every=0)
+    cfg = TrainConfig(rays_per_step=1024, model=ModelConfig(field=FieldConfig(res_schedule=(24, 32), upsample_at=(0.5,))))
+    models = []
+    for slow_start in (False, True):
+        clock = {"t": 0.0, "calls": 0}
+
+        def perf_counter(slow=slow_start):
+            clock["calls"] += 1
+            clock["t"] += 3.0 if slow and clock["calls"] < 6 else 1e-3  # a slow start, then quick steps
+            return clock["t"]
+
+        monkeypatch.setattr(trainer_mod, "time", types.SimpleNamespace(perf_counter=perf_counter))
+        tr = Trainer(ds, cfg, log=lambda m: None)
+        info = tr.fit(steps=30, seconds=100.0, progress=False)
+        assert info["steps"] == 30  # the time limit was not reached
+        models.append({k: v.detach().clone() for k, v in tr.model.named_parameters()})
+    for k, a in models[0].items():
+        assert torch.equal(a, models[1][k]), k
+    ticks = iter(range(10**6))
+    monkeypatch.setattr(trainer_mod, "time", types.SimpleNamespace(perf_counter=lambda: 20.0 * next(ticks)))
+    assert Trainer(ds, cfg, log=lambda m: None).fit(steps=30, seconds=100.0, progress=False)["steps"] < 30  # but it stops a run
+
+
 def test_appearance_absorbs_an_exposure_change(tiny_scene, tmp_path):
     # half the frames 25 % darker, as a camera with auto exposure gives them: the per-image
     # transforms at the default regularisation must take most of that on themselves
