@@ -98,6 +98,7 @@ def main(argv: list[str]) -> int:
         start("agent", ["onboard", "agent", "--drone", "drone1", "--store", str(out / "drone-store"),
                         "--mavsdk", f"udpin://127.0.0.1:{vport}", "--sim-scene", a.scene,
                         "--sim-truth", f"127.0.0.1:{tport}", "--downscale", str(a.downscale), "--survey", str(survey), "--survey-speed", "5",
+                        "--still", "0.1",  # photos in a hover: the same poses in every run of a seed
                         "--plan-key", str(key), f"--geofence={_csv(lo)},{_csv(hi)}",
                         "--listen", f"tcp/127.0.0.1:{zport}", *z])
         sets = [x for s in a.set for x in ("--set", s)] + (["--rerun", a.rerun] if a.rerun else [])

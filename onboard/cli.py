@@ -69,6 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--survey", type=Path, default=None, help="poses JSON of the survey flown at start")
     g.add_argument("--survey-flight", default="survey", help="flight id of the survey")
     g.add_argument("--survey-speed", type=float, default=3.0)
+    g.add_argument("--still", type=float, default=None, metavar="MPS",
+                   help="a waypoint is reached only once the vehicle is also slower than this (a photo in a hover)")
     g.add_argument("--station", default="ground1", help="the ground station whose plans are flown")
     g.add_argument("--plan-key", type=Path, default=None, help="key file: refuse plans not signed with it")
     g.add_argument("--geofence", type=floats(6), default=None, help="x0,y0,z0,x1,y1,z1 world box plans must stay in")
@@ -224,7 +226,7 @@ async def _agent(a, stop_flag: threading.Event) -> int:
         link = DroneLink(session, a.drone, store)
         streamer = FrameStreamer(store, link, a.drone, a.survey_flight, a.jpeg_quality)
         try:
-            async with Flight(FlightConfig(address=a.mavsdk, waypoint_timeout_s=120)) as f:
+            async with Flight(FlightConfig(address=a.mavsdk, waypoint_timeout_s=120, still_mps=a.still)) as f:
                 src = await _pose_source(a, f)
                 svc = AgentService(ServiceConfig(a.drone, a.survey_flight, survey_speed_mps=a.survey_speed,
                                                  exit_after_plans=a.exit_after_plans),

@@ -46,6 +46,12 @@ class FlightConfig:
     yaw_tolerance_deg: float = 5.0
     settle_s: float = 0.3
     """how long the vehicle must stay within tolerance for a waypoint to count as reached"""
+    still_mps: float | None = None
+    """when set, a waypoint counts as reached only while the vehicle is also this slow (a photo
+    taken in a hover, not on the way in). The loopback demo sets 0.1: the simulated vehicle is
+    slower than that only once it sits on its waypoint, so a seed's survey photos are taken at
+    the same poses in every run (the first waypoint, reached from the take-off, was otherwise
+    caught 31 mm short in one run of four)"""
     link_timeout_s: float = 2.0
     min_battery_pct: float = 20.0
     speed_mps: float = 2.0
@@ -243,7 +249,7 @@ class Flight:
             await self._call(step, self.offboard.set_position_ned(PositionNedYaw(*map(float, ned), float(yaw_deg))))
             err = float(np.linalg.norm(self.state.position_m - goal))
             yaw_err = abs((self.state.yaw_deg - yaw_deg + 180) % 360 - 180)
-            if err < self.cfg.position_tolerance_m and yaw_err < self.cfg.yaw_tolerance_deg:
+            if err < self.cfg.position_tolerance_m and yaw_err < self.cfg.yaw_tolerance_deg and self._still():
                 since = since or time.monotonic()
                 if time.monotonic() - since >= self.cfg.settle_s:
                     return err
@@ -252,6 +258,10 @@ class Flight:
             if time.monotonic() > deadline:
                 raise FlightError(f"{step}: not reached within {self.cfg.waypoint_timeout_s:.0f} s (error {err:.2f} m)")
             await asyncio.sleep(period)
+
+    def _still(self) -> bool:
+        v = self.state.velocity_mps
+        return self.cfg.still_mps is None or (v is not None and float(np.linalg.norm(v)) <= self.cfg.still_mps)
 
     async def fly_poses(self, poses: list[CapturePose], on_reached=None, speed_mps: float | None = None) -> list[float]:
         """Fly capture poses in order; ``on_reached(i, pose)`` is awaited at each. Errors end

@@ -29,7 +29,10 @@ def run(body, vcfg=VehicleConfig(), fcfg_kw=None, timeout_s=120):
     asyncio.run(asyncio.wait_for(main(), timeout_s))
 
 
-def test_survey_rectangle_waypoints_reached():
+@pytest.mark.parametrize("still_mps", [None, 0.1])
+def test_survey_rectangle_waypoints_reached(still_mps):
+    # with still_mps the vehicle is caught in its hover: the simulated one then sits on the
+    # waypoint itself, so a survey's photos have the same poses in every run
     poses = rectangle_survey((-3, -2), (3, 2), 4.0, (0, 0, 0), margin_m=1.0, n_poses=8)
     reached = []
 
@@ -44,10 +47,10 @@ def test_survey_rectangle_waypoints_reached():
         assert max(errors) <= 0.3
         await f.land()
 
-    run(body)
+    run(body, fcfg_kw={"still_mps": still_mps})
     assert len(reached) == len(poses)
     for (pos, yaw), pose in zip(reached, poses):
-        assert np.linalg.norm(pos - pose.position_m) <= 0.3  # the vehicle's true position
+        assert np.linalg.norm(pos - pose.position_m) <= (0.3 if still_mps is None else 1e-4)  # the true position
         assert abs((yaw - pose.yaw_deg + 180) % 360 - 180) <= 6
 
 
