@@ -206,6 +206,8 @@ async def _agent(a, stop_flag: threading.Event) -> int:
     from .store import CaptureStore
     from .stream import FrameStreamer
 
+    if a.still is not None and not a.still > 0:
+        raise SystemExit(f"flynerf onboard agent: --still must be a speed above 0 m/s, got {a.still}")
     if a.camera == "sim":
         camera, intr = _sim_camera(a)
     elif a.camera == "realsense" or a.camera.startswith("realsense:"):

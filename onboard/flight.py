@@ -256,7 +256,12 @@ class Flight:
             else:
                 since = None
             if time.monotonic() > deadline:
-                raise FlightError(f"{step}: not reached within {self.cfg.waypoint_timeout_s:.0f} s (error {err:.2f} m)")
+                why = f"error {err:.2f} m"
+                if not self._still():
+                    v = self.state.velocity_mps
+                    why += (", no velocity telemetry" if v is None else
+                            f", speed {np.linalg.norm(v):.2f} m/s over the still limit {self.cfg.still_mps:g}")
+                raise FlightError(f"{step}: not reached within {self.cfg.waypoint_timeout_s:.0f} s ({why})")
             await asyncio.sleep(period)
 
     def _still(self) -> bool:

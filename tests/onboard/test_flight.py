@@ -84,3 +84,14 @@ def test_low_battery_ends_the_flight():
         assert v.s.mode in ("RTL", "LAND")
 
     run(body)
+
+
+def test_a_vehicle_that_never_holds_still_times_out_saying_so():
+    # in wind the simulated vehicle drifts and never sits on its waypoint: with a still limit
+    # it cannot take, the waypoint times out with the speed named, not only the distance
+    async def body(v, f):
+        await f.takeoff(3.0)
+        with pytest.raises(FlightError, match=r"not reached within 4 s \(error .* m/s over the still limit 1e-06\)"):
+            await f.goto(np.array([1.0, 1.0, 3.0]), 0.0)
+
+    run(body, VehicleConfig(wind_mps=(0.4, 0.0, 0.0)), fcfg_kw={"still_mps": 1e-6, "waypoint_timeout_s": 4.0})
