@@ -25,11 +25,14 @@ def _contract(x, y, z):
 
 
 @njit(cache=True, inline="always")
+def _occ_cell(v, cells, bound):
+    """The occupancy cell index of grid coordinate ``v`` along one axis (clamped)."""
+    return min(max(int(np.floor((v + bound) * (cells / (2.0 * bound)))), 0), cells - 1)
+
+
+@njit(cache=True, inline="always")
 def _occupied(x, y, z, occ, cells, bound):
-    scale = cells / (2.0 * bound)
-    i = min(max(int(np.floor((x + bound) * scale)), 0), cells - 1)
-    j = min(max(int(np.floor((y + bound) * scale)), 0), cells - 1)
-    k = min(max(int(np.floor((z + bound) * scale)), 0), cells - 1)
+    i, j, k = _occ_cell(x, cells, bound), _occ_cell(y, cells, bound), _occ_cell(z, cells, bound)
     return occ[(i * cells + j) * cells + k]
 
 
@@ -418,8 +421,7 @@ def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer,
     jumped sample lies in that block, so each would have failed the occupancy test — the
     samples kept, and so every output, are the same as marching them all."""
     n = o.shape[0]
-    scale = cells / (2.0 * bound)
-    block_g = block / scale
+    block_g = block * 2.0 * bound / cells
     for r in prange(n):
         base = r * cap
         m = 0
@@ -442,9 +444,8 @@ def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer,
                     continue
                 seg = step
                 x, y, z = _grid_point(o, d, r, t, inv_ext, contracted)  # the box is inside |x| <= 1
-                bi = min(max(int(np.floor((x + bound) * scale)), 0), cells - 1) // block
-                bj = min(max(int(np.floor((y + bound) * scale)), 0), cells - 1) // block
-                bk = min(max(int(np.floor((z + bound) * scale)), 0), cells - 1) // block
+                ci, cj, ck = _occ_cell(x, cells, bound), _occ_cell(y, cells, bound), _occ_cell(z, cells, bound)
+                bi, bj, bk = ci // block, cj // block, ck // block
                 if not coarse[(bi * coarse_cells + bj) * coarse_cells + bk]:
                     t_out = 1e30
                     for g, dg, b in ((x, dgx, bi), (y, dgy, bj), (z, dgz, bk)):
@@ -454,13 +455,15 @@ def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer,
                     if k_next > k:
                         k = k_next
                     continue
+                if not occ[(ci * cells + cj) * cells + ck]:
+                    continue
             else:
                 t, seg = _outer(te, k - n_inner, n_outer, far)
                 if _above_sky(o, d, r, t, inv_ext, sky):
                     continue
                 x, y, z = _grid_point(o, d, r, t, inv_ext, contracted)
-            if not _occupied(x, y, z, occ, cells, bound):
-                continue
+                if not _occupied(x, y, z, occ, cells, bound):
+                    continue
             if m == cap:  # cannot happen (cap >= the ray's sample count), kept as a bound
                 break
             raw = _density_at(x, y, z, res, bound, dens) + shift

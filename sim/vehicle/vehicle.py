@@ -215,9 +215,7 @@ class SimVehicle:
         is one step from about 0.16 m/s, more than the acceleration cap allows, over a fraction of
         a millimetre.)"""
         s, c = self.s, self.cfg
-        if any(c.wind_mps) or s.target is None:
-            return False
-        return float(np.linalg.norm(s.target - s.pos)) <= 2.0 * c.max_accel_mps2 * dt * dt
+        return not any(c.wind_mps) and float(np.linalg.norm(s.target - s.pos)) <= 2.0 * c.max_accel_mps2 * dt * dt
 
     def _physics(self, dt: float) -> None:
         s, c = self.s, self.cfg
