@@ -89,7 +89,13 @@ class MissionConfig:
     probability with the true PSNR at 60 candidates, against the fog-trained evaluator's with
     the open sky): courtyard 0.11 / 0.29, tower_yard 0.48 / -0.12, monument 0.54 / 0.38; on
     courtyard and tower_yard 14 and 15 of the 16 captures went to the 2 m layer, and the
-    worst held-out views after flight II are then higher up. Off by default."""
+    worst held-out views after flight II are then higher up. Off by default.
+    Again in session 21 (the shipped evaluator, this code), held-out 10% PSNR I / II /
+    random / farthest with the open sky: courtyard s0 19.62 / 21.02 / 20.02 / 20.36,
+    tower_yard s1 14.83 / 18.30 / 18.54 / 18.78, monument s2 16.25 / 17.21 / 17.59 / 17.47;
+    with the fog (the default) 17.67 / 18.97 / 18.04 / 17.89, 12.99 / 17.34 / 14.28 / 17.67,
+    14.31 / 16.84 / 16.05 / 16.24. Every arm's map is better with it; the plan leads both
+    baselines on courtyard alone, and the rise reaches 2.5 dB on tower_yard alone."""
     horizon_margin_deg: float = 3.0
     """with ``open_sky``: how far under the horizon the environment map draws too
     (:attr:`flynerf.ground.nerf.sampler.SamplerConfig.horizon_margin_deg`). Flight I of the
@@ -140,7 +146,14 @@ class MissionConfig:
     put all 32 at 2 m, 'spread' 26. 'cover', the same flights I replanned (held-out 10% PSNR
     of II, lead over random / farthest), worst against cover: courtyard s0 18.79 +0.11/+1.12
     against 18.74 +0.15/+1.03, tower_yard s1 16.96 +3.06/+0.67 against 16.39 +2.16/-0.32,
-    monument s2 16.93 +1.10/+0.70 against 16.61 +0.64/+0.16 — 'worst' stays"""
+    monument s2 16.93 +1.10/+0.70 against 16.61 +0.64/+0.16 — 'worst' stays. Tried and not
+    kept (session 21): a greedy next-best-view over the candidates' rendered surface points,
+    each owed views until three cameras saw it and weighted by its candidate's deficit; the
+    same flights I replanned, held-out 10% PSNR of II worst / surface: courtyard s0 18.97 /
+    18.60, tower_yard s1 17.34 / 15.84, monument s2 16.84 / 16.75; with ``open_sky``
+    courtyard 21.02 / 19.66, tower_yard 18.30 / 18.59. It sent 12-14 of the 16 to the 2 m
+    layer, most of them 4-12 m from the centre; farthest-point put 14 there on tower_yard,
+    half of them at the volume's edge, and won by 1.9 dB"""
     blend_floor: float = 0.5
     """``selection='blend'``: the weight of a candidate outside the low regions in the weighted
     farthest point over every candidate (a low one weighs ``floor + (1 - floor)(1 - quality)``);
@@ -159,6 +172,16 @@ class MissionConfig:
     same poses) moved by up to 1.0 dB (courtyard s0 lead over random +1.11 -> +0.11, monument
     s2 +0.45 -> +1.10); rendering the 120 more costs about 40 s."""
     eval_min_distance_m: float = 2.0  #: held-out poses keep this far from every captured pose
+    far_m: float = 40.0
+    """simulation only: a held-out view's pixels whose true depth is at least this (or the sky)
+    are its far background; the report says what share of the worst views' squared error lies
+    there (:func:`flynerf.ground.mission.report.worst_far_error`). 40 m is well outside every
+    test scene's flight volume, so a large share is error no capture inside it can do much
+    about. On the default demos (share of the worst 16 of 160 views' error, flight I / II /
+    random / farthest): courtyard s0 72 / 73 / 46 / 65 %, tower_yard s1 95 / 91 / 93 / 86 %,
+    monument s2 75 / 5 / 69 / 71 %; with ``open_sky`` courtyard 21 / 24 / 12 / 12 %, tower_yard
+    94 / 89 / 87 / 92 %, monument 15 / 0 / 20 / 14 %. Where it is high the arms differ in how much of the horizon their
+    low captures showed the NeRF, not in what the plan found wrong with the scene"""
     candidate_eval_max: int = 60  #: candidate poses also scored against ground truth
     baselines: bool = True
     oracle_baseline: bool = False
@@ -194,6 +217,8 @@ class MissionConfig:
 
         if self.selection not in WITHIN:
             raise ValueError(f"selection must be one of {', '.join(map(repr, WITHIN))}, got {self.selection!r}")
+        if not self.far_m > 0:
+            raise ValueError(f"far_m must be a positive distance in metres, got {self.far_m!r}")
         if not 0.0 <= self.blend_floor <= 1.0:
             raise ValueError(f"blend_floor must lie in [0, 1] (1 = farthest-point coverage), got {self.blend_floor}")
         if not 0.0 < self.threshold < 1.0:

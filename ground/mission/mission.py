@@ -566,7 +566,9 @@ class Mission:
         sets = {"heldout": poses, "candidates": [cands.poses[i] for i in cidx]}
         (self.out / "eval").mkdir(parents=True, exist_ok=True)
         for name, ps in sets.items():
-            np.save(self.out / "eval" / f"gt_{name}.npy", np.stack([self.truth.render(p, intr) for p in ps]).astype(np.float16))
+            rgbd = [self.truth.render_rgbd(p, intr) for p in ps]
+            np.save(self.out / "eval" / f"gt_{name}.npy", np.stack([rgb for rgb, _ in rgbd]).astype(np.float16))
+            np.save(self.out / "eval" / f"gt_{name}_depth.npy", np.stack([d for _, d in rgbd]).astype(np.float16))
         _json(self.out / "eval" / "heldout_poses.json", {"poses": [p.to_dict() for p in poses]})
         _json(self.out / "eval" / "candidate_poses.json", {"index": cidx.tolist(),
                                                            "poses": [cands.poses[i].to_dict() for i in cidx]})
@@ -597,6 +599,8 @@ class Mission:
         from flynerf.shared.geometry import cam2world_from_yaw_pitch
         from flynerf.shared.survey import load_poses
 
+        from .simtruth import far_error
+
         intr = self.intrinsics()
         m = self.model(name)
         res = {}
@@ -605,10 +609,15 @@ class Mission:
         for set_name in ("heldout", "candidates") if name in ("I", "II") else ("heldout",):
             poses = load_poses(self.out / "eval" / f"{'heldout' if set_name == 'heldout' else 'candidate'}_poses.json")
             gts = np.load(self.out / "eval" / f"gt_{set_name}.npy").astype(np.float32)
+            dpath = self.out / "eval" / f"gt_{set_name}_depth.npy"
+            depths = np.load(dpath).astype(np.float32) if dpath.is_file() else [None] * len(gts)  # older folders: none
             rows = []
-            for k, (p, g) in enumerate(zip(poses, gts)):
+            for k, (p, g, dep) in enumerate(zip(poses, gts, depths)):
                 v = render_view(m, cam2world_from_yaw_pitch(p.position_m, p.yaw_deg, p.pitch_deg), intr).rgb
                 rows.append({"psnr": psnr(v, g), "ssim": ssim(v, g)})
+                if dep is not None:
+                    share, pixels = far_error(v, g, dep, self.cfg.far_m)
+                    rows[-1].update(far_error=round(share, 4), far_pixels=round(pixels, 4))
                 if k < 6:
                     Image.fromarray((v * 255 + 0.5).astype(np.uint8)).save(renders / f"{set_name}_{k}_{name}.png")
                     if not (renders / f"{set_name}_{k}_gt.png").is_file():

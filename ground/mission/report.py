@@ -17,7 +17,7 @@ import numpy as np
 
 from flynerf.ground.metrics import quantiles
 
-__all__ = ["write_report", "summary_numbers", "by_altitude"]
+__all__ = ["write_report", "summary_numbers", "by_altitude", "headline", "worst_far_error"]
 
 COLOURS = {"I": "#888888", "II": "#d62728", "random": "#1f77b4", "farthest": "#2ca02c", "oracle": "#9467bd"}
 ARMS = ("I", "II", "random", "farthest", "oracle")  #: every model a mission may train, in report order
@@ -166,6 +166,26 @@ def _cloud_figure(m) -> str:
     return _png(fig)
 
 
+def worst_far_error(rows: list[dict], fraction: float = 0.1) -> dict | None:
+    """Where the worst views go wrong: over the ``fraction`` of ``rows`` (per-view metrics with
+    ``psnr``, ``far_error`` and ``far_pixels``, as :meth:`Mission._eval_model` writes them) with
+    the lowest PSNR, the share of their summed squared error that lies on far background or
+    sky (each view's mean squared error is ``10^(-psnr/10)``), and the share of their pixels
+    that show it. None when the rows carry no ``far_error`` (a folder from before it)."""
+    if not 0.0 < fraction <= 1.0:
+        raise ValueError(f"fraction must lie in (0, 1], got {fraction}")
+    if not rows or any("far_error" not in r for r in rows):
+        return None
+    psnr = np.array([r["psnr"] for r in rows], float)
+    k = max(1, int(round(fraction * len(rows))))
+    worst = np.argsort(psnr, kind="stable")[:k]
+    mse = 10.0 ** (-np.minimum(psnr[worst], 1e3) / 10.0)
+    far = np.array([rows[i]["far_error"] for i in worst], float)
+    pixels = np.array([rows[i]["far_pixels"] for i in worst], float)
+    return {"n": int(k), "far_error": round(float((mse * far).sum() / mse.sum()), 4),
+            "far_pixels": round(float(pixels.mean()), 4)}
+
+
 def headline(numbers: dict) -> dict:
     """The comparisons the mission is judged by, on the held-out 10% PSNR quantile: flight II's
     rise over flight I (``psnr_q10_rise``) and its lead over each baseline trained with the same
@@ -238,6 +258,19 @@ def write_report(m) -> dict:
                     "<th>n</th>" + "".join(f"<th>{k}</th>" for k in models) + "</tr>"
                     + "".join(f"<tr><td>{r['lo_m']:.1f}-{r['hi_m']:.1f} m</td><td>{r['n']}</td>"
                               + "".join(f"<td>{r[k]:.2f}</td>" for k in models) + "</tr>" for r in alt) + "</table>")
+        far = {k: worst_far_error(ev["views"][f"heldout/{k}"]) for k in models}
+        far = {k: v for k, v in far.items() if v is not None}
+        if far:
+            numbers["heldout_worst10_far_error"] = far
+            numbers.update({f"far_error_worst10_{k}": v["far_error"] for k, v in far.items()})
+            n = next(iter(far.values()))["n"]
+            body.append(f"<h2>Where the worst views go wrong</h2><p>the {n} held-out views with the lowest PSNR (the "
+                        f"10% the quantile speaks of): the share of their squared error on sky or background at least "
+                        f"{c.far_m:g} m away (true depth), which no capture inside the flight volume can do much "
+                        "about, and the share of their pixels that show it.</p><table border=1 cellpadding=4><tr><th></th>"
+                        + "".join(f"<th>{k}</th>" for k in far) + "</tr><tr><td>error</td>"
+                        + "".join(f"<td>{v['far_error']:.0%}</td>" for v in far.values()) + "</tr><tr><td>pixels</td>"
+                        + "".join(f"<td>{v['far_pixels']:.0%}</td>" for v in far.values()) + "</tr></table>")
         body.append(f"<h2>CDFs (the paper's Fig. 5)</h2><img src='{_cdf_figure(ev, 'heldout')}'>"
                     f"<img src='{_cdf_figure(ev, 'candidates')}'>")
         # before/after (Table I): GT, I, II, with predicted quality
@@ -290,6 +323,6 @@ def write_report(m) -> dict:
             "</style></head><body>" + "".join(body) + "</body></html>")
     (out / "report.html").write_text(page)
     (out / "report.json").write_text(json.dumps(numbers, indent=1))
-    keys = [k for k in numbers if k.startswith(("psnr_", "inputs_", "oracle_"))] + ["n_survey_images", "n_extra_images",
-                                                                                  "scene", "seed"]
+    keys = [k for k in numbers if k.startswith(("psnr_", "inputs_", "oracle_", "far_error_"))]
+    keys += ["n_survey_images", "n_extra_images", "scene", "seed"]
     return {"report": str(out / "report.html"), **{k: numbers[k] for k in keys}}

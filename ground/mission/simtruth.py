@@ -18,7 +18,7 @@ from flynerf.shared.messages import CapturePose, Intrinsics
 from flynerf.shared.nsformat import FrameEntry, transforms_body
 from flynerf.shared.survey import facing
 
-__all__ = ["SimTruth", "truth_quality"]
+__all__ = ["SimTruth", "far_error", "truth_quality"]
 
 
 def truth_quality(psnr_db, threshold: float = 0.7, at_db: float = 20.0, scale_db: float = 2.0) -> np.ndarray:
@@ -37,6 +37,25 @@ def truth_quality(psnr_db, threshold: float = 0.7, at_db: float = 20.0, scale_db
     return 1.0 / (1.0 + np.exp(-z))
 
 
+def far_error(render: np.ndarray, truth: np.ndarray, depth: np.ndarray, far_m: float) -> tuple[float, float]:
+    """Where a render's error lies: the share of its squared error (against ``truth``, both
+    (H, W, 3) in [0, 1], the render clipped as PSNR does) on pixels whose true z-depth
+    ``depth`` (H, W) is at least ``far_m`` or the sky (inf), and the share of such pixels.
+    What no capture inside the flight volume can do much about shows as a large first number
+    (0 for an exact render)."""
+    render, truth = np.asarray(render, np.float64), np.asarray(truth, np.float64)
+    depth = np.asarray(depth, np.float64)
+    if render.shape != truth.shape or render.ndim != 3 or depth.shape != render.shape[:2]:
+        raise ValueError(f"need a render and a truth of one (H, W, 3) shape and an (H, W) depth: got "
+                         f"{render.shape}, {truth.shape}, {depth.shape}")
+    if not far_m > 0:
+        raise ValueError(f"far_m must be positive, got {far_m}")
+    err = ((np.clip(render, 0, 1) - truth) ** 2).sum(axis=2)
+    far = ~(depth < far_m)  # inf and NaN (sky) count as far
+    total = float(err.sum())
+    return (float(err[far].sum()) / total if total > 0 else 0.0), float(far.mean())
+
+
 class SimTruth:
     def __init__(self, scene):
         """``scene``: a scene name, or a :class:`~flynerf.sim.world.Scene` (a seeded variation)."""
@@ -45,10 +64,15 @@ class SimTruth:
         self.scene = get_scene(scene) if isinstance(scene, str) else scene
 
     def render(self, pose: CapturePose, intr: Intrinsics) -> np.ndarray:
+        return self.render_rgbd(pose, intr)[0]
+
+    def render_rgbd(self, pose: CapturePose, intr: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
+        """The true image (H, W, 3) and z-depth (H, W; inf where a pixel sees the sky)."""
         from flynerf.sim.world import render
 
         c2w = geometry.cam2world_from_yaw_pitch(pose.position_m, pose.yaw_deg, pose.pitch_deg)
-        return render(self.scene, c2w, intr).rgb.astype(np.float32)
+        out = render(self.scene, c2w, intr)
+        return out.rgb.astype(np.float32), out.depth_m.astype(np.float32)
 
     def _clear(self, pose: CapturePose, min_depth_m: float = 1.0) -> bool:
         from flynerf.sim.world import render

@@ -49,6 +49,13 @@ def test_demo_mission_end_to_end_then_rerun_skips(procs, tmp_path):
     assert len(oracle) == stages["quality"]["scored"] and all(0 < r["quality"] < 1 for r in oracle)
     page = (m / "report.html").read_text()
     assert page.count("data:image/png;base64,") >= 5 and "Table II" in page and "Input filter" in page and "by altitude" in page
+    # where the worst held-out views go wrong (sky and far background against the rest), every arm
+    far = json.loads((m / "report.json").read_text())["heldout_worst10_far_error"]
+    assert set(far) == {"I", "II", "random", "farthest", "oracle"} and "Where the worst views go wrong" in page
+    assert all(v["n"] >= 1 and 0 <= v["far_error"] <= 1 and 0 <= v["far_pixels"] <= 1 for v in far.values()), far
+    assert result["far_error_worst10_II"] == far["II"]["far_error"]
+    heldout = json.loads((m / "eval" / "heldout_poses.json").read_text())["poses"]
+    assert np.load(m / "eval" / "gt_heldout_depth.npy").shape[0] == len(heldout)
     assert result["inputs_used_I"] + result["inputs_rejected_I"] == 12 and isinstance(result["inputs_rejected_II"], int)
     qgc = json.loads((m / "plan.plan").read_text())
     assert qgc["fileType"] == "Plan" and qgc["mission"]["items"][0]["command"] == 22

@@ -1,8 +1,11 @@
-"""The report's per-altitude table and headline comparisons, on hand-made numbers."""
+"""The report's per-altitude table, headline comparisons and where the worst views go wrong,
+on hand-made numbers and images."""
 
+import numpy as np
 import pytest
 
-from flynerf.ground.mission.report import by_altitude, headline
+from flynerf.ground.mission.report import by_altitude, headline, worst_far_error
+from flynerf.ground.mission.simtruth import far_error
 
 
 def test_bands_split_the_altitude_range_and_average_each_model():
@@ -29,3 +32,53 @@ def test_the_headline_is_flight_II_against_flight_I_and_each_baseline_that_ran()
     assert headline(numbers) == {"psnr_q10_rise": 4.6, "psnr_q10_lead_random": 3.2, "psnr_q10_lead_farthest": -0.3}
     assert headline({**numbers, "psnr_q10_oracle": 17.0})["psnr_q10_lead_oracle"] == 0.6
     assert headline({"psnr_q10_I": 13.0}) == {}  # no flight II yet: nothing to compare
+
+
+def test_far_error_splits_a_render_s_squared_error_by_true_depth():
+    truth = np.full((4, 4, 3), 0.5)
+    depth = np.full((4, 4), 10.0)
+    depth[0] = np.inf  # the top row is sky
+    depth[1, :2] = 60.0  # and two pixels of far ground
+    assert far_error(truth, truth, depth, 40.0) == (0.0, 0.375)  # an exact render: no error anywhere
+    sky_wrong = truth.copy()
+    sky_wrong[0] = 0.9
+    assert far_error(sky_wrong, truth, depth, 40.0)[0] == pytest.approx(1.0)
+    near_wrong = truth.copy()
+    near_wrong[3, 3] = 0.0
+    assert far_error(near_wrong, truth, depth, 40.0)[0] == 0.0
+    both = sky_wrong.copy()
+    both[3] = 0.1  # 4 near pixels off by 0.4, 4 sky pixels off by 0.4
+    assert far_error(both, truth, depth, 40.0)[0] == pytest.approx(0.5)
+    assert far_error(both, truth, depth, 5.0) == (pytest.approx(1.0), 1.0)  # every pixel is 5 m or more away
+    over = truth.copy()
+    over[0] = 1.7  # a render is clipped to [0, 1] as PSNR clips it
+    assert far_error(over, truth, depth, 40.0)[0] == pytest.approx(1.0)
+    nan = depth.copy()
+    nan[2, 2] = np.nan
+    assert far_error(truth, truth, nan, 40.0)[1] == pytest.approx(7 / 16)
+    with pytest.raises(ValueError, match=r"\(H, W\) depth"):
+        far_error(truth, truth, depth[:2], 40.0)
+    with pytest.raises(ValueError, match="far_m must be positive"):
+        far_error(truth, truth, depth, 0.0)
+
+
+def test_the_worst_views_far_error_is_weighted_by_their_squared_error():
+    rows = [{"psnr": 10.0, "far_error": 1.0, "far_pixels": 0.5},   # mse 0.1
+            {"psnr": 20.0, "far_error": 0.0, "far_pixels": 0.1},   # mse 0.01
+            {"psnr": 30.0, "far_error": 0.5, "far_pixels": 0.2},
+            {"psnr": 40.0, "far_error": 0.5, "far_pixels": 0.2}]
+    assert worst_far_error(rows, 0.25) == {"n": 1, "far_error": 1.0, "far_pixels": 0.5}
+    two = worst_far_error(rows, 0.5)
+    assert two["n"] == 2 and two["far_error"] == pytest.approx(0.1 / 0.11, abs=1e-4) and two["far_pixels"] == 0.3
+    assert worst_far_error(rows[:1], 0.1)["n"] == 1  # at least one view
+    assert worst_far_error([{"psnr": 10.0, "ssim": 0.5}]) is None  # a folder from before far_error
+    assert worst_far_error([]) is None
+    with pytest.raises(ValueError, match="fraction"):
+        worst_far_error(rows, 0.0)
+
+
+def test_the_mission_refuses_a_far_distance_that_is_not_positive():
+    from flynerf.ground.mission.config import MissionConfig
+
+    with pytest.raises(ValueError, match="far_m must be a positive distance"):
+        MissionConfig(far_m=0.0)
