@@ -37,6 +37,12 @@ class Scene:
     sky_horizon: tuple[float, float, float] = (0.78, 0.84, 0.92)
     sky_zenith: tuple[float, float, float] = (0.33, 0.52, 0.82)
     ground_extent_m: float = 60.0
+    """the ground is the square within this of the origin; past its edge a ray below the horizon
+    sees the horizon's colour. Seen from a few metres up that sliver of 'sky under the horizon' is
+    much of what a low view gets wrong (tower_yard s1's worst held-out views after flight II: 37 %
+    of their squared error). Tried at 2000 m (ground to the horizon; courtyard s0, default demo):
+    the far ground became 93 % of the worst views' error and flight I's held-out 10% PSNR fell
+    from 17.67 to 14.55 dB (training also slower: 881 of 1000 steps in its 150 s), so 60 m stays"""
     shadows: bool = True
 
     def obstacles(self) -> tuple[Primitive, ...]:
