@@ -180,8 +180,9 @@ class MissionConfig:
     about. On the default demos (share of the worst 16 of 160 views' error, flight I / II /
     random / farthest): courtyard s0 72 / 73 / 46 / 65 %, tower_yard s1 95 / 91 / 93 / 86 %,
     monument s2 75 / 5 / 69 / 71 %; with ``open_sky`` courtyard 21 / 24 / 12 / 12 %, tower_yard
-    94 / 89 / 87 / 92 %, monument 15 / 0 / 20 / 14 %. Where it is high the arms differ in how much of the horizon their
-    low captures showed the NeRF, not in what the plan found wrong with the scene"""
+    94 / 89 / 87 / 92 %, monument 15 / 0 / 20 / 14 %. Where it is high the arms differ in how
+    much of the horizon their low captures showed the NeRF, not in what the plan found wrong
+    with the scene"""
     candidate_eval_max: int = 60  #: candidate poses also scored against ground truth
     baselines: bool = True
     oracle_baseline: bool = False

@@ -568,7 +568,8 @@ class Mission:
         for name, ps in sets.items():
             rgbd = [self.truth.render_rgbd(p, intr) for p in ps]
             np.save(self.out / "eval" / f"gt_{name}.npy", np.stack([rgb for rgb, _ in rgbd]).astype(np.float16))
-            np.save(self.out / "eval" / f"gt_{name}_depth.npy", np.stack([d for _, d in rgbd]).astype(np.float16))
+            if name == "heldout":  # the report's far-error figures are the held-out views'
+                np.save(self.out / "eval" / "gt_heldout_depth.npy", np.stack([d for _, d in rgbd]).astype(np.float16))
         _json(self.out / "eval" / "heldout_poses.json", {"poses": [p.to_dict() for p in poses]})
         _json(self.out / "eval" / "candidate_poses.json", {"index": cidx.tolist(),
                                                            "poses": [cands.poses[i].to_dict() for i in cidx]})
@@ -610,7 +611,7 @@ class Mission:
             poses = load_poses(self.out / "eval" / f"{'heldout' if set_name == 'heldout' else 'candidate'}_poses.json")
             gts = np.load(self.out / "eval" / f"gt_{set_name}.npy").astype(np.float32)
             dpath = self.out / "eval" / f"gt_{set_name}_depth.npy"
-            depths = np.load(dpath).astype(np.float32) if dpath.is_file() else [None] * len(gts)  # older folders: none
+            depths = np.load(dpath).astype(np.float32) if dpath.is_file() else [None] * len(gts)  # none: candidates, older folders
             rows = []
             for k, (p, g, dep) in enumerate(zip(poses, gts, depths)):
                 v = render_view(m, cam2world_from_yaw_pitch(p.position_m, p.yaw_deg, p.pitch_deg), intr).rgb
