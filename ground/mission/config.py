@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 __all__ = ["MissionConfig", "PRESETS", "preset", "place"]
@@ -48,10 +49,22 @@ class MissionConfig:
     tower_yard s1 +4.17 +3.15/+0.85 against +4.48 +3.10/+0.62, monument s2 +2.48 +0.80/+0.61
     against +2.33 +0.59/+0.32: flight II moves by -0.14 to +0.31 dB, the baselines by as much
     or more, so the arms' budget stayed at about 60 s worth of steps"""
-    open_sky: bool = False
+    open_sky: bool = True
     """with a region of interest: nothing but sky above its top outside it, so the NeRF's
-    environment map shows the sky (SamplerConfig.open_sky; the world frame is z-up ENU).
-    Off by default while the shipped evaluator is one trained on renders without it.
+    environment map shows the sky (SamplerConfig.open_sky; the world frame is z-up ENU), and
+    with ``far_ground_m`` the ground far out is the NeRF's far-ground texture. **On by default
+    since session 22**, with the far ground at 40 m: every arm of every default demo is then
+    better than with the fog (held-out 10% PSNR I / II / random / farthest, default preset,
+    on / off): courtyard s0 19.55 / 20.90 / 20.28 / 20.78 against 17.67 / 18.97 / 18.04 /
+    17.89; tower_yard s1 15.87 / 23.58 / 20.54 / 23.36 against 12.99 / 17.34 / 14.28 /
+    17.67; monument s2 15.97 / 17.27 / 17.60 / 17.08 against 14.31 / 16.84 / 16.05 / 16.24.
+    The rise from flight I is smaller where flight I gains most (courtyard +1.35, tower_yard
+    +7.71, monument +1.30 against +1.30 / +4.35 / +2.53), and the plan's lead over the
+    baselines is no larger (random +0.62 / +3.04 / -0.33, farthest +0.12 / +0.22 / +0.19,
+    against +0.93 / +3.06 / +0.79 and +1.08 / -0.33 / +0.60): a map 2-6 dB better for every
+    arm was kept over a lead that missed its target either way. The shipped evaluator was
+    still trained on renders with the fog (its model card says so). ``--set open_sky=false``
+    is the fog. Its history, off by default until then:
     Measured on courtyard (flight I retrained on the same survey, same held-out poses):
     held-out 10% PSNR 17.82 -> 18.65 dB, mean 21.96 -> 22.37 dB. But in the demos (default
     preset, seeds 0/1/2) the evaluator's ranking of clean-sky renders sent the plan
@@ -101,6 +114,16 @@ class MissionConfig:
     (:attr:`flynerf.ground.nerf.sampler.SamplerConfig.horizon_margin_deg`). Flight I of the
     three demo missions, retrained 100 s with the open sky, held-out 10% PSNR at 0 / 3
     degrees: courtyard 19.20 / 19.83, tower_yard 14.47 / 15.26, monument 13.50 / 16.30 dB"""
+    far_ground_m: float = 40.0
+    """with ``open_sky``: how far from the scene's centre the ground counts as far and is the
+    NeRF's far-ground texture (:attr:`flynerf.ground.nerf.sampler.SamplerConfig.far_ground_m`,
+    where flight I retrained on the three demo surveys is measured with and without it); inf:
+    nowhere. 40 m is the report's ``far_m``, 2.5 times the demo geofence's half-width, and short
+    of the simulator's ground edge (60 m, which the texture learns wherever views saw it). The
+    worst 10% of the held-out views then have 7 / 4 % (courtyard s0, flight I / II), 41 / 0 %
+    (monument s2) of their error on far background, against 21 / 24 % and 15 / 0 % with the
+    open sky alone; tower_yard s1's stays 91 / 53 % — its sky above the horizon, which flight
+    I's downward views never saw"""
     seed: int = 0
     input_filter: bool = True
     """drop blurred / badly exposed frames before training; blurred means less sharp than both
@@ -212,6 +235,8 @@ class MissionConfig:
                 raise ValueError(f"{name} must be a positive number of seconds, got {getattr(self, name)!r}")
         if not 0.0 <= self.horizon_margin_deg < 90.0:
             raise ValueError(f"horizon_margin_deg must lie in [0, 90) degrees, got {self.horizon_margin_deg}")
+        if not self.far_ground_m > 0:
+            raise ValueError(f"far_ground_m must be > 0 metres (inf: off), got {self.far_ground_m}")
         if not 0.0 <= self.coverage_weight <= 1.0:
             raise ValueError(f"coverage_weight must lie in [0, 1] (0 = the evaluator alone), got {self.coverage_weight}")
         from flynerf.ground.planner.route import WITHIN

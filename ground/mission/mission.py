@@ -230,7 +230,7 @@ class Mission:
         run = self.out / "runs" / name
         dev = self.cfg.device
         cfg = with_open_sky(TrainConfig(seed=self.cfg.seed, device=dev), self._open_sky(),
-                            self.cfg.horizon_margin_deg)
+                            self.cfg.horizon_margin_deg, self.cfg.far_ground_m)
         if (run / "config.json").is_file():  # a station killed mid-training: go on from its checkpoint
             tr = resume(run, ds, log=lambda m: None, device=dev)
             self.say(f"  resuming {name} at step {tr.step} ({tr.elapsed_s:.0f} s done)")
@@ -367,7 +367,8 @@ class Mission:
         if (sky is not None) != self._open_sky():
             self.say(f"  note: the evaluator learned from renders {'with' if sky is not None else 'without'} the open sky, "
                      f"this mission's NeRF has it {'on' if self._open_sky() else 'off'}"
-                     + (" (--set open_sky=true renders what it learned)" if sky is not None and self._roi() else ""))
+                     + (" (--set open_sky=true renders what it learned)" if sky is not None and self._roi() else
+                        " (--set open_sky=false renders what it learned)" if sky is None else ""))
         out = {"scored": len(quality), "low": int((quality < self.cfg.threshold).sum()),
                "evaluator_open_sky_margin_deg": sky,
                "mean_probability": float(np.mean(probs)) if len(probs) else None, "coverage_weight": w}

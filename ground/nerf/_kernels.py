@@ -60,8 +60,16 @@ def _grid_point(o, d, r, t, inv_ext, contracted):
 def _above_sky(o, d, r, t, inv_ext, sky):
     """Whether the point at ``t`` on ray ``r`` is open sky, left to the environment map: above
     ``sky[0]`` (grid z before contraction; the box top is 1), or on a ray rising at least
-    ``sky[1]`` (its direction's z). Only asked of samples beyond the box."""
-    return (o[r, 2] + d[r, 2] * t) * inv_ext[2] > sky[0] or d[r, 2] >= sky[1]
+    ``sky[1]`` (its direction's z), or on a descending ray that meets the ground plane (normalised
+    z ``sky[2]``) farther than ``sky[3]`` from the centre, horizontally. Only asked of samples
+    beyond the box."""
+    if (o[r, 2] + d[r, 2] * t) * inv_ext[2] > sky[0] or d[r, 2] >= sky[1]:
+        return True
+    if d[r, 2] >= 0.0:
+        return False
+    tg = (sky[2] - o[r, 2]) / d[r, 2]
+    gx, gy = o[r, 0] + d[r, 0] * tg, o[r, 1] + d[r, 1] * tg
+    return tg > 0.0 and gx * gx + gy * gy > sky[3] * sky[3]
 
 
 @njit(cache=True, inline="always")

@@ -51,7 +51,10 @@ def train_config(a):
                                 antialias={"auto": None, "on": True, "off": False}[a.antialias])
     if a.sh_degree is not None:
         model = dataclasses.replace(model, field=dataclasses.replace(model.field, sh_degree=a.sh_degree))
-    return with_open_sky(dataclasses.replace(cfg, model=model), {"auto": None, "on": True, "off": False}[a.open_sky])
+    if a.far_ground is not None and not a.far_ground > 0:
+        raise SystemExit(f"--far-ground takes a distance > 0 (world units), got {a.far_ground}")
+    return with_open_sky(dataclasses.replace(cfg, model=model), {"auto": None, "on": True, "off": False}[a.open_sky],
+                         far_ground_m=a.far_ground)
 
 
 def add_train_args(p: argparse.ArgumentParser) -> None:
@@ -74,6 +77,9 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
                    help="unbounded z-up scene: only sky outside the box of interest above its top or the horizon "
                         "(the environment map shows it); for drone captures with scene bounds. auto: on for "
                         "captures without a box whose cameras stand upright in a z-up frame")
+    p.add_argument("--far-ground", type=float, default=None, metavar="M",
+                   help="with the open sky: the ground plane z = 0 farther than M (world units) from the box's centre "
+                        "is a learned far-ground texture, not grid (default: off)")
 
 
 def _setup(device: str) -> None:

@@ -4,7 +4,11 @@ Pieces beyond the field, each optional:
 
 * **background**: the colour the dataset declares (Blender's white) when it declares one;
   otherwise a learned environment map (SH degree 3 of the ray direction) for what lies beyond
-  the contracted grid (sky).
+  the contracted grid (sky) — and, with the sampler's ``far_ground_m``, a **far ground**: a ray
+  that leaves the box falling to the ground plane beyond that radius shows a learned polar
+  texture of the ground where it lands (azimuth x 1 - radius / distance, three levels from a
+  ring-only profile to 64 x 16 cells, whose logits add to the environment map's for the ray's
+  direction: a cell no training ray reached shows what the map would).
 * **appearance**: a per-image affine colour transform (3x3 + bias, starting at identity) —
   the grid-engine counterpart of Nerfacto's appearance embeddings, absorbing exposure and
   white-balance changes between drone frames. The transforms are centred (each image's minus
@@ -130,6 +134,9 @@ class NerfModel(torch.nn.Module):
         self.fixed_background = (None if background is None
                                  else torch.as_tensor(background, dtype=torch.float32, device=device))
         self.env = torch.nn.Parameter(torch.zeros(3, 16, device=device))
+        # the far ground (SamplerConfig.far_ground_m): logits of a polar texture, coarse + fine
+        self.ground = torch.nn.ParameterList([torch.nn.Parameter(torch.zeros(1, 3, b, a, device=device))
+                                              for a, b in GROUND_TEXTURE])
         self.appearance = torch.nn.Parameter(torch.zeros(n_images, 3, 4, device=device))
         self.pose_delta = torch.nn.Parameter(torch.zeros(n_images, 6, device=device))
 
@@ -139,10 +146,35 @@ class NerfModel(torch.nn.Module):
 
     # -- pieces
 
-    def background(self, d: torch.Tensor) -> torch.Tensor:
+    def background(self, o: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
+        """What a ray (normalised origin ``o``, unit direction ``d``) sees behind the field: the
+        declared colour; or the far ground's texture, where the sampler left the ray to the far
+        ground (see :meth:`far_ground`); or the environment map."""
         if self.fixed_background is not None:
             return self.fixed_background.expand(len(d), 3)
-        return torch.sigmoid((self.env[None] * sh_basis(d, 3)[:, None, :]).sum(-1))
+        env = (self.env[None] * sh_basis(d, 3)[:, None, :]).sum(-1)
+        far, uv = self.far_ground(o, d)
+        if far is None or not bool(far.any()):
+            return torch.sigmoid(env)
+        idx = torch.nonzero(far)[:, 0]
+        logit = env[idx] + sum(_wrap_sample(tex, uv[idx]) for tex in self.ground)
+        return torch.sigmoid(env.index_copy(0, idx, logit))
+
+    def far_ground(self, o: torch.Tensor, d: torch.Tensor):
+        """Which rays meet the ground plane beyond the sampler's ``far_ground_m`` (as the
+        sampler decides it: those rays take no samples once out of the box), and where on the
+        far ground's polar texture: (azimuth / pi, 2 (1 - radius_in / radius) - 1), both in
+        [-1, 1]. (None, None) when there is no far ground."""
+        top, rising, ground, radius = self.cfg.sampler.sky(self.norm)
+        if not np.isfinite(radius):
+            return None, None
+        dz = d[:, 2]
+        tg = (ground - o[:, 2]) / torch.where(dz < 0, dz, torch.full_like(dz, -1.0))
+        p = o[:, :2] + tg[:, None] * d[:, :2]
+        r = p.norm(dim=-1)
+        far = (dz < 0) & (tg > 0) & (r > radius)
+        uv = torch.stack([torch.atan2(p[:, 1], p[:, 0]) / np.pi, 1 - 2 * radius / r.clamp(min=radius)], -1)
+        return far, uv.detach()
 
     def refine_rays(self, o: torch.Tensor, d: torch.Tensor, img: torch.Tensor):
         # ray geometry stays float32 under mixed precision: a bfloat16 direction is off by ~0.2 %
@@ -195,12 +227,12 @@ class NerfModel(torch.nn.Module):
         rgb, depth, acc = np.zeros((n, 3), np.float32), np.zeros(n, np.float32), np.zeros(n, np.float32)
         basis = sh_basis(d, f.cfg.sh_degree).contiguous().numpy()
         _kernels.render_rays(o.numpy(), d.numpy(), t0.numpy(), t1.numpy(), self.step_size(), occ.occ.view(-1).numpy(),
-                             occ.res - 1, occ.bound, self.norm.contracted, sc.n_outer, sc.far, sc.sky(), sc.near,
+                             occ.res - 1, occ.bound, self.norm.contracted, sc.n_outer, sc.far, sc.sky(self.norm), sc.near,
                              1.0 / np.asarray(self.norm.extent, np.float64), f.res, f.density.detach().numpy(),
                              f.colour.detach().numpy(), basis, f.n_sh, f.cfg.density_shift, sc.render_min_transmittance,
                              rgb, depth, acc, *self._coarse_occupancy())
         rgb_t, acc_t = torch.from_numpy(rgb), torch.from_numpy(acc)
-        rgb_t = rgb_t + (1 - acc_t)[:, None] * self.background(d)
+        rgb_t = rgb_t + (1 - acc_t)[:, None] * self.background(o, d)
         return RenderResult(rgb_t, torch.from_numpy(depth) * self.norm.half_size, acc_t, -1)
 
     def forward(self, o_world: torch.Tensor, d_world: torch.Tensor, img: torch.Tensor | None = None,
@@ -223,7 +255,7 @@ class NerfModel(torch.nn.Module):
             u = torch.rand(len(o), generator=jitter, device=jitter.device) if jitter is not None else torch.full((len(o),), 0.5)
             rgb, acc, depth, dist, n_samples = _FusedRender.apply(o.detach(), d.detach(), u, self.field.density,
                                                                   self.field.colour, self)
-            rgb = rgb + (1 - acc)[:, None] * self.background(d)
+            rgb = rgb + (1 - acc)[:, None] * self.background(o, d)
             if img is not None and self.cfg.appearance:
                 rgb = self.apply_appearance(rgb, img)
             return RenderResult(rgb, depth * self.norm.half_size, acc, n_samples, dist)
@@ -248,10 +280,25 @@ class NerfModel(torch.nn.Module):
         rgb = torch.zeros(n, 3, device=dev).index_add(0, rid, (w[:, None] * colour).float())
         acc = torch.zeros(n, device=dev).index_add(0, rid, w.float())
         depth = torch.zeros(n, device=dev).index_add(0, rid, (w * t).float()) * self.norm.half_size
-        rgb = rgb + (1 - acc)[:, None] * self.background(d)
+        rgb = rgb + (1 - acc)[:, None] * self.background(o, d)
         if img is not None and self.cfg.appearance:
             rgb = self.apply_appearance(rgb, img)
         return RenderResult(rgb, depth, acc, len(rid), dist)
+
+
+GROUND_TEXTURE = ((1, 16), (16, 8), (64, 16))
+"""the far ground's texture levels, (azimuth, radius) cells: their logits add up, so where no
+training ray reached a fine cell the coarse level's colour shows"""
+
+
+def _wrap_sample(tex: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
+    """Bilinear samples (N, 3) of ``tex`` (1, 3, rows, cols) at ``uv`` (N, 2) in [-1, 1], the
+    columns (azimuth) wrapping round."""
+    t = torch.cat([tex[..., -1:], tex, tex[..., :1]], -1)  # the last column before the first, and it after
+    cols = tex.shape[-1]
+    x = ((uv[:, 0] + 1) * cols + 2) / (cols + 2) - 1  # column i's centre at azimuth (i + 0.5) / cols of the turn
+    g = torch.stack([x, uv[:, 1]], -1)[None, None]
+    return torch.nn.functional.grid_sample(t, g, mode="bilinear", padding_mode="border", align_corners=False)[0, :, 0].T
 
 
 def _rows(table: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
@@ -289,7 +336,7 @@ class _FusedRender(torch.autograd.Function):
         ts, dist = np.empty(slots, np.float32), np.empty(n, np.float32)
         _kernels.train_forward(o.numpy(), d.numpy(), t0.numpy(), t1.numpy(), u.contiguous().numpy(), step,
                                occ.occ.view(-1).numpy(), occ.res - 1, occ.bound, norm.contracted, sc.n_outer, sc.far,
-                               sc.sky(), sc.near, 1.0 / np.asarray(norm.extent, np.float64), f.res, density.detach().numpy(),
+                               sc.sky(norm), sc.near, 1.0 / np.asarray(norm.extent, np.float64), f.res, density.detach().numpy(),
                                colour.detach().numpy(), basis, f.n_sh, f.cfg.density_shift, sc.min_transmittance, cap,
                                rgb, acc, depth, dist, counts, xg, sigma, delta, col, trans, dsp, ts,
                                *model._coarse_occupancy())

@@ -12,6 +12,7 @@ occupied when the largest density at its corners would make a step's opacity exc
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,12 +79,53 @@ class SamplerConfig:
     walk's camera, 1.5 m up, sees real ground 30-60 m out in that band (``flynerf bench nerf
     --data phone:monument --seconds 180``: 18.61 dB at 0, 18.34 at 3)."""
 
-    def sky(self) -> np.ndarray:
-        """(grid z above which, direction z from which) samples beyond the box are skipped
-        (ray directions are unit vectors, so the second is the sine of an elevation)."""
+    far_ground_m: float = math.inf
+    """with ``open_sky`` and ``sky_from_horizon``: a ray that leaves the box descending and
+    would meet the ground plane (``z = ground_z_m``, world units) farther than this from the
+    box's centre, horizontally, takes no samples out there: the model shows its **far ground**
+    (:meth:`..model.NerfModel.background`), a learned polar texture of the ground plane added to
+    the environment map's colour for that direction. What a view sees of distant ground then
+    follows from where its rays land — from 2 m up the ground 40 m out is 2.9 degrees under the
+    horizon, from 10 m 14 degrees — where ``horizon_margin_deg`` gives every camera one angle
+    and the contracted grid paints that ground on a few coarse cells that only the views which
+    stood near them teach. Flight I of the three demo missions retrained with the open sky
+    (1000 steps, the demos' 160 held-out poses), held-out 10% PSNR / mean, off -> 40 m:
+    courtyard s0 19.62 / 23.08 -> 19.59 / 24.37 dB, tower_yard s1 14.83 / 22.23 -> 15.85 /
+    22.64, monument s2 16.25 / 17.69 -> 15.97 / 17.57; the far ground's share of the worst 16
+    views' error fell to <= 0.4 % (what stays wrong there is near geometry, and sky above the
+    horizon that flight I's downward views never saw). Drawn by the environment map alone
+    instead (a function of direction only), 40 m: courtyard 13.92, tower_yard 17.26, monument
+    14.80 (60 m — where the simulator's ground ends: 17.49 / 19.67 / 15.88) — the map cannot
+    be the ground near and far at once. The texture alone, not added to the map: monument
+    13.92 (its sky, which flight I barely sees, had learnt its colour from the band under the
+    horizon). Wrong for anything that stands out there (it is drawn flat on the ground) and
+    for a ground that is not level. inf (off) by default; the mission sets it
+    (``MissionConfig.far_ground_m``)."""
+    ground_z_m: float = 0.0
+    """the ground plane's height for ``far_ground_m`` (world units; a drone's local ENU frame
+    starts on the ground)"""
+
+    def __post_init__(self):
+        if not self.far_ground_m > 0:
+            raise ValueError(f"far_ground_m must be > 0 (inf: off), got {self.far_ground_m}")
+        if not math.isfinite(self.ground_z_m):
+            raise ValueError(f"ground_z_m must be finite, got {self.ground_z_m}")
+
+    def sky(self, norm=None) -> np.ndarray:
+        """Where samples beyond the box are skipped: (grid z above which, direction z from
+        which, normalised ground z, normalised radius beyond which the ground is far) — ray
+        directions are unit vectors, so the second is the sine of an elevation. ``norm`` (a
+        SceneNorm) is needed only when ``far_ground_m`` is finite."""
         top = 1.0 if self.open_sky else np.inf
-        rising = -np.sin(np.radians(self.horizon_margin_deg)) if self.open_sky and self.sky_from_horizon else np.inf
-        return np.array([top, rising], np.float64)
+        on = bool(self.open_sky and self.sky_from_horizon)
+        rising = -np.sin(np.radians(self.horizon_margin_deg)) if on else np.inf
+        ground, radius = 0.0, np.inf
+        if on and math.isfinite(self.far_ground_m):
+            if norm is None:
+                raise ValueError("SamplerConfig.sky: far_ground_m is finite, so the scene's normalisation is needed")
+            ground = (self.ground_z_m - norm.center[2]) / norm.half_size
+            radius = self.far_ground_m / norm.half_size
+        return np.array([top, rising, ground, radius], np.float64)
 
 
 @dataclass
@@ -161,7 +203,7 @@ def sample_rays(o: torch.Tensor, d: torch.Tensor, norm, occ: OccupancyGrid, res:
         ext = np.asarray(norm.extent, np.float64)
         out = _kernels.march(o.contiguous().numpy(), d.contiguous().numpy(), t0.numpy(), t1.numpy(), u.numpy(),
                              step, occ.occ.view(-1).numpy(), occ.res - 1, occ.bound, contracted, cfg.n_outer,
-                             cfg.far, cfg.sky(), cfg.near, 1.0 / ext)
+                             cfg.far, cfg.sky(norm), cfg.near, 1.0 / ext)
         return Samples(*(torch.from_numpy(a) for a in out))
     counts = ((t1 - t0) / step).ceil().clamp(min=0).long()
     rid = torch.repeat_interleave(torch.arange(n, device=dev), counts)
@@ -179,8 +221,13 @@ def sample_rays(o: torch.Tensor, d: torch.Tensor, norm, occ: OccupancyGrid, res:
         edges = t_exit / (1 - s)
         t_out = 0.5 * (edges[:, 1:] + edges[:, :-1])
         seg = edges[:, 1:] - edges[:, :-1]
-        top, rising = cfg.sky()
+        top, rising, ground, radius = cfg.sky(norm)
         keep = ((o[:, 2:3] + d[:, 2:3] * t_out) / norm.extent[2] <= top) & (d[:, 2:3] < rising)  # open sky: none there
+        if np.isfinite(radius):  # descending to far ground: the map's too
+            dz = d[:, 2:3]
+            tg = (ground - o[:, 2:3]) / torch.where(dz < 0, dz, torch.full_like(dz, -1.0))
+            far_ground = (dz < 0) & (tg > 0) & ((o[:, :2] + tg * d[:, :2]).square().sum(-1, keepdim=True) > radius ** 2)
+            keep &= ~far_ground
         rid = torch.cat([rid, torch.arange(n, device=dev)[:, None].expand(-1, cfg.n_outer)[keep]])
         t = torch.cat([t, t_out[keep]])
         delta = torch.cat([delta, seg[keep]])

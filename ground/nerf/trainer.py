@@ -184,16 +184,20 @@ def rays_per_step_for(device: torch.device, free_bytes: int | None = None) -> in
     return 1 << (int(n).bit_length() - 1)
 
 
-def with_open_sky(cfg: TrainConfig, on: bool | None = True, horizon_margin_deg: float | None = None) -> TrainConfig:
+def with_open_sky(cfg: TrainConfig, on: bool | None = True, horizon_margin_deg: float | None = None,
+                  far_ground_m: float | None = None) -> TrainConfig:
     """``cfg`` with the sampler's ``open_sky`` set (see :class:`.sampler.SamplerConfig`): for
     drone captures in a z-up frame whose region of interest reaches above everything in it;
     None leaves it to :func:`apply_preset`. ``horizon_margin_deg``, if given, sets how far
-    under the horizon the environment map draws too."""
+    under the horizon the environment map draws too; ``far_ground_m``, if given, how far out
+    the ground (z = 0) counts as far and is the map's too (inf: nowhere)."""
     if horizon_margin_deg is not None and not 0.0 <= horizon_margin_deg < 90.0:
         raise ValueError(f"horizon_margin_deg must lie in [0, 90), got {horizon_margin_deg}")
     sampler = dataclasses.replace(cfg.model.sampler, open_sky=on)
     if horizon_margin_deg is not None:
         sampler = dataclasses.replace(sampler, horizon_margin_deg=float(horizon_margin_deg))
+    if far_ground_m is not None:
+        sampler = dataclasses.replace(sampler, far_ground_m=float(far_ground_m))
     return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, sampler=sampler))
 
 
@@ -304,7 +308,7 @@ class Trainer:
         m = self.model
         self.opt_grid = GridAdam(m.field, self.cfg.lr_grid, self.cfg.lr_colour,
                                  tv_density=self.cfg.tv_density, tv_colour=self.cfg.tv_colour)
-        self.opt_small = torch.optim.Adam([m.env, m.appearance], lr=self.cfg.lr_small)
+        self.opt_small = torch.optim.Adam([m.env, m.appearance, *m.ground], lr=self.cfg.lr_small)
         self.opt_pose = torch.optim.Adam([m.pose_delta], lr=self.cfg.lr_pose)
 
     def _carve(self, previous: torch.Tensor | None = None) -> None:
@@ -468,6 +472,7 @@ def save_run(run: Path, tr: Trainer) -> None:
         "density": m.field.density.detach().cpu(),
         "colour": m.field.colour.detach().cpu(),
         "env": m.env.detach().cpu(),
+        "ground": [g.detach().cpu() for g in m.ground],
         "appearance": m.appearance.detach().cpu(),
         "pose_delta": m.pose_delta.detach().cpu(),
         "occupancy": m.occupancy.occ.cpu(),
@@ -517,6 +522,8 @@ def load_run(run: Path, device: str = "cpu") -> tuple[NerfModel, dict]:
         model.field.density.data = state["density"].to(dev, copy=True)
         model.field.colour.data = state["colour"].to(dev, copy=True)
         model.env.data = state["env"].to(dev)
+        for g, saved in zip(model.ground, state.get("ground", [])):  # a run saved before the far ground: zeros
+            g.data = saved.to(dev, copy=True)
         model.appearance.data = state["appearance"].to(dev)
         model.pose_delta.data = state["pose_delta"].to(dev)
     model.occupancy.occ = state["occupancy"]
@@ -542,6 +549,8 @@ def resume(run: Path, ds: NerfDataset, log=None, device: str | None = None) -> T
         tr.model.field.density.data = model.field.density.data
         tr.model.field.colour.data = model.field.colour.data
         tr.model.env.data, tr.model.appearance.data = model.env.data, model.appearance.data
+        for g, src in zip(tr.model.ground, model.ground):
+            g.data = src.data
         tr.model.pose_delta.data = model.pose_delta.data
     tr.model.occupancy = model.occupancy
     state = torch.load(Path(run) / "checkpoint.pt", weights_only=True, map_location="cpu")
@@ -574,6 +583,8 @@ def warm_start(run: Path, ds: NerfDataset, cfg: TrainConfig | None = None, log=N
         tr.model.field.density.data = model.field.density.data.clone()
         tr.model.field.colour.data = model.field.colour.data.clone()
         tr.model.env.data = model.env.data.clone()
+        for g, src in zip(tr.model.ground, model.ground):
+            g.data = src.data.clone()
         for j, i in enumerate(ds.train_idx):
             k = old.get(ds.names[i]) if ds.names and keep_image_terms else None
             if k is not None:

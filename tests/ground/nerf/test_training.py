@@ -12,7 +12,7 @@ from flynerf.ground.nerf.export import mesh, point_cloud, write_mesh, write_poin
 from flynerf.ground.nerf.field import FieldConfig
 from flynerf.ground.nerf.model import ModelConfig
 from flynerf.ground.nerf.render import render_view
-from flynerf.ground.nerf.sampler import SamplerConfig
+from flynerf.ground.nerf.sampler import SamplerConfig, sample_rays
 from flynerf.ground.nerf.trainer import TrainConfig, Trainer, load_run, resume, save_run, warm_start
 from flynerf.shared import geometry
 from flynerf.shared.messages import Intrinsics
@@ -51,16 +51,21 @@ def test_renders_training_views_back(trained):
 
 def test_checkpoint_round_trip_and_resume(trained, tmp_path):
     ds, tr = trained
+    with torch.no_grad():
+        for g in tr.model.ground:  # the far ground's texture travels with the rest (unused here)
+            g.normal_()
     save_run(tmp_path / "run", tr)
     body = json.loads((tmp_path / "run" / "config.json").read_text())
     assert body["step"] == 300 and body["res"] == 48
     model, _ = load_run(tmp_path / "run")
+    assert all(torch.equal(a, b) for a, b in zip(tr.model.ground, model.ground))
     i = ds.test_idx[0]
     a = render_view(tr.model, ds.cam2world[i], ds.intrinsics[i])
     b = render_view(model, ds.cam2world[i], ds.intrinsics[i])
     assert np.allclose(a.rgb, b.rgb, atol=1e-6)
     tr2 = resume(tmp_path / "run", ds, log=lambda m: None)
     assert tr2.step == 300
+    assert all(torch.equal(a, b) for a, b in zip(tr.model.ground, tr2.model.ground))
     tr2.fit(steps=320, progress=False)
     assert tr2.step == 320
 
@@ -268,7 +273,7 @@ def test_open_sky_leaves_what_is_above_the_box_to_the_environment_map():
                 out = m.render_fast(o, d) if fast else m(o, d)
                 acc[open_sky, fast] = out.acc
                 if open_sky:
-                    assert torch.allclose(out.rgb[0], m.background(d[:1])[0], atol=1e-5)
+                    assert torch.allclose(out.rgb[0], m.background(norm.to_norm(o[:1]), d[:1])[0], atol=1e-5)
     for fast in (False, True):
         assert acc[False, fast][0] > 0.99 and acc[True, fast][0] < 1e-6  # up: fog without, sky with
         assert acc[True, fast][1] > 0.99  # down: the grid either way
@@ -303,6 +308,58 @@ def test_open_sky_from_the_horizon_up(margin):
                 else:
                     assert acc[1] > 0.99, (horizon, margin, fast, acc)
                 assert acc[2] > 0.99, (horizon, margin, fast, acc)
+
+
+@pytest.mark.parametrize("far_ground", [3.0, np.inf])
+def test_far_ground_is_the_maps_and_the_margin_grows_with_height(far_ground):
+    """With ``far_ground_m``, a ray that leaves the box falling to the ground farther out than
+    that is the environment map's; the same direction from lower down meets the ground nearer
+    and stays the grid's, as does a steep ray; with inf every one of them meets the grid."""
+    from flynerf.ground.nerf.model import NerfModel, SceneNorm
+
+    norm = SceneNorm((0.0, 0.0, 0.0), 1.0, True, (1.0, 1.0, 0.5))
+    o = torch.tensor([[1.2, 0.0, 0.4], [1.2, 0.0, -0.4], [1.2, 0.0, 0.4]])  # beside the box: 0.9 and 0.1 up
+    d = torch.tensor([[1.0, 0.0, -0.2], [1.0, 0.0, -0.2], [1.0, 0.0, -1.0]])  # -11.3, -11.3, -45 degrees
+    d = d / d.norm(dim=1, keepdim=True)  # they meet the ground 5.7, 1.7 and 2.1 from the centre
+    cfg = ModelConfig(field=FieldConfig(res_schedule=(16,)), appearance=False,
+                      sampler=SamplerConfig(open_sky=True, far_ground_m=far_ground, ground_z_m=-0.5))
+    m = NerfModel(cfg, norm, 1, None)
+    m.field.density.data.fill_(5.0)
+    m.update_occupancy()
+    occ = m.occupancy
+    with torch.no_grad():
+        for fast in (False, True):
+            acc = (m.render_fast(o, d) if fast else m(o, d)).acc
+            if np.isfinite(far_ground):
+                assert acc[0] < 1e-6, (fast, acc)  # far ground: the map's
+            else:
+                assert acc[0] > 0.99, (fast, acc)
+            assert acc[1] > 0.99 and acc[2] > 0.99, (far_ground, fast, acc)
+        for backend in ("torch", "numba"):  # the sampler's two paths agree
+            s = sample_rays(o, d, norm, occ, 16, cfg.sampler, None, backend)
+            assert (s.ray_id == 0).any() != np.isfinite(far_ground) and (s.ray_id == 1).any(), backend
+    if np.isfinite(far_ground):  # what the far ray shows is the far ground's texture, not the sky
+        far, uv = m.far_ground(norm.to_norm(o), d)
+        assert far.tolist() == [True, False, False]
+        assert np.isclose(float(uv[0, 0]), 0.0, atol=1e-6)  # straight along +x: azimuth 0
+        assert np.isclose(float(uv[0, 1]), 1 - 2 * 3.0 / np.hypot(5.7, 0.0), atol=1e-3)
+        with torch.no_grad():
+            m.env.data.zero_()
+            m.env.data[:, 0] = -1.0  # a dark sky: a logit of -1 / (2 sqrt(pi)) everywhere
+            sky = float(torch.sigmoid(torch.tensor(-0.5 / np.sqrt(np.pi))))
+            for tex in m.ground:
+                tex.data.fill_(1.0)  # the far ground brighter than the sky by a logit of 1 per level
+            want = torch.sigmoid(torch.tensor(-0.5 / np.sqrt(np.pi) + len(m.ground), dtype=torch.float32))
+            for fast in (False, True):
+                rgb = (m.render_fast(o, d) if fast else m(o, d)).rgb[0]
+                assert torch.allclose(rgb, want.expand(3), atol=1e-5), (fast, rgb)
+                rise = d * torch.tensor([1.0, 1.0, -1.0])  # the same rays mirrored up: the sky, no texture
+                up = m.render_fast(o, rise) if fast else m(o, rise)
+                assert torch.allclose(up.rgb[0], torch.tensor(sky).expand(3), atol=1e-5), (fast, up.rgb[0])
+    with pytest.raises(ValueError, match="far_ground_m must be > 0"):
+        SamplerConfig(far_ground_m=0.0)
+    with pytest.raises(ValueError, match="normalisation is needed"):
+        SamplerConfig(open_sky=True, far_ground_m=3.0).sky()
 
 
 def test_contrast_edges_and_subpixel_rays():
