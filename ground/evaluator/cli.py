@@ -69,7 +69,7 @@ def cmd_dataset(argv) -> int:
                         "(half sphere, half survey), so the data holds more looks than the scenes' own")
     p.add_argument("--open-sky", type=float, nargs="?", const=3.0, default=None, metavar="MARGIN_DEG",
                    help="train every NeRF with the open sky (sky from the horizon up, and MARGIN_DEG under it, "
-                        "default 3), as the mission trains with --set open_sky=true; off by default")
+                        "default 3), as the mission trains by default (without its far ground); off by default")
     p.add_argument("--views-per-nerf", type=int, default=64)
     p.add_argument("--max-steps", type=int, default=1500)
     p.add_argument("--size", default="128x96")
@@ -274,7 +274,7 @@ def cmd_ship(argv) -> int:
              "the mission's held-out poses are drawn (good where the survey saw, bad where it did not).",
              *([f"Every NeRF was trained with the open sky (the sky above the scene's bounds and up to "
                 f"{card['open_sky_margin_deg']:g} degrees under the horizon drawn by the environment map), as the "
-                "mission trains with `--set open_sky=true`: the model has seen clean-sky renders, not fog."]
+                "mission trains by default (without its far ground): the model has seen clean-sky renders, not fog."]
                if card["open_sky_margin_deg"] is not None else []),
              *([f"The held-out scenes' renders are a dataset of their own (`{Path(rep['test_data']).name}/`, made by",
                 "`flynerf evaluator dataset --heldout`): the simulator's test scenes, the ones the mission is",

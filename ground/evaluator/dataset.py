@@ -20,7 +20,7 @@ truth (PSNR, SSIM) and labelled with the paper's rule. Two kinds of variant:
 Either kind may be *restyled* (:func:`plan_restyled_variants`): the training scene's geometry
 with every surface and the sun drawn at random, so the data is not five scenes' looks only.
 Any variant may be trained with the open sky (``open_sky_margin_deg``; ``flynerf evaluator
-dataset --open-sky``), as the mission trains with ``--set open_sky=true``: its renders show the
+dataset --open-sky``), as the mission trains by default (without its far ground): its renders show the
 environment map's clean sky where the others show the grid's fog.
 
 Layout: ``OUT/renders/<nerf>_<k>.png``, ``OUT/rows/<nerf>.jsonl`` (one row per render: scene,
@@ -66,7 +66,7 @@ class NerfVariant:
     open_sky_margin_deg: float | None = None
     """None: the trainer's preset (off for the simulator's datasets, which declare their box);
     a number: the NeRF is trained with the open sky and this horizon margin, as the mission
-    trains with ``--set open_sky=true`` (``MissionConfig.horizon_margin_deg``)"""
+    trains by default (``MissionConfig.open_sky``, ``horizon_margin_deg``; not its far ground)"""
 
     @property
     def name(self) -> str:

@@ -163,8 +163,8 @@ class NerfModel(torch.nn.Module):
     def far_ground(self, o: torch.Tensor, d: torch.Tensor):
         """Which rays meet the ground plane beyond the sampler's ``far_ground_m`` (as the
         sampler decides it: those rays take no samples once out of the box), and where on the
-        far ground's polar texture: (azimuth / pi, 2 (1 - radius_in / radius) - 1), both in
-        [-1, 1]. (None, None) when there is no far ground."""
+        far ground's polar texture: (azimuth / pi, 1 - 2 far_ground / distance from the centre),
+        both in [-1, 1]. (None, None) when there is no far ground."""
         top, rising, ground, radius = self.cfg.sampler.sky(self.norm)
         if not np.isfinite(radius):
             return None, None

@@ -91,9 +91,10 @@ class SamplerConfig:
     stood near them teach. Flight I of the three demo missions retrained with the open sky
     (1000 steps, the demos' 160 held-out poses), held-out 10% PSNR / mean, off -> 40 m:
     courtyard s0 19.62 / 23.08 -> 19.59 / 24.37 dB, tower_yard s1 14.83 / 22.23 -> 15.85 /
-    22.64, monument s2 16.25 / 17.69 -> 15.97 / 17.57; the far ground's share of the worst 16
-    views' error fell to <= 0.4 % (what stays wrong there is near geometry, and sky above the
-    horizon that flight I's downward views never saw). Drawn by the environment map alone
+    22.64, monument s2 16.25 / 17.69 -> 15.97 / 17.57. Of the worst 16 views' squared error at
+    40 m the ground 40 m or more away is then <= 0.4 %, the sky under the horizon (past the
+    simulator's ground, which ends 60 m out) 1-18 %, and the rest is near geometry and the sky
+    above the horizon, which flight I's downward views barely saw (5-74 %). Drawn by the environment map alone
     instead (a function of direction only), 40 m: courtyard 13.92, tower_yard 17.26, monument
     14.80 (60 m — where the simulator's ground ends: 17.49 / 19.67 / 15.88) — the map cannot
     be the ground near and far at once. The texture alone, not added to the map: monument
@@ -223,7 +224,7 @@ def sample_rays(o: torch.Tensor, d: torch.Tensor, norm, occ: OccupancyGrid, res:
         seg = edges[:, 1:] - edges[:, :-1]
         top, rising, ground, radius = cfg.sky(norm)
         keep = ((o[:, 2:3] + d[:, 2:3] * t_out) / norm.extent[2] <= top) & (d[:, 2:3] < rising)  # open sky: none there
-        if np.isfinite(radius):  # descending to far ground: the map's too
+        if np.isfinite(radius):  # descending to far ground: the far ground's
             dz = d[:, 2:3]
             tg = (ground - o[:, 2:3]) / torch.where(dz < 0, dz, torch.full_like(dz, -1.0))
             far_ground = (dz < 0) & (tg > 0) & ((o[:, :2] + tg * d[:, :2]).square().sum(-1, keepdim=True) > radius ** 2)

@@ -190,7 +190,7 @@ def with_open_sky(cfg: TrainConfig, on: bool | None = True, horizon_margin_deg: 
     drone captures in a z-up frame whose region of interest reaches above everything in it;
     None leaves it to :func:`apply_preset`. ``horizon_margin_deg``, if given, sets how far
     under the horizon the environment map draws too; ``far_ground_m``, if given, how far out
-    the ground (z = 0) counts as far and is the map's too (inf: nowhere)."""
+    the ground (z = 0) counts as far and is the model's far-ground texture (inf: nowhere)."""
     if horizon_margin_deg is not None and not 0.0 <= horizon_margin_deg < 90.0:
         raise ValueError(f"horizon_margin_deg must lie in [0, 90), got {horizon_margin_deg}")
     sampler = dataclasses.replace(cfg.model.sampler, open_sky=on)
