@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from .field import FieldConfig, GridField, contract
-from .sampler import OccupancyGrid, SamplerConfig, sample_rays, step_size
+from .sampler import OccupancyGrid, SamplerConfig, far_ground as far_ground_rays, sample_rays, step_size
 from .sh import sh_basis
 from .volume import composite, composite_transmittance, distortion
 
@@ -168,11 +168,7 @@ class NerfModel(torch.nn.Module):
         top, rising, ground, radius = self.cfg.sampler.sky(self.norm)
         if not np.isfinite(radius):
             return None, None
-        dz = d[:, 2]
-        tg = (ground - o[:, 2]) / torch.where(dz < 0, dz, torch.full_like(dz, -1.0))
-        p = o[:, :2] + tg[:, None] * d[:, :2]
-        r = p.norm(dim=-1)
-        far = (dz < 0) & (tg > 0) & (r > radius)
+        far, p, r = far_ground_rays(o, d, ground, radius)
         uv = torch.stack([torch.atan2(p[:, 1], p[:, 0]) / np.pi, 1 - 2 * radius / r.clamp(min=radius)], -1)
         return far, uv.detach()
 

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-__all__ = ["SamplerConfig", "Samples", "OccupancyGrid", "sample_rays", "ray_box", "step_size"]
+__all__ = ["SamplerConfig", "Samples", "OccupancyGrid", "sample_rays", "ray_box", "far_ground", "step_size"]
 
 
 @dataclass(frozen=True)
@@ -137,6 +137,18 @@ class Samples:
     xg: torch.Tensor  #: (S, 3) grid-space position
 
 
+def far_ground(o: torch.Tensor, d: torch.Tensor, ground: float, radius: float):
+    """Which rays (normalised ``o``, unit ``d``) fall to the ground plane ``z = ground`` farther
+    than ``radius`` from the centre, horizontally (:attr:`SamplerConfig.far_ground_m`; the
+    kernels' ``_above_sky`` decides the same): (mask (R,), where each lands (R, 2), its distance
+    from the centre (R,))."""
+    dz = d[:, 2]
+    tg = (ground - o[:, 2]) / torch.where(dz < 0, dz, torch.full_like(dz, -1.0))
+    p = o[:, :2] + tg[:, None] * d[:, :2]
+    r = p.norm(dim=-1)
+    return (dz < 0) & (tg > 0) & (r > radius), p, r
+
+
 def ray_box(o: torch.Tensor, d: torch.Tensor, half) -> tuple[torch.Tensor, torch.Tensor]:
     """Entry and exit distances of rays through the box [-half, half] (exit < entry: miss)."""
     half = torch.as_tensor(half, dtype=o.dtype, device=o.device)
@@ -225,10 +237,7 @@ def sample_rays(o: torch.Tensor, d: torch.Tensor, norm, occ: OccupancyGrid, res:
         top, rising, ground, radius = cfg.sky(norm)
         keep = ((o[:, 2:3] + d[:, 2:3] * t_out) / norm.extent[2] <= top) & (d[:, 2:3] < rising)  # open sky: none there
         if np.isfinite(radius):  # descending to far ground: the far ground's
-            dz = d[:, 2:3]
-            tg = (ground - o[:, 2:3]) / torch.where(dz < 0, dz, torch.full_like(dz, -1.0))
-            far_ground = (dz < 0) & (tg > 0) & ((o[:, :2] + tg * d[:, :2]).square().sum(-1, keepdim=True) > radius ** 2)
-            keep &= ~far_ground
+            keep &= ~far_ground(o, d, ground, radius)[0][:, None]
         rid = torch.cat([rid, torch.arange(n, device=dev)[:, None].expand(-1, cfg.n_outer)[keep]])
         t = torch.cat([t, t_out[keep]])
         delta = torch.cat([delta, seg[keep]])
