@@ -69,7 +69,10 @@ def cmd_dataset(argv) -> int:
                         "(half sphere, half survey), so the data holds more looks than the scenes' own")
     p.add_argument("--open-sky", type=float, nargs="?", const=3.0, default=None, metavar="MARGIN_DEG",
                    help="train every NeRF with the open sky (sky from the horizon up, and MARGIN_DEG under it, "
-                        "default 3), as the mission trains by default (without its far ground); off by default")
+                        "default 3), as the mission trains by default; off by default")
+    p.add_argument("--far-ground", type=float, default=None, metavar="M",
+                   help="with --open-sky: the ground farther than M metres from the scene's centre is the NeRF's "
+                        "far-ground texture, as in the mission (its default: 40); off by default")
     p.add_argument("--views-per-nerf", type=int, default=64)
     p.add_argument("--max-steps", type=int, default=1500)
     p.add_argument("--size", default="128x96")
@@ -83,8 +86,14 @@ def cmd_dataset(argv) -> int:
     if a.open_sky is not None and not 0.0 <= a.open_sky < 90.0:
         raise SystemExit(f"flynerf evaluator dataset: --open-sky takes a margin in [0, 90) degrees, got {a.open_sky}")
 
+    if a.far_ground is not None and a.open_sky is None:
+        raise SystemExit("flynerf evaluator dataset: --far-ground needs --open-sky (the far ground is part of the open sky)")
+    if a.far_ground is not None and not a.far_ground > 0:
+        raise SystemExit(f"flynerf evaluator dataset: --far-ground takes metres > 0, got {a.far_ground}")
+
     def sky(vs):
-        return vs if a.open_sky is None else [dataclasses.replace(v, open_sky_margin_deg=a.open_sky) for v in vs]
+        return vs if a.open_sky is None else [dataclasses.replace(v, open_sky_margin_deg=a.open_sky,
+                                                                  far_ground_m=a.far_ground) for v in vs]
 
     if a.heldout:
         if a.truth:
@@ -256,7 +265,9 @@ def cmd_ship(argv) -> int:
     lows = Counter(r["scene"] for r in rows if r["label"] == 0)
     nerfs = len({r["nerf"] for r in rows})
     skies = {r["settings"].get("open_sky_margin_deg") for r in rows}
+    grounds = {r["settings"].get("far_ground_m") for r in rows}
     card = {"open_sky_margin_deg": skies.pop() if len(skies) == 1 else None,
+            "far_ground_m": grounds.pop() if len(grounds) == 1 else None,
             "test_scenes": rep["test_scenes"], "train_scenes": sorted(set(per_scene) - set(rep["test_scenes"])),
             "renders": len(rows), "nerfs": nerfs, "low_fraction": round(sum(lows.values()) / max(1, len(rows)), 3),
             "n_train_balanced": rep["n_train"], "params": rep["params"], "model": body["model"],
@@ -273,8 +284,10 @@ def cmd_ship(argv) -> int:
              "inputs) rendered on a sphere band around the scene, and NeRFs of the mission's own survey rendered where",
              "the mission's held-out poses are drawn (good where the survey saw, bad where it did not).",
              *([f"Every NeRF was trained with the open sky (the sky above the scene's bounds and up to "
-                f"{card['open_sky_margin_deg']:g} degrees under the horizon drawn by the environment map), as the "
-                "mission trains by default (without its far ground): the model has seen clean-sky renders, not fog."]
+                f"{card['open_sky_margin_deg']:g} degrees under the horizon drawn by the environment map)"
+                + (f" and the far ground (the ground beyond {card['far_ground_m']:g} m drawn by the far-ground texture)"
+                   if card["far_ground_m"] is not None else "")
+                + ", as the mission trains by default: the model has seen clean-sky renders, not fog."]
                if card["open_sky_margin_deg"] is not None else []),
              *([f"The held-out scenes' renders are a dataset of their own (`{Path(rep['test_data']).name}/`, made by",
                 "`flynerf evaluator dataset --heldout`): the simulator's test scenes, the ones the mission is",

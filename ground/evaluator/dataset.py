@@ -20,8 +20,9 @@ truth (PSNR, SSIM) and labelled with the paper's rule. Two kinds of variant:
 Either kind may be *restyled* (:func:`plan_restyled_variants`): the training scene's geometry
 with every surface and the sun drawn at random, so the data is not five scenes' looks only.
 Any variant may be trained with the open sky (``open_sky_margin_deg``; ``flynerf evaluator
-dataset --open-sky``), as the mission trains by default (without its far ground): its renders show the
-environment map's clean sky where the others show the grid's fog.
+dataset --open-sky``) and, with it, the far ground (``far_ground_m``; ``--far-ground M``), as the
+mission trains by default: its renders show the environment map's clean sky and the far-ground
+texture where the others show the grid's fog.
 
 Layout: ``OUT/renders/<nerf>_<k>.png``, ``OUT/rows/<nerf>.jsonl`` (one row per render: scene,
 scene seed, NeRF settings, pose, PSNR, SSIM, label, path) and ``OUT/manifest.csv`` rebuilt from
@@ -66,7 +67,18 @@ class NerfVariant:
     open_sky_margin_deg: float | None = None
     """None: the trainer's preset (off for the simulator's datasets, which declare their box);
     a number: the NeRF is trained with the open sky and this horizon margin, as the mission
-    trains by default (``MissionConfig.open_sky``, ``horizon_margin_deg``; not its far ground)"""
+    trains by default (``MissionConfig.open_sky``, ``horizon_margin_deg``)"""
+    far_ground_m: float | None = None
+    """with ``open_sky_margin_deg``: the ground farther out than this from the box's centre is
+    the model's far-ground texture, as in the mission (``MissionConfig.far_ground_m``); None:
+    the trainer's default (nowhere)"""
+
+    def __post_init__(self):
+        if self.far_ground_m is not None:
+            if self.open_sky_margin_deg is None:
+                raise ValueError("far_ground_m needs the open sky (open_sky_margin_deg): the far ground is part of it")
+            if not self.far_ground_m > 0:
+                raise ValueError(f"far_ground_m must be > 0 metres, got {self.far_ground_m}")
 
     @property
     def name(self) -> str:
@@ -74,7 +86,8 @@ class NerfVariant:
                 f"-g{self.gain:g}-n{self.noise_std:g}-r{self.seed}" + ("" if self.coverage == "sphere" else f"-c{self.coverage}")
                 + (f"-a{self.survey_alt_offset_m:g}" if self.survey_alt_offset_m else "")
                 + (f"-x{self.restyle}" if self.restyle else "")
-                + (f"-o{self.open_sky_margin_deg:g}" if self.open_sky_margin_deg is not None else ""))
+                + (f"-o{self.open_sky_margin_deg:g}" if self.open_sky_margin_deg is not None else "")
+                + (f"-f{self.far_ground_m:g}" if self.far_ground_m is not None else ""))
 
 
 def plan_variants(scenes: list[str], n_nerfs: int, seed: int = 0, max_steps: int = 1500,
@@ -213,7 +226,7 @@ def _one(v: NerfVariant, out: Path, eval_views: int, size: tuple[int, int], rule
         ds = load_dataset(tmp, holdout_every=0)
         cfg = TrainConfig(seed=v.seed)
         if v.open_sky_margin_deg is not None:
-            cfg = with_open_sky(cfg, True, v.open_sky_margin_deg)
+            cfg = with_open_sky(cfg, True, v.open_sky_margin_deg, v.far_ground_m)
         tr = Trainer(ds, cfg, log=lambda m: None)
         tr.fit(steps=v.train_steps, progress=False)
     rows = []

@@ -90,6 +90,11 @@ class Scorer:
         """The horizon margin of the open sky its training NeRFs had (None: fog, or not known)."""
         return self.card.get("open_sky_margin_deg")
 
+    @property
+    def far_ground_m(self) -> float | None:
+        """The far ground's distance its training NeRFs had (None: none, or not known)."""
+        return self.card.get("far_ground_m")
+
     def score(self, images, batch_size: int = 64) -> np.ndarray:
         """Probabilities (N,) that each image (N, H, W, 3; uint8 or float in [0, 1]) is high quality."""
         x = self.prep(images)

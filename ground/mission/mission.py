@@ -369,8 +369,14 @@ class Mission:
                      f"this mission's NeRF has it {'on' if self._open_sky() else 'off'}"
                      + (" (--set open_sky=true renders what it learned)" if sky is not None and self._roi() else
                         " (--set open_sky=false renders what it learned)" if sky is None else ""))
+        ground = getattr(self.scorer, "far_ground_m", None)
+        mine = self.cfg.far_ground_m if np.isfinite(self.cfg.far_ground_m) else None
+        if sky is not None and self._open_sky() and ground != mine:
+            say_m = lambda m: "off" if m is None else f"at {m:g} m"  # noqa: E731
+            self.say(f"  note: the evaluator learned from renders with the far ground {say_m(ground)}, "
+                     f"this mission's is {say_m(mine)}")
         out = {"scored": len(quality), "low": int((quality < self.cfg.threshold).sum()),
-               "evaluator_open_sky_margin_deg": sky,
+               "evaluator_open_sky_margin_deg": sky, "evaluator_far_ground_m": ground,
                "mean_probability": float(np.mean(probs)) if len(probs) else None, "coverage_weight": w}
         if coverage is not None and rows:
             out["mean_coverage"] = round(float(np.mean([r["coverage"] for r in rows])), 4)

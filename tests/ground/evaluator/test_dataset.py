@@ -167,11 +167,31 @@ def test_generate_an_open_sky_variant(tmp_path):
     assert np.abs(a - b).mean() > 1e-3
 
 
+def test_generate_a_far_ground_variant(tmp_path):
+    """--far-ground trains the variant's NeRF with the mission's far ground: the name and the
+    row say so, the checkpoint-free run still renders, and a far ground without the open sky
+    (or at 0 m) is refused before anything is trained."""
+    v = NerfVariant("village", 2, 6, 12, seed=1, coverage="survey", open_sky_margin_deg=3.0, far_ground_m=40.0)
+    assert v.name.endswith("-o3-f40")
+    generate(tmp_path, [v], eval_views=2, size=(48, 36), progress=lambda m: None)
+    rows = load_rows(tmp_path)
+    assert len(rows) == 2 and rows[0]["settings"]["far_ground_m"] == 40.0
+    with pytest.raises(ValueError, match="needs the open sky"):
+        NerfVariant("village", 2, 6, 12, far_ground_m=40.0)
+    with pytest.raises(ValueError, match="must be > 0"):
+        NerfVariant("village", 2, 6, 12, open_sky_margin_deg=3.0, far_ground_m=0.0)
+
+
 def test_cli_dataset_refuses_a_bad_open_sky_margin(tmp_path):
     from flynerf.ground.evaluator.cli import cmd_dataset
 
     with pytest.raises(SystemExit, match=r"--open-sky takes a margin in \[0, 90\)"):
         cmd_dataset(["--out", str(tmp_path / "d"), "--open-sky", "120"])
+    with pytest.raises(SystemExit, match="--far-ground needs --open-sky"):
+        cmd_dataset(["--out", str(tmp_path / "d"), "--far-ground", "40"])
+    with pytest.raises(SystemExit, match="--far-ground takes metres > 0"):
+        cmd_dataset(["--out", str(tmp_path / "d"), "--open-sky", "--far-ground", "-1"])
+    assert not (tmp_path / "d").exists()
 
 
 def test_ship_records_the_sky_its_nerfs_were_trained_with(tmp_path):
@@ -190,7 +210,7 @@ def test_ship_records_the_sky_its_nerfs_were_trained_with(tmp_path):
             img = np.full((36, 48, 3), 0.5) + (0.0 if label else rng.normal(0, 0.3, (36, 48, 3)))
             path = f"renders/{scene}-{k}.png"
             Image.fromarray((np.clip(img, 0, 1) * 255).astype(np.uint8)).save(tmp_path / "d" / path)
-            v = NerfVariant(scene, 0, 6, 10, seed=k, open_sky_margin_deg=3.0)
+            v = NerfVariant(scene, 0, 6, 10, seed=k, open_sky_margin_deg=3.0, far_ground_m=40.0)
             rows.append({"path": path, "scene": scene, "nerf": v.name, "settings": dataclasses.asdict(v),
                          "psnr": 25.0 if label else 12.0, "ssim": 0.9 if label else 0.3, "label": label})
     (tmp_path / "d" / "rows").mkdir()
@@ -199,11 +219,13 @@ def test_ship_records_the_sky_its_nerfs_were_trained_with(tmp_path):
                       "--test-scenes", "containers"]) == 0
     assert cmd_ship([str(tmp_path / "m"), "--data", str(tmp_path / "d"), "--dest", str(tmp_path / "ship")]) == 0
     card = json.loads((tmp_path / "ship" / "model.json").read_text())
-    assert card["open_sky_margin_deg"] == 3.0 and card["test_scenes"] == ["containers"]
+    assert card["open_sky_margin_deg"] == 3.0 and card["far_ground_m"] == 40.0 and card["test_scenes"] == ["containers"]
     assert "trained with the open sky" in (tmp_path / "ship" / "MODEL_CARD.md").read_text()
+    assert "the ground beyond 40 m" in (tmp_path / "ship" / "MODEL_CARD.md").read_text()
     from flynerf.ground.evaluator import Scorer
 
-    assert Scorer(tmp_path / "ship" / "evaluator.onnx").open_sky_margin_deg == 3.0  # what the mission checks
+    scorer = Scorer(tmp_path / "ship" / "evaluator.onnx")
+    assert scorer.open_sky_margin_deg == 3.0 and scorer.far_ground_m == 40.0  # what the mission checks
     rows[0]["settings"]["open_sky_margin_deg"] = None  # one fog render: the card cannot name one sky
     (tmp_path / "d" / "rows" / "all.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     assert cmd_ship([str(tmp_path / "m"), "--data", str(tmp_path / "d"), "--dest", str(tmp_path / "ship")]) == 0
