@@ -35,8 +35,12 @@ class MissionConfig:
     13.995 dB held-out 10% PSNR, one run each, before the input filter's fix). On a slower day
     (the CI suite 15 min instead of 12) tower_yard took 120 s and courtyard reached the cap at
     884 steps; with the gradient scatter in parallel, courtyard's 1000 took 128 s that day."""
-    train_s_I: float = 150.0
-    """flight I's time limit (with ``steps_I``: the steps come first on a quiet machine)"""
+    train_s_I: float = 180.0
+    """flight I's time limit (with ``steps_I``: the steps come first). 180 s since session 23
+    (150 before): on a slow day here courtyard s0's 1000 steps reached 150 s at 929 steps and
+    printed other numbers than the same seed an hour earlier (held-out 10% PSNR of flight II
+    21.06 against 20.90); 180 s leaves the steps first at the slowest speed measured (1000 in
+    ~160 s) and costs a quiet machine nothing"""
     steps_II: int | None = 350
     """the first arm's training budget in steps (random, which trains while the drone flies
     plan II; with no baselines, flight II), stopped early at ``train_s_II`` seconds; every
