@@ -67,8 +67,10 @@ class MissionConfig:
     baselines is no larger (random +0.62 / +3.04 / -0.33, farthest +0.12 / +0.22 / +0.19,
     against +0.93 / +3.06 / +0.79 and +1.08 / -0.33 / +0.60): a map 2-6 dB better for every
     arm was kept over a lead that missed its target either way. The shipped evaluator was
-    still trained on renders with the fog (its model card says so). ``--set open_sky=false``
-    is the fog. Its history, off by default until then:
+    still trained on renders with the fog (its model card says so; one trained on renders
+    with the open sky and the far ground ranks the candidates far better and planned worse on
+    two demos of three, session 23: see the card). ``--set open_sky=false`` is the fog. Its
+    history, off by default until then:
     Measured on courtyard (flight I retrained on the same survey, same held-out poses):
     held-out 10% PSNR 17.82 -> 18.65 dB, mean 21.96 -> 22.37 dB. But in the demos (default
     preset, seeds 0/1/2) the evaluator's ranking of clean-sky renders sent the plan
