@@ -66,8 +66,13 @@ def _overrides(items: list[str]) -> dict:
         if "None" in str(types[key]) and value.lower() in ("none", "null"):  # an optional setting turned off
             out[key] = None
             continue
+        kind = type(default)
+        if default is None:  # an optional setting off by default: read it as its annotation says
+            kind = next((t for t in (int, float, str) if t.__name__ in str(types[key]).split(" | ")), None)
+            if kind is None:
+                raise SystemExit(f"flynerf ground mission: --set {key} is not a setting --set can give")
         try:
-            out[key] = type(default)(value) if not isinstance(default, bool) else value.lower() in ("1", "true", "yes")
+            out[key] = kind(value) if not isinstance(default, bool) else value.lower() in ("1", "true", "yes")
         except (TypeError, ValueError):
             raise SystemExit(f"flynerf ground mission: --set {key}: cannot read {value!r}") from None
     return out

@@ -182,7 +182,14 @@ class MissionConfig:
     18.60, tower_yard s1 17.34 / 15.84, monument s2 16.84 / 16.75; with ``open_sky``
     courtyard 21.02 / 19.66, tower_yard 18.30 / 18.59. It sent 12-14 of the 16 to the 2 m
     layer, most of them 4-12 m from the centre; farthest-point put 14 there on tower_yard,
-    half of them at the volume's edge, and won by 1.9 dB"""
+    half of them at the volume's edge, and won by 1.9 dB. Tried and not kept (session 24):
+    each region's share split across the lattice's altitude layers in proportion to the
+    layer's deficit ``sum(1 - quality)`` ('worst' inside each layer), the default demos'
+    flights I replanned (held-out 10% PSNR of II against 'worst' in the full demo, 20.90 /
+    23.58 / 17.27): courtyard s0 21.33 (lead over random / farthest +1.04 / +0.55),
+    tower_yard s1 23.54, monument s2 16.75 — captures by layer 9/5/2/0, 5/8/2/1, 7/6/2/1 of
+    16 instead of 14/1/0/1, 1/12/1/2, 10/5/0/1; with the far-ground-trained evaluator
+    (session 23) 20.90 / 22.26 / 16.12"""
     blend_floor: float = 0.5
     """``selection='blend'``: the weight of a candidate outside the low regions in the weighted
     farthest point over every candidate (a low one weighs ``floor + (1 - floor)(1 - quality)``);
@@ -228,6 +235,14 @@ class MissionConfig:
     Only courtyard's plan is held back by the map; on the other two a perfect map plans no
     better, and farthest-point coverage stays within a dB of either. Off by default: it costs
     a training run (``train_s_II``) and a ground-truth render of every candidate."""
+    oracle_at_db: float | None = None
+    """the oracle arm's threshold in true PSNR: its quality map equals ``threshold`` there
+    (:func:`flynerf.ground.mission.simtruth.truth_quality`). None (the default): the PSNR that
+    puts as many candidates under the threshold as the evaluator's map did
+    (:func:`~flynerf.ground.mission.simtruth.matched_at_db`), so the oracle ranks by the truth
+    and spends the plan's budget; 20 is the evaluator's label rule. With the open sky most
+    flight-I renders are above 20 dB: at 20 the oracle's filter kept 2 low candidates on
+    courtyard s0 and its arm took 2 extra images where the plan took 16 (session 24)"""
     # waiting on the drone
     flight_timeout_s: float = 900.0
 
@@ -251,6 +266,9 @@ class MissionConfig:
             raise ValueError(f"selection must be one of {', '.join(map(repr, WITHIN))}, got {self.selection!r}")
         if not self.far_m > 0:
             raise ValueError(f"far_m must be a positive distance in metres, got {self.far_m!r}")
+        if self.oracle_at_db is not None and not math.isfinite(self.oracle_at_db):
+            raise ValueError(f"oracle_at_db must be a finite PSNR in dB, or None to match the map's low share, "
+                             f"got {self.oracle_at_db}")
         if not 0.0 <= self.blend_floor <= 1.0:
             raise ValueError(f"blend_floor must lie in [0, 1] (1 = farthest-point coverage), got {self.blend_floor}")
         if not 0.0 < self.threshold < 1.0:

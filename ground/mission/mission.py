@@ -509,7 +509,7 @@ class Mission:
         plan's are): as many as the plan captures, at random, by
         farthest-point coverage of the candidate set (seeded away from the survey), or — the
         oracle — chosen as the plan's were, by the same filter and selection, from the true
-        quality map (at most as many: a true map may hold fewer low candidates)."""
+        quality map (at most as many: its filter may keep fewer low candidates)."""
         c = self.cfg
         n = self.records["plan"]["captures"]
         cands, _ = self.quality()
@@ -529,13 +529,15 @@ class Mission:
 
     def _oracle_map(self) -> dict:
         """The true quality map (simulation only): every candidate's flight-I render, as the
-        quality map stored it, against the ground truth; ``quality/oracle.json``."""
+        quality map stored it, against the ground truth, through :func:`truth_quality` with
+        its threshold at ``oracle_at_db`` (None: where as many candidates fall under it as the
+        map has under its own); ``quality/oracle.json``."""
         from PIL import Image
         from scipy.stats import spearmanr
 
         from flynerf.ground.metrics import psnr, ssim
 
-        from .simtruth import truth_quality
+        from .simtruth import matched_at_db, truth_quality
 
         body = json.loads((self.out / "quality" / "quality.json").read_text())
         intr = self.intrinsics()
@@ -545,13 +547,19 @@ class Mission:
             gt = self.truth.render(CapturePose.from_dict(r["pose"], r["i"]), intr)
             rows.append({"i": r["i"], "psnr": round(psnr(img, gt), 4), "ssim": round(ssim(img, gt), 5)})
         true_psnr = np.array([r["psnr"] for r in rows], float)
-        q = truth_quality(true_psnr, self.cfg.threshold)
+        mapped = np.array([r.get("quality", r["probability"]) for r in body["candidates"]], float)
+        c = self.cfg
+        at_db = c.oracle_at_db
+        if at_db is None:  # as many low as the map has
+            at_db = matched_at_db(true_psnr, int((mapped < c.threshold).sum())) if len(rows) else 20.0
+        q = truth_quality(true_psnr, c.threshold, at_db=at_db)
         for r, v in zip(rows, q):
             r["quality"] = float(v)
-        _json(self.out / "quality" / "oracle.json", {"rule": "truth_quality(psnr, threshold)", "candidates": rows})
-        mapped = np.array([r.get("quality", r["probability"]) for r in body["candidates"]], float)
+        _json(self.out / "quality" / "oracle.json", {"rule": "truth_quality(psnr, threshold, at_db)", "at_db": at_db,
+                                                     "candidates": rows})
         rho = spearmanr(mapped, true_psnr).statistic if len(rows) > 2 else float("nan")
-        return {"candidates": len(rows), "low": int((q < self.cfg.threshold).sum()),
+        return {"candidates": len(rows), "low": int((q < c.threshold).sum()), "low_in_map": int((mapped < c.threshold).sum()),
+                "at_db": round(float(at_db), 3),
                 "map_spearman_psnr": round(float(rho), 3), "psnr_q10": round(float(np.quantile(true_psnr, 0.1)), 3)
                 if len(rows) else None}
 

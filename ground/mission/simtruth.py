@@ -18,7 +18,7 @@ from flynerf.shared.messages import CapturePose, Intrinsics
 from flynerf.shared.nsformat import FrameEntry, transforms_body
 from flynerf.shared.survey import facing
 
-__all__ = ["SimTruth", "far_error", "truth_quality"]
+__all__ = ["SimTruth", "far_error", "matched_at_db", "truth_quality"]
 
 
 def truth_quality(psnr_db, threshold: float = 0.7, at_db: float = 20.0, scale_db: float = 2.0) -> np.ndarray:
@@ -35,6 +35,27 @@ def truth_quality(psnr_db, threshold: float = 0.7, at_db: float = 20.0, scale_db
         raise ValueError("a PSNR is NaN")
     z = (np.minimum(p, 1e3) - at_db) / scale_db + np.log(threshold / (1 - threshold))
     return 1.0 / (1.0 + np.exp(-z))
+
+
+def matched_at_db(psnr_db, n_low: int) -> float:
+    """The PSNR bound that puts exactly ``n_low`` of these renders under it (half-way between
+    the ``n_low``-th and the next lowest true PSNR): :func:`truth_quality` with it as ``at_db``
+    marks as many candidates low as a quality map that marked ``n_low``, so the oracle arm's
+    selection has as large a low set to spend the same budget on. ``n_low`` 0: below the
+    lowest; all: above the highest (by a dB)."""
+    p = np.sort(np.minimum(np.asarray(psnr_db, float).reshape(-1), 1e3))
+    if not len(p):
+        raise ValueError("no PSNR to match")
+    if np.isnan(p).any():
+        raise ValueError("a PSNR is NaN")
+    if isinstance(n_low, bool) or not 0 <= int(n_low) <= len(p) or int(n_low) != n_low:
+        raise ValueError(f"n_low must be a whole number in [0, {len(p)}], got {n_low!r}")
+    n = int(n_low)
+    if n == 0:
+        return float(p[0] - 1.0)
+    if n == len(p):
+        return float(p[-1] + 1.0)
+    return float((p[n - 1] + p[n]) / 2)
 
 
 def far_error(render: np.ndarray, truth: np.ndarray, depth: np.ndarray, far_m: float) -> tuple[float, float]:

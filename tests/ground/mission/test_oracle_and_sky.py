@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from flynerf.ground.mission.simtruth import truth_quality
+from flynerf.ground.mission.simtruth import matched_at_db, truth_quality
 
 
 def test_truth_quality_meets_the_threshold_at_the_label_rules_psnr_and_rises_with_it():
@@ -20,6 +20,34 @@ def test_truth_quality_refuses_bad_input():
         truth_quality([20.0], scale_db=0.0)
     with pytest.raises(ValueError, match="threshold"):
         truth_quality([20.0], threshold=1.0)
+
+
+def test_matched_at_db_puts_as_many_renders_low_as_the_map_has():
+    psnr = np.array([24.0, 18.0, 30.0, 21.0, np.inf, 19.0])
+    for n in range(len(psnr) + 1):
+        at = matched_at_db(psnr, n)
+        assert int((truth_quality(psnr, 0.7, at_db=at) < 0.7).sum()) == n
+    assert matched_at_db(psnr, 2) == pytest.approx(20.0)  # half-way between 19 and 21
+    assert matched_at_db(psnr, 0) == pytest.approx(17.0)
+    with pytest.raises(ValueError, match=r"n_low must be a whole number in \[0, 6\], got 7"):
+        matched_at_db(psnr, 7)
+    with pytest.raises(ValueError, match="NaN"):
+        matched_at_db([20.0, np.nan], 1)
+    with pytest.raises(ValueError, match="no PSNR"):
+        matched_at_db([], 0)
+
+
+def test_oracle_threshold_is_matched_by_default_or_a_finite_psnr_given_by_set():
+    from flynerf.ground.cli import _overrides
+    from flynerf.ground.mission.config import MissionConfig
+
+    assert MissionConfig().oracle_at_db is None
+    assert _overrides(["oracle_at_db=20"]) == {"oracle_at_db": 20.0}
+    assert _overrides(["oracle_at_db=none"]) == {"oracle_at_db": None}
+    with pytest.raises(ValueError, match="oracle_at_db must be a finite PSNR"):
+        MissionConfig(oracle_at_db=float("inf"))
+    with pytest.raises(SystemExit, match="--set roi_lo is not a setting --set can give"):
+        _overrides(["roi_lo=1"])
 
 
 def test_mission_and_trainer_refuse_a_horizon_margin_outside_0_90():
