@@ -133,6 +133,10 @@ def cmd_train(argv) -> int:
     p.add_argument("--test-data", type=Path, default=None,
                    help="held-out renders from 'flynerf evaluator dataset --heldout' (the simulator's test scenes): "
                         "then every scene of DATA is trained on")
+    p.add_argument("--test-nerfs", type=float, default=None, metavar="FRACTION",
+                   help="a diagnostic, not a model to ship: hold out this fraction of DATA's NeRFs (seeded) and "
+                        "train on the rest of the *same* scenes, to tell how much of the held-out scenes' "
+                        "shortfall is their novelty (not with --test-scenes or --test-data)")
     p.add_argument("--epochs", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--colour-jitter", type=float, default=0.0,
@@ -154,7 +158,20 @@ def cmd_train(argv) -> int:
         check_split(scenes, "train", "the evaluator's training data")
     except ValueError as e:
         raise SystemExit(f"flynerf evaluator train: {e}") from None
-    if a.test_data is not None:
+    if a.test_nerfs is not None:
+        if a.test_scenes or a.test_data is not None:
+            raise SystemExit("flynerf evaluator train: --test-nerfs splits DATA's NeRFs, not with --test-scenes or "
+                             "--test-data")
+        nerfs = sorted({r["nerf"] for r in rows})
+        k = round(a.test_nerfs * len(nerfs)) if 0 < a.test_nerfs < 1 else 0
+        if not 1 <= k < len(nerfs):
+            raise SystemExit(f"flynerf evaluator train: --test-nerfs takes a fraction in (0, 1) that holds out at least "
+                             f"one of DATA's {len(nerfs)} NeRFs and keeps one, got {a.test_nerfs}")
+        held = set(np.random.default_rng(a.seed).choice(nerfs, size=k, replace=False).tolist())
+        test = set()  # no scene is unseen
+        train_rows = balanced([r for r in rows if r["nerf"] not in held], a.seed)
+        test_rows = test_rows_of([r for r in rows if r["nerf"] in held])
+    elif a.test_data is not None:
         if a.test_scenes:
             raise SystemExit("flynerf evaluator train: --test-scenes or --test-data, not both")
         test_rows = test_rows_of(load_rows(a.test_data))
@@ -185,7 +202,9 @@ def cmd_train(argv) -> int:
     report.update(test_scenes=sorted(test), n_train=len(train_rows), params=count_params(model), losses=losses,
                   augment={"flip": True, "colour_jitter": a.colour_jitter, "shift": a.shift,
                            "weight_decay": a.weight_decay},
-                  test_data=None if a.test_data is None else str(a.test_data))
+                  test_data=None if a.test_data is None else str(a.test_data),
+                  split="nerf" if a.test_nerfs is not None else "scene",
+                  **({"test_nerfs": sorted(held)} if a.test_nerfs is not None else {}))
     a.out.mkdir(parents=True, exist_ok=True)
     torch.save(model.state_dict(), a.out / "model.pt")
     (a.out / "config.json").write_text(json.dumps({"model": {"input_hw": cfg.input_hw, "channels": cfg.channels,
@@ -252,6 +271,10 @@ def cmd_ship(argv) -> int:
                    help="where evaluator.onnx, model.json and MODEL_CARD.md go (default: the package's, what "
                         "a fresh install scores with; elsewhere, for 'flynerf demo --evaluator')")
     a = p.parse_args(argv)
+    split = json.loads((a.model / "config.json").read_text())["report"].get("split", "scene")
+    if split != "scene":
+        raise SystemExit(f"flynerf evaluator ship: {a.model} was judged on held-out NeRFs of its training scenes "
+                         f"(--test-nerfs), not on unseen scenes; ship a model trained with a scene split")
     dest = a.dest
     dest.mkdir(exist_ok=True)
     onnx_path = dest / "evaluator.onnx"

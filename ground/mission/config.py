@@ -233,8 +233,15 @@ class MissionConfig:
     against 19.68 +1.79 +1.05/+1.90; tower_yard s1 16.96 +3.96 +3.06/+0.67 against 16.62
     +3.61 +2.27/+0.29; monument s2 16.93 +2.71 +1.10/+0.70 against 16.81 +2.62 +0.96/+0.63.
     Only courtyard's plan is held back by the map; on the other two a perfect map plans no
-    better, and farthest-point coverage stays within a dB of either. Off by default: it costs
-    a training run (``train_s_II``) and a ground-truth render of every candidate."""
+    better, and farthest-point coverage stays within a dB of either. Again in session 24 (the
+    open sky and far ground, the threshold matched: ``oracle_at_db``), the default demos'
+    flights I replanned, held-out 10% PSNR II / random / farthest / oracle (the map's
+    Spearman with the truth): courtyard s0 20.88 / 20.32 / 20.78 / 22.67 (0.27), tower_yard
+    s1 24.06 / 21.23 / 23.38 / 22.82 (0.61), monument s2 17.25 / 17.59 / 17.07 / 17.76 (0.26).
+    The map holds courtyard's plan back (the truth sent 11 of 16 captures to 10-14 m near the
+    centre, the evaluator's map 14 to 2 m); on the other two a true map leads farthest-point
+    by -0.57 and +0.69 dB. Off by default: it costs a training run (``train_s_II``) and a
+    ground-truth render of every candidate."""
     oracle_at_db: float | None = None
     """the oracle arm's threshold in true PSNR: its quality map equals ``threshold`` there
     (:func:`flynerf.ground.mission.simtruth.truth_quality`). None (the default): the PSNR that

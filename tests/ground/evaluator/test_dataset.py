@@ -194,27 +194,58 @@ def test_cli_dataset_refuses_a_bad_open_sky_margin(tmp_path):
     assert not (tmp_path / "d").exists()
 
 
-def test_ship_records_the_sky_its_nerfs_were_trained_with(tmp_path):
-    """A model trained on open-sky renders says so in its card (the mission and the benchmark
-    must render what it learned from); a mixed dataset records none."""
+def _toy_dataset(root):
+    """24 one-render NeRFs (open sky, far ground 40 m) over two training scenes, flat renders
+    high and noisy ones low; the rows, written to ``root``."""
     from PIL import Image
 
-    from flynerf.ground.evaluator.cli import cmd_ship, cmd_train
-
     rng = np.random.default_rng(0)
-    (tmp_path / "d" / "renders").mkdir(parents=True)
+    (root / "renders").mkdir(parents=True)
     rows = []
     for scene in ("arch_plaza", "containers"):
         for k in range(12):
             label = k % 2
             img = np.full((36, 48, 3), 0.5) + (0.0 if label else rng.normal(0, 0.3, (36, 48, 3)))
             path = f"renders/{scene}-{k}.png"
-            Image.fromarray((np.clip(img, 0, 1) * 255).astype(np.uint8)).save(tmp_path / "d" / path)
+            Image.fromarray((np.clip(img, 0, 1) * 255).astype(np.uint8)).save(root / path)
             v = NerfVariant(scene, 0, 6, 10, seed=k, open_sky_margin_deg=3.0, far_ground_m=40.0)
             rows.append({"path": path, "scene": scene, "nerf": v.name, "settings": dataclasses.asdict(v),
                          "psnr": 25.0 if label else 12.0, "ssim": 0.9 if label else 0.3, "label": label})
-    (tmp_path / "d" / "rows").mkdir()
-    (tmp_path / "d" / "rows" / "all.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    (root / "rows").mkdir()
+    (root / "rows" / "all.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    return rows
+
+
+def test_train_on_held_out_nerfs_of_seen_scenes_is_a_diagnostic_that_is_not_shipped(tmp_path, capsys):
+    """``--test-nerfs F`` holds out a fraction of DATA's NeRFs (seen scenes); its report says
+    so, ``ship`` refuses it, and bad fractions or mixed splits are refused."""
+    from flynerf.ground.evaluator.cli import cmd_ship, cmd_train
+
+    rows = _toy_dataset(tmp_path / "d")
+    assert cmd_train([str(tmp_path / "d"), "--out", str(tmp_path / "m"), "--epochs", "1", "--test-nerfs", "0.25"]) == 0
+    rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rep["split"] == "nerf" and rep["test_scenes"] == [] and len(rep["test_nerfs"]) == 6 and rep["n"] == 6
+    assert set(rep["test_nerfs"]) <= {r["nerf"] for r in rows} and 0 <= rep["accuracy"] <= 1
+    assert rep["n_train"] <= 18  # balanced from the 18 NeRFs left
+    with pytest.raises(SystemExit, match="held-out NeRFs of its training scenes"):
+        cmd_ship([str(tmp_path / "m"), "--data", str(tmp_path / "d"), "--dest", str(tmp_path / "ship")])
+    assert not (tmp_path / "ship").exists()
+    for bad in ("0", "1", "0.01", "-0.5"):
+        with pytest.raises(SystemExit, match="--test-nerfs takes a fraction in"):
+            cmd_train([str(tmp_path / "d"), "--out", str(tmp_path / "m2"), "--test-nerfs", bad])
+    with pytest.raises(SystemExit, match="not with --test-scenes or --test-data"):
+        cmd_train([str(tmp_path / "d"), "--out", str(tmp_path / "m2"), "--test-nerfs", "0.2", "--test-scenes", "containers"])
+    # a scene split says so too
+    assert cmd_train([str(tmp_path / "d"), "--out", str(tmp_path / "m3"), "--epochs", "1"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["split"] == "scene"
+
+
+def test_ship_records_the_sky_its_nerfs_were_trained_with(tmp_path):
+    """A model trained on open-sky renders says so in its card (the mission and the benchmark
+    must render what it learned from); a mixed dataset records none."""
+    from flynerf.ground.evaluator.cli import cmd_ship, cmd_train
+
+    rows = _toy_dataset(tmp_path / "d")
     assert cmd_train([str(tmp_path / "d"), "--out", str(tmp_path / "m"), "--epochs", "1",
                       "--test-scenes", "containers"]) == 0
     assert cmd_ship([str(tmp_path / "m"), "--data", str(tmp_path / "d"), "--dest", str(tmp_path / "ship")]) == 0
