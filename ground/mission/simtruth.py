@@ -38,11 +38,11 @@ def truth_quality(psnr_db, threshold: float = 0.7, at_db: float = 20.0, scale_db
 
 
 def matched_at_db(psnr_db, n_low: int) -> float:
-    """The PSNR bound that puts exactly ``n_low`` of these renders under it (half-way between
-    the ``n_low``-th and the next lowest true PSNR): :func:`truth_quality` with it as ``at_db``
-    marks as many candidates low as a quality map that marked ``n_low``, so the oracle arm's
-    selection has as large a low set to spend the same budget on. ``n_low`` 0: below the
-    lowest; all: above the highest (by a dB)."""
+    """The PSNR bound that puts ``n_low`` of these renders under it, ties at the bound aside
+    (half-way between the ``n_low``-th and the next lowest true PSNR): :func:`truth_quality`
+    with it as ``at_db`` marks as many candidates low as a quality map that marked
+    ``n_low``, so the oracle arm's selection has as large a low set to spend the same budget
+    on. ``n_low`` 0: below the lowest; all: above the highest (by a dB)."""
     p = np.sort(np.minimum(np.asarray(psnr_db, float).reshape(-1), 1e3))
     if not len(p):
         raise ValueError("no PSNR to match")
