@@ -271,16 +271,15 @@ def cmd_ship(argv) -> int:
                    help="where evaluator.onnx, model.json and MODEL_CARD.md go (default: the package's, what "
                         "a fresh install scores with; elsewhere, for 'flynerf demo --evaluator')")
     a = p.parse_args(argv)
-    split = json.loads((a.model / "config.json").read_text())["report"].get("split", "scene")
-    if split != "scene":
+    body = json.loads((a.model / "config.json").read_text())
+    rep = body["report"]
+    if rep.get("split", "scene") != "scene":
         raise SystemExit(f"flynerf evaluator ship: {a.model} was judged on held-out NeRFs of its training scenes "
                          f"(--test-nerfs), not on unseen scenes; ship a model trained with a scene split")
     dest = a.dest
     dest.mkdir(exist_ok=True)
     onnx_path = dest / "evaluator.onnx"
     cmd_export([str(a.model), "--out", str(onnx_path)])
-    body = json.loads((a.model / "config.json").read_text())
-    rep = body["report"]
     rows = load_rows(a.data)
     if rep.get("test_data"):  # held out in a dataset of its own (the simulator's test scenes)
         rows += [r for r in load_rows(rep["test_data"]) if not r.get("truth")]

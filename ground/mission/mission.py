@@ -549,16 +549,17 @@ class Mission:
         true_psnr = np.array([r["psnr"] for r in rows], float)
         mapped = np.array([r.get("quality", r["probability"]) for r in body["candidates"]], float)
         c = self.cfg
+        low_in_map = int((mapped < c.threshold).sum())
         at_db = c.oracle_at_db
         if at_db is None:  # as many low as the map has
-            at_db = matched_at_db(true_psnr, int((mapped < c.threshold).sum())) if len(rows) else 20.0
+            at_db = matched_at_db(true_psnr, low_in_map) if len(rows) else 20.0
         q = truth_quality(true_psnr, c.threshold, at_db=at_db)
         for r, v in zip(rows, q):
             r["quality"] = float(v)
         _json(self.out / "quality" / "oracle.json", {"rule": "truth_quality(psnr, threshold, at_db)", "at_db": at_db,
                                                      "candidates": rows})
         rho = spearmanr(mapped, true_psnr).statistic if len(rows) > 2 else float("nan")
-        return {"candidates": len(rows), "low": int((q < c.threshold).sum()), "low_in_map": int((mapped < c.threshold).sum()),
+        return {"candidates": len(rows), "low": int((q < c.threshold).sum()), "low_in_map": low_in_map,
                 "at_db": round(float(at_db), 3),
                 "map_spearman_psnr": round(float(rho), 3), "psnr_q10": round(float(np.quantile(true_psnr, 0.1)), 3)
                 if len(rows) else None}
