@@ -18,7 +18,7 @@ truth (PSNR, SSIM) and labelled with the paper's rule. Two kinds of variant:
   shows, and one the mission meets over tall scenes.
 
 Either kind may be *restyled* (:func:`plan_restyled_variants`): the training scene's geometry
-with every surface and the sun drawn at random, so the data is not five scenes' looks only.
+with every surface and the sun drawn at random, so the data is not the training scenes' own looks only.
 Any variant may be trained with the open sky (``open_sky_margin_deg``; ``flynerf evaluator
 dataset --open-sky``) and, with it, the far ground (``far_ground_m``; ``--far-ground M``), as the
 mission trains by default: its renders show the environment map's clean sky and the far-ground

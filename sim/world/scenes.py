@@ -192,13 +192,176 @@ def rubble(seed: int) -> Scene:
                  tuple(prims), _m("photo:gravel", 2.0), ((-8, -8, 0), (8, 8, 4)), FV, (0.0, 0.0, 1.0))
 
 
+# --- training scene types added in session 25. The first five leave whole kinds of structure
+# out — tall structures, enclosed yards, canopies with things beneath, fine-patterned ground —
+# and the evaluator, judged on scenes it never saw, ranked renders of such scenes poorly. These
+# four are kinds a drone mapping system meets, each laid out anew by its seed (sizes, positions,
+# turns, textures), none a copy of a test scene's layout.
+
+_GROUNDS = (("photo:gravel", 2.5), ("photo:grass", 2.0), ("tiles", 1.5), ("checker", 2.0), ("noise", 3.0),
+            ("planks", 2.0))
+_FACES = ("photo:brick", "bricks", "planks", "photo:camera", "photo:coffee", "photo:rocket", "photo:chelsea",
+          "photo:coins", "stripes", "noise", "photo:moon", "photo:astronaut")
+
+
+def _fitted_bounds(prims, pad: float = 0.5):
+    """The region to reconstruct: every primitive's box, padded sideways, from the ground up."""
+    boxes = np.array([p.aabb for p in prims])
+    lo, hi = boxes[:, 0].min(axis=0), boxes[:, 1].max(axis=0)
+    return ((float(lo[0] - pad), float(lo[1] - pad), 0.0), (float(hi[0] + pad), float(hi[1] + pad), float(hi[2] + pad)))
+
+
+def _ground(rng) -> Material:
+    tex, scale = _GROUNDS[int(rng.integers(len(_GROUNDS)))]
+    return _m(tex, scale * float(rng.uniform(0.6, 1.5)), rng.uniform(0.7, 1.0, 3))
+
+
+def _face(rng, lo: float = 0.8, hi: float = 2.5) -> Material:
+    return _m(_FACES[int(rng.integers(len(_FACES)))], float(rng.uniform(lo, hi)), rng.uniform(0.75, 1.0, 3))
+
+
+def _turned(cx, cy, yaw_deg, x, y):
+    a = np.radians(yaw_deg)
+    return cx + np.cos(a) * x - np.sin(a) * y, cy + np.sin(a) * x + np.cos(a) * y
+
+
+def walled_garden(seed: int) -> Scene:
+    """A rectangular walled enclosure, turned, with one or two gaps, beds and objects inside."""
+    rng = np.random.default_rng(seed)
+    sx, sy = rng.uniform(7.0, 11.0), rng.uniform(5.5, 9.0)
+    h, t, yaw = rng.uniform(2.5, 5.0), 0.4, float(rng.uniform(-35, 35))
+    cx, cy = rng.uniform(-1.5, 1.5, 2)
+    wall = _face(rng, 1.2, 2.5)
+    gaps = set(rng.choice(4, int(rng.integers(1, 3)), replace=False).tolist())  # 0 south, 1 north, 2 west, 3 east
+    prims = []
+    for side, (lx, ly, length, along_x) in enumerate([(0, -sy / 2, sx, True), (0, sy / 2, sx, True),
+                                                      (-sx / 2, 0, sy, False), (sx / 2, 0, sy, False)]):
+        parts = [(-length / 2, length / 2)]
+        if side in gaps:
+            g0 = rng.uniform(-length / 2 + 1.0, length / 2 - 3.0)
+            parts = [(-length / 2, g0), (g0 + 2.0, length / 2)]
+        for a, b in parts:
+            mid, ln = (a + b) / 2, b - a
+            px, py = (lx + mid, ly) if along_x else (lx, ly + mid)
+            x, y = _turned(cx, cy, yaw, px, py)
+            size = (ln + (t if along_x else 0), t, h) if along_x else (t, ln, h)
+            prims.append(Box((x, y, h / 2), size, wall, yaw))
+    for _ in range(int(rng.integers(2, 5))):  # beds, a ball, a drum inside
+        px, py = rng.uniform(-sx / 2 + 1.2, sx / 2 - 1.2), rng.uniform(-sy / 2 + 1.2, sy / 2 - 1.2)
+        x, y = _turned(cx, cy, yaw, px, py)
+        kind = int(rng.integers(3))
+        if kind == 0:
+            s = rng.uniform([0.8, 0.8, 0.3], [2.5, 1.5, 1.0])
+            prims.append(Box((x, y, s[2] / 2), tuple(s), _face(rng), yaw + float(rng.uniform(-10, 10))))
+        elif kind == 1:
+            r = rng.uniform(0.4, 0.9)
+            prims.append(Sphere((x, y, r), r, _face(rng)))
+        else:
+            prims.append(Cylinder((x, y, 0.0), rng.uniform(0.3, 0.6), rng.uniform(0.8, 2.2), _face(rng)))
+    for _ in range(int(rng.integers(1, 3))):  # trees outside
+        a = rng.uniform(0, 2 * np.pi)
+        r = max(sx, sy) / 2 + rng.uniform(1.5, 2.5)
+        prims += _tree(cx + r * np.cos(a), cy + r * np.sin(a), rng.uniform(2.0, 3.5), rng)
+    return Scene("walled_garden", seed, "train", "a turned walled garden with gaps, beds and objects inside, trees",
+                 tuple(prims), _ground(rng), _fitted_bounds(prims), FV, (float(cx), float(cy), 1.2))
+
+
+def silos(seed: int) -> Scene:
+    """Tall drums and a chimney beside a low shed with an overhanging roof."""
+    rng = np.random.default_rng(seed)
+    prims = []
+    n = int(rng.integers(2, 4))
+    a0 = rng.uniform(0, 2 * np.pi)
+    for k in range(n):
+        a = a0 + 2 * np.pi * k / n + rng.uniform(-0.3, 0.3)
+        r = rng.uniform(3.0, 5.5)
+        rad, height = rng.uniform(0.9, 1.6), rng.uniform(5.5, 8.5)
+        x, y = r * np.cos(a), r * np.sin(a)
+        mat = _face(rng, 1.0, 2.0)
+        prims.append(Cylinder((x, y, 0.0), rad, height, mat))
+        if rng.random() < 0.5:  # a cap
+            prims.append(Sphere((x, y, height), rad * 0.9, _m("solid", 1, rng.uniform(0.4, 0.8, 3))))
+    yaw = float(rng.uniform(0, 90))
+    sx, sy, sh = rng.uniform(3.0, 5.0), rng.uniform(2.5, 3.5), rng.uniform(2.0, 3.0)
+    shed = _turned(0, 0, yaw, rng.uniform(-1, 1), rng.uniform(-1, 1))
+    prims += [Box((shed[0], shed[1], sh / 2), (sx, sy, sh), _face(rng), yaw),
+              Box((shed[0], shed[1], sh + 0.15), (sx + 1.2, sy + 1.2, 0.3), _m("tiles", 1.0, rng.uniform(0.5, 0.9, 3)), yaw)]
+    ch = _turned(0, 0, yaw + 180, rng.uniform(5.5, 7.0), 0.0)
+    prims.append(Box((ch[0], ch[1], 3.5), (1.0, 1.0, 7.0), _m("bricks", 0.8, rng.uniform(0.7, 1.0, 3))))
+    prims.append(Cylinder((float(rng.uniform(-7, 7)), -7.5, 0.0), 0.06, float(rng.uniform(4.0, 6.5)),
+                          _m("solid", 1, (0.3, 0.3, 0.3))))
+    return Scene("silos", seed, "train", "tall drums and a chimney beside a shed with an overhanging roof, a mast",
+                 tuple(prims), _ground(rng), _fitted_bounds(prims), FV, (0.0, 0.0, 2.0))
+
+
+def canopies(seed: int) -> Scene:
+    """Market stalls: flat canopies on four poles, goods beneath them, a kiosk."""
+    rng = np.random.default_rng(seed)
+    prims = []
+    row_yaw = float(rng.uniform(-20, 20))
+    n = int(rng.integers(3, 6))
+    for k in range(n):
+        x, y = _turned(0, 0, row_yaw, -((n - 1) * 3.6) / 2 + k * 3.6, rng.choice([-2.2, 2.2]) + rng.uniform(-0.5, 0.5))
+        w, d, h = rng.uniform(2.4, 3.2), rng.uniform(2.0, 2.8), rng.uniform(2.1, 2.9)
+        yaw = row_yaw + float(rng.uniform(-8, 8))
+        prims.append(Box((x, y, h), (w, d, 0.2), _m("stripes", float(rng.uniform(0.5, 1.2)), rng.uniform(0.4, 1.0, 3)), yaw))
+        for ux in (-1, 1):
+            for uy in (-1, 1):
+                px, py = _turned(x, y, yaw, ux * (w / 2 - 0.15), uy * (d / 2 - 0.15))
+                prims.append(Cylinder((px, py, 0.0), 0.05, h - 0.1, _m("solid", 1, (0.3, 0.3, 0.32))))
+        for _ in range(int(rng.integers(1, 3))):  # goods under the canopy
+            px, py = _turned(x, y, yaw, rng.uniform(-w / 4, w / 4), rng.uniform(-d / 4, d / 4))
+            s = rng.uniform([0.4, 0.4, 0.3], [1.0, 0.8, 0.9])
+            prims.append(Box((px, py, s[2] / 2), tuple(s), _face(rng, 0.5, 1.5), yaw + float(rng.uniform(0, 45))))
+    kx, ky = _turned(0, 0, row_yaw, rng.uniform(-3, 3), rng.choice([-6.0, 6.0]))
+    prims += [Box((kx, ky, 1.4), (2.0, 2.0, 2.8), _face(rng), row_yaw),
+              Sphere((float(rng.uniform(-6, 6)), float(rng.uniform(-6, 6)), 0.6), 0.6, _face(rng))]
+    return Scene("canopies", seed, "train", "market stalls: canopies on poles with goods beneath, a kiosk",
+                 tuple(prims), _ground(rng), _fitted_bounds(prims), FV, (0.0, 0.0, 1.2))
+
+
+def stepped_plaza(seed: int) -> Scene:
+    """Stepped plinths with statues, an obelisk, low walls, on a finely patterned pavement."""
+    rng = np.random.default_rng(seed)
+    prims = []
+    stone = _m("photo:moon", float(rng.uniform(1.5, 3.0)), rng.uniform(0.85, 1.0, 3))
+    for _ in range(int(rng.integers(2, 4))):
+        x, y = rng.uniform(-5.5, 5.5, 2)
+        yaw, size, z = float(rng.uniform(0, 90)), rng.uniform(2.0, 3.5), 0.0
+        for _step in range(int(rng.integers(2, 4))):
+            hs = rng.uniform(0.3, 0.7)
+            prims.append(Box((x, y, z + hs / 2), (size, size, hs), stone, yaw))
+            z, size = z + hs, size * 0.65
+        statue = int(rng.integers(3))
+        if statue == 0:
+            r = rng.uniform(0.4, 0.8)
+            prims.append(Sphere((x, y, z + r), r, _face(rng)))
+        elif statue == 1:
+            prims.append(Cylinder((x, y, z), rng.uniform(0.2, 0.4), rng.uniform(1.0, 2.5), _face(rng)))
+        else:
+            hb = rng.uniform(0.8, 2.0)
+            prims.append(Box((x, y, z + hb / 2), (0.5, 0.5, hb), _face(rng), yaw + 45))
+    ox, oy = rng.uniform(-6, 6, 2)
+    oh = rng.uniform(4.5, 7.0)
+    prims.append(Box((ox, oy, oh / 2), (0.8, 0.8, oh), _face(rng, 0.8, 1.5), float(rng.uniform(0, 90))))
+    for _ in range(int(rng.integers(1, 3))):  # low walls
+        x, y = rng.uniform(-6, 6, 2)
+        prims.append(Box((x, y, 0.5), (rng.uniform(3, 6), 0.4, 1.0), _face(rng), float(rng.uniform(0, 180))))
+    fine = ("checker", "tiles", "noise")[int(rng.integers(3))]
+    ground = _m(fine, float(rng.uniform(1.0, 4.0)), rng.uniform(0.75, 1.0, 3))
+    return Scene("stepped_plaza", seed, "train", "stepped plinths with statues, an obelisk, low walls, patterned paving",
+                 tuple(prims), ground, _fitted_bounds(prims), FV, (0.0, 0.0, 1.2))
+
+
 _BUILDERS: dict[str, Callable[[int], Scene]] = {
-    f.__name__: f for f in (arch_plaza, containers, pillars, village, rubble, courtyard, tower_yard, monument)
+    f.__name__: f for f in (arch_plaza, containers, pillars, village, rubble, walled_garden, silos, canopies,
+                            stepped_plaza, courtyard, tower_yard, monument)
 }
 
 #: the one place that says which scenes may be trained / tuned on
 SPLITS = {
-    "train": ["arch_plaza", "containers", "pillars", "village", "rubble"],
+    "train": ["arch_plaza", "containers", "pillars", "village", "rubble", "walled_garden", "silos", "canopies",
+              "stepped_plaza"],
     "test": ["courtyard", "tower_yard", "monument"],
 }
 

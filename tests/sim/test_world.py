@@ -84,6 +84,24 @@ def test_scene_library_and_split():
         check_split(["arch_plaza", "courtyard"], "train", "the evaluator's data")
 
 
+
+def test_scenes_hold_their_objects_and_vary_by_seed():
+    # the scene types laid out by their seed: every object inside the region to reconstruct (the
+    # mission's box), the survey 2 m above it inside the flight volume, and a new seed a new layout
+    for n in ("walled_garden", "silos", "canopies", "stepped_plaza"):
+        assert n in SPLITS["train"]
+        layouts = set()
+        for seed in range(5):
+            s = get_scene(n, seed)
+            lo, hi = s.bounds_array()
+            fv = s.flight_volume_array()
+            boxes = np.array([p.aabb for p in s.primitives])
+            assert np.all(boxes[:, 0] >= lo - 1e-9) and np.all(boxes[:, 1] <= hi + 1e-9), (n, seed)
+            assert np.all(lo[:2] >= fv[0][:2]) and np.all(hi[:2] <= fv[1][:2]) and hi[2] + 2.0 <= fv[1][2], (n, seed)
+            assert np.all(np.asarray(s.look_at) >= lo) and np.all(np.asarray(s.look_at) <= hi)
+            layouts.add(tuple(np.round(boxes.ravel(), 3)))
+        assert len(layouts) == 5, n
+
 def test_cli_scenes_json():
     out = subprocess.run([sys.executable, "-m", "flynerf", "sim", "scenes", "--json"], capture_output=True,
                          text=True, timeout=60)
