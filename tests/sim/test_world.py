@@ -84,7 +84,6 @@ def test_scene_library_and_split():
         check_split(["arch_plaza", "courtyard"], "train", "the evaluator's data")
 
 
-
 def test_scenes_hold_their_objects_and_vary_by_seed():
     # the scene types laid out by their seed: every object inside the region to reconstruct (the
     # mission's box), the survey 2 m above it inside the flight volume, and a new seed a new layout
@@ -101,6 +100,7 @@ def test_scenes_hold_their_objects_and_vary_by_seed():
             assert np.all(np.asarray(s.look_at) >= lo) and np.all(np.asarray(s.look_at) <= hi)
             layouts.add(tuple(np.round(boxes.ravel(), 3)))
         assert len(layouts) == 5, n
+
 
 def test_cli_scenes_json():
     out = subprocess.run([sys.executable, "-m", "flynerf", "sim", "scenes", "--json"], capture_output=True,
