@@ -156,15 +156,31 @@ class MissionConfig:
     blend 0.68 / 0.56 / 0.80. As a map the blend is the better one where the evaluator is weak;
     whether the *missions* gain is not settled: tower_yard seed 1 rose 2.75 dB with it against
     1.25 without, seed 4 2.89 against 3.80 (one run each)"""
+    coverage_max_angle_deg: float | None = None
+    """view coverage counts a training view only if its ray to a point is within this angle of
+    the candidate's (:attr:`flynerf.ground.planner.coverage.CoverageConfig.max_angle_deg`);
+    None (the default): from any direction. The survey circles the scene looking in and down
+    (20-40 degrees under the horizon), so the views it never took — along the ground from 2 m,
+    straight down from above the centre — are the ones the NeRF gets wrong. As a map it ranks
+    the candidates far better (session 27; Spearman with the true PSNR at the default demos'
+    60 ground-truth candidates, flight I; courtyard s0 / tower_yard s1 / monument s2):
+    coverage from any direction 0.29 / 0.88 / 0.59, within 15 degrees 0.79 / 0.85 / 0.86,
+    25: 0.76 / 0.86 / 0.76, 50: 0.51 / 0.89 / 0.59; the evaluator's probability 0.17 / 0.06 /
+    -0.07, the default blend 0.23 / 0.67 / 0.15, the blend at 15 degrees 0.48 / 0.67 / 0.36.
+    The missions did not gain: at 20 degrees, the default demos' flights I replanned, held-out
+    10% PSNR of II 20.66 / 23.32 / 17.23 against 20.90 / 23.58 / 17.27 (the same 'worst'
+    selection still sent 13 of courtyard's 16 captures to the 2 m layer, its coverage 0.01)"""
     threshold: float = 0.7
     max_jump: float = 0.4
     min_region: int = 2
     # plan
     max_extra: int = 16
     pose_spacing_m: float = 6.0  #: extra poses in one region keep this apart (halved when they do not fit)
-    selection: str = "worst"
+    selection: str = "hybrid"
     """how a low region's share of the budget is picked (:func:`flynerf.ground.planner.select_poses`):
-    'worst' (lowest quality first, ``pose_spacing_m`` apart), 'spread' (quality-weighted
+    'hybrid' (the default since session 27: ``hybrid_share`` of the budget as 'worst' picks it,
+    the rest by farthest point over every reachable candidate), 'worst' (lowest quality
+    first, ``pose_spacing_m`` apart; the default before), 'spread' (quality-weighted
     farthest point from the survey's cameras), 'cover' (no per-region shares: greedy
     coverage of every low candidate's deficit ``1 - quality`` with a kernel of radius
     ``pose_spacing_m``) or 'blend' (no shares: weighted farthest point over every candidate,
@@ -189,7 +205,22 @@ class MissionConfig:
     23.58 / 17.27): courtyard s0 21.33 (lead over random / farthest +1.04 / +0.55),
     tower_yard s1 23.54, monument s2 16.75 — captures by layer 9/5/2/0, 5/8/2/1, 7/6/2/1 of
     16 instead of 14/1/0/1, 1/12/1/2, 10/5/0/1; with the far-ground-trained evaluator
-    (session 23) 20.90 / 22.26 / 16.12"""
+    (session 23) 20.90 / 22.26 / 16.12.
+    Why 'hybrid' (session 27): the held-out views that stay worst after a 'worst' plan lie
+    outside the region it filled. On the default demos 'worst' sent 14 of courtyard's 16
+    captures and 10 of monument's to the 2 m layer, which holds 12-14 % of the held-out views;
+    flight II's worst 16 held-out views then looked down on the centre from above (courtyard:
+    15 at 5-10 m, all within 7 m of the centre; monument: all at 7-14 m, within 10 m), where
+    random and farthest-point, spread over the volume, had put some of theirs. The default demos' flights I replanned (held-out 10% PSNR of II, lead
+    over random / farthest): 'worst' 20.90 +0.62/+0.12, 23.58 +3.04/+0.22, 17.27 -0.33/+0.19
+    (courtyard s0, tower_yard s1, monument s2); 'hybrid' at ``hybrid_share`` 0.75 22.23
+    +1.91/+0.89, 23.88 +3.22/+0.50, 17.48 -0.11/+0.41; at 0.5 21.83 +1.51/+0.49, 24.01
+    +3.47/+0.63, 17.00 -0.60/-0.08; 'worst' with ``pose_spacing_m`` 10 21.13 / 23.24 / 17.25.
+    Three more seeds, full demos with 'worst' then replanned with 'hybrid' 0.75: courtyard s1
+    20.70 +0.88/+0.37 against 21.52 +1.69/+1.18, tower_yard s2 23.40 +3.04/+0.24 against
+    23.23 +2.87/+0.07, monument s0 17.06 -0.27/-0.03 against 17.04 -0.36/-0.05.
+    (The held-out poses keep away from every arm's captures, so a baseline's figure moves with
+    the plan too: courtyard's farthest-point arm, trained the same, read 20.78 and 21.34.)"""
     blend_floor: float = 0.5
     """``selection='blend'``: the weight of a candidate outside the low regions in the weighted
     farthest point over every candidate (a low one weighs ``floor + (1 - floor)(1 - quality)``);
@@ -198,6 +229,11 @@ class MissionConfig:
     the same way as a control gave 19.64 / 17.19 / 16.78): courtyard s0 19.68 against 19.32,
     tower_yard s1 16.90 against 16.59, monument s2 16.82 against 16.50 — worse on all three,
     so 'worst' stays"""
+    hybrid_share: float = 0.75
+    """``selection='hybrid'``: the share of the budget picked as 'worst' does (rounded: 12 of
+    16); the rest goes by farthest point over every reachable candidate, from the survey's
+    cameras and the poses already chosen (1 = 'worst' alone, 0 = the farthest-point
+    baseline). 0.75 against 0.5: see ``selection``"""
     speed_mps: float = 5.0
     order: str = "2opt"
     battery_s: float = 900.0
@@ -276,6 +312,11 @@ class MissionConfig:
         if self.oracle_at_db is not None and not math.isfinite(self.oracle_at_db):
             raise ValueError(f"oracle_at_db must be a finite PSNR in dB, or None to match the map's low share, "
                              f"got {self.oracle_at_db}")
+        if self.coverage_max_angle_deg is not None and not 0.0 < self.coverage_max_angle_deg <= 180.0:
+            raise ValueError(f"coverage_max_angle_deg must lie in (0, 180] degrees, or None for any direction, "
+                             f"got {self.coverage_max_angle_deg}")
+        if not 0.0 <= self.hybrid_share <= 1.0:
+            raise ValueError(f"hybrid_share must lie in [0, 1] (1 = 'worst' alone), got {self.hybrid_share}")
         if not 0.0 <= self.blend_floor <= 1.0:
             raise ValueError(f"blend_floor must lie in [0, 1] (1 = farthest-point coverage), got {self.blend_floor}")
         if not 0.0 < self.threshold < 1.0:

@@ -354,10 +354,11 @@ class Mission:
         coverage = None
         if w > 0:
             from flynerf.ground.nerf.data import load_dataset
-            from flynerf.ground.planner.coverage import ViewCoverage
+            from flynerf.ground.planner.coverage import CoverageConfig, ViewCoverage
 
             ds = load_dataset(self.out / "train" / "I", holdout_every=0)
-            coverage = ViewCoverage.from_model(self.model("I"), ds.cam2world, ds.intrinsics)
+            coverage = ViewCoverage.from_model(self.model("I"), ds.cam2world, ds.intrinsics,
+                                               CoverageConfig(max_angle_deg=self.cfg.coverage_max_angle_deg))
         quality = score_candidates(self.model("I"), self.scorer, self.candidates(), self.intrinsics(), self.out / "quality",
                                    progress=lambda i, n: self.say(f"  rendered {i}/{n} candidates") if i % 50 == 0 else None,
                                    coverage=coverage, coverage_weight=w)
@@ -395,14 +396,16 @@ class Mission:
         c = self.cfg
         return spatial_filter(cands.grid(quality), FilterConfig(c.threshold, c.max_jump, c.min_region))
 
-    def _select(self, quality, region, n: int) -> list[int]:
-        """Candidates to capture from a quality map and its low regions, at most ``n``."""
+    def _select(self, quality, region, n: int, allowed=None) -> list[int]:
+        """Candidates to capture from a quality map and its low regions, at most ``n`` (those
+        ``allowed`` only, where a selection looks beyond the low regions)."""
         from flynerf.ground.planner import select_poses
 
         c = self.cfg
         cands, _ = self.quality()
         return select_poses(quality, region, cands.positions, n, c.pose_spacing_m, within=c.selection,
-                            cameras=self._captured_positions([c.survey_flight]), floor=c.blend_floor)
+                            cameras=self._captured_positions([c.survey_flight]), floor=c.blend_floor,
+                            share=c.hybrid_share, allowed=allowed)
 
     def _filter(self) -> dict:
         cands, probs = self.quality()
@@ -449,7 +452,7 @@ class Mission:
         start = self._start_position()
         reach = legs.reachable(start, cands.positions)  # the candidates some leg from the drone reaches
         region = np.where(reach, np.array(f["region"], int), 0)
-        sel = self._select(probs, region, c.max_extra)
+        sel = self._select(probs, region, c.max_extra, allowed=reach)
         if not sel:
             why = (f" ({int(((np.array(f['region']) > 0) & ~reach).sum())} low candidates lie where no leg from the "
                    "drone reaches)" if (np.array(f["region"]) > 0).any() else "")
@@ -520,7 +523,8 @@ class Mission:
             return [int(i) for i in np.random.default_rng(c.seed + 1).choice(pool, size=n, replace=False)]
         if kind == "oracle":
             q = np.array([r["quality"] for r in json.loads((self.out / "quality" / "oracle.json").read_text())["candidates"]])
-            return self._select(q, np.where(reach, self._spatial_filter(cands, q).regions[tuple(cands.index.T)], 0), n)
+            return self._select(q, np.where(reach, self._spatial_filter(cands, q).regions[tuple(cands.index.T)], 0), n,
+                                allowed=reach)
         if kind != "farthest":
             raise ValueError(f"unknown baseline {kind!r}")
         from flynerf.ground.planner import farthest_point

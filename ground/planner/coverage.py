@@ -39,6 +39,17 @@ class CoverageConfig:
     max_width: int = 160
     """training views' depth maps are rendered at most this wide (the test is per pixel of the
     candidate; the training depth only needs to say what is in front)"""
+    max_angle_deg: float | None = None
+    """a training view counts only if its ray to the point is within this angle of the
+    candidate's (None: from any direction)"""
+
+    def __post_init__(self):
+        if self.max_angle_deg is not None and not 0.0 < self.max_angle_deg <= 180.0:
+            raise ValueError(f"max_angle_deg must lie in (0, 180] degrees, or None for any direction, got {self.max_angle_deg}")
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)
 
 
 def _scaled(k: Intrinsics, width: int) -> Intrinsics:
@@ -76,19 +87,28 @@ class ViewCoverage:
                   for c, k in zip(cam2worlds, ks)]
         return cls(cam2worlds, ks, depths, cfg)
 
-    def views_seeing(self, points: np.ndarray, distance: np.ndarray) -> np.ndarray:
+    def views_seeing(self, points: np.ndarray, distance: np.ndarray, origin=None) -> np.ndarray:
         """How many training views see each world point (P, 3), ``distance`` (P,) being how far
-        the candidate is from it."""
+        the candidate is from it; with ``cfg.max_angle_deg``, the candidate's centre ``origin``
+        (3,) gives its rays' directions."""
         points = np.asarray(points, float).reshape(-1, 3)
         distance = np.asarray(distance, float).reshape(-1)
         c = self.cfg
+        if c.max_angle_deg is not None:
+            if origin is None:
+                raise ValueError("max_angle_deg needs the candidate's centre (origin) to compare directions")
+            mine = _unit(points - np.asarray(origin, float).reshape(1, 3))
+            cos_max = np.cos(np.radians(c.max_angle_deg))
         n = np.zeros(len(points), np.int32)
         for c2w, k, depth in zip(self.cams, self.intrinsics, self.depths):
             u, v, r, z = project(points, c2w, k)
             inside = (z > 1e-3) & (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
             ui = np.clip(u, 0, k.width - 1).astype(np.int64)
             vi = np.clip(v, 0, k.height - 1).astype(np.int64)
-            n += inside & (np.abs(depth[vi, ui] - r) <= c.depth_tol * r) & (r <= c.max_distance_ratio * distance)
+            seen = inside & (np.abs(depth[vi, ui] - r) <= c.depth_tol * r) & (r <= c.max_distance_ratio * distance)
+            if c.max_angle_deg is not None:
+                seen &= np.einsum("ij,ij->i", mine, _unit(points - c2w[:3, 3])) >= cos_max
+            n += seen
         return n
 
     def fraction(self, cam2world: np.ndarray, intr: Intrinsics, depth: np.ndarray) -> float:
@@ -98,4 +118,4 @@ class ViewCoverage:
             raise ValueError(f"depth of {depth.size} values for a {intr.width}x{intr.height} camera")
         o, d = image_rays(np.asarray(cam2world, float), intr)
         points = o.astype(float) + d.astype(float) * depth[:, None]
-        return float(np.mean(self.views_seeing(points, depth) >= self.cfg.min_views))
+        return float(np.mean(self.views_seeing(points, depth, origin=np.asarray(cam2world, float)[:3, 3]) >= self.cfg.min_views))

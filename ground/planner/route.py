@@ -20,6 +20,11 @@
   (1 - probability)``, any other candidate ``floor``. ``floor=1`` is plain farthest-point
   coverage (the mission's baseline); towards 0 it is 'spread' without shares. The plan keeps
   the views that cover the whole volume while leaning them towards the evaluator's worries.
+  ``within="hybrid"`` takes ``round(share x max_poses)`` poses as 'worst' does and the rest by
+  plain farthest point over the ``allowed`` candidates, from the cameras and the poses already
+  chosen: the worst of the low regions are seen to, and the rest of the budget goes where no
+  camera has been yet (the held-out views that stay worst after a 'worst' plan are often
+  outside the region it filled).
 * **Legs**: a leg is flown straight when it stays inside the geofence with ``margin_m`` of the
   NeRF's free space; otherwise over the top (climb to ``transit_alt_m``, cross, descend) when
   that is clear; otherwise along the shortest path through the occupancy map's free cells
@@ -48,7 +53,7 @@ from .occupancy import OccupancyMap
 
 __all__ = ["Budget", "LegChecker", "Route", "WITHIN", "farthest_point", "select_poses", "plan_route"]
 
-WITHIN = ("worst", "spread", "cover", "blend")  #: the ways :func:`select_poses` picks
+WITHIN = ("worst", "spread", "cover", "blend", "hybrid")  #: the ways :func:`select_poses` picks
 
 
 @dataclass(frozen=True)
@@ -239,22 +244,35 @@ def farthest_point(positions: np.ndarray, k: int, cameras=None, weights=None) ->
 
 def select_poses(probs: np.ndarray, region_of: np.ndarray, positions: np.ndarray, max_poses: int,
                  min_spacing_m: float = 6.0, within: str = "worst", cameras=None,
-                 floor: float = 0.5) -> list[int]:
+                 floor: float = 0.5, share: float = 0.5, allowed=None) -> list[int]:
     """Candidate indices to capture. ``region_of``: region label per candidate (0 = not low);
     ``within``: how a region's share is picked, ``"worst"`` (lowest probability first, spaced
     ``min_spacing_m``) or ``"spread"`` (quality-weighted farthest point from ``cameras``, the
     positions already captured from); or ``"cover"``, no shares: greedy coverage of every low
     candidate's deficit, ``min_spacing_m`` being the kernel's radius; or ``"blend"``, no
     shares: weighted farthest point over all candidates, ``floor`` the weight of one outside
-    the low regions (see the module docstring)."""
+    the low regions; or ``"hybrid"``: ``share`` of the budget as 'worst', the rest by farthest
+    point over the candidates ``allowed`` (a mask; default all) (see the module docstring)."""
     if within not in WITHIN:
         raise ValueError(f"within must be one of {', '.join(map(repr, WITHIN))}, got {within!r}")
     if not 0.0 <= floor <= 1.0:
         raise ValueError(f"floor must lie in [0, 1], got {floor}")
+    if not 0.0 <= share <= 1.0:
+        raise ValueError(f"share must lie in [0, 1], got {share}")
     cams = np.asarray(cameras if cameras is not None else [], float).reshape(-1, 3)
     regions = [r for r in np.unique(region_of) if r > 0]
     if not regions or max_poses <= 0:
         return []
+    if within == "hybrid":
+        out = select_poses(probs, region_of, positions, int(round(share * max_poses)), min_spacing_m, "worst")
+        pos = np.asarray(positions, float).reshape(-1, 3)
+        ok = np.ones(len(pos), bool) if allowed is None else np.asarray(allowed, bool).copy()
+        if ok.shape != (len(pos),):
+            raise ValueError(f"allowed must be one flag per candidate ({len(pos)}), got shape {ok.shape}")
+        ok[out] = False
+        pool = np.flatnonzero(ok)
+        taken = np.concatenate([pos[out].reshape(-1, 3), cams])
+        return out + [int(pool[j]) for j in farthest_point(pos[pool], max_poses - len(out), taken)]
     if within == "cover":
         return _cover_deficit(np.where(np.isin(region_of, regions))[0], probs, positions, max_poses, min_spacing_m)
     if within == "blend":

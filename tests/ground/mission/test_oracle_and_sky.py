@@ -75,7 +75,7 @@ def test_demo_refuses_a_missing_evaluator_before_starting_anything(tmp_path):
 def test_mission_refuses_an_unknown_selection_or_a_blend_floor_outside_0_1():
     from flynerf.ground.mission.config import MissionConfig
 
-    with pytest.raises(ValueError, match="selection must be one of 'worst', 'spread', 'cover', 'blend', got 'best'"):
+    with pytest.raises(ValueError, match="selection must be one of 'worst', 'spread', 'cover', 'blend', 'hybrid', got 'best'"):
         MissionConfig(selection="best")
     with pytest.raises(ValueError, match=r"blend_floor must lie in \[0, 1\]"):
         MissionConfig(selection="blend", blend_floor=-0.1)

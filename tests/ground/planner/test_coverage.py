@@ -65,6 +65,29 @@ def test_hidden_points_and_too_few_views_do_not_count():
     assert ViewCoverage(cams[:1], [K], depths[:1], CoverageConfig(min_views=1)).fraction(c, K, floor_depth(c)) > 0.95
 
 
+def test_an_angle_limit_leaves_a_view_from_another_direction_uncovered():
+    """The survey looks straight down; a camera 40 degrees under the horizon sees floor the
+    survey saw, but along rays 25-75 degrees off the survey's."""
+    cams, depths = survey(z=10.0)
+    oblique = cam2world_from_yaw_pitch((-4.0, 0.0, 4.0), 0.0, -40.0)  # looks at the floor near the origin
+    depth = floor_depth(oblique)
+    anywhere = ViewCoverage(cams, [K] * len(cams), depths)
+    assert anywhere.fraction(oblique, K, depth) > 0.3
+    strict = ViewCoverage(cams, [K] * len(cams), depths, CoverageConfig(max_angle_deg=30.0))
+    assert strict.fraction(oblique, K, depth) < 0.2 * anywhere.fraction(oblique, K, depth)
+    assert ViewCoverage(cams, [K] * len(cams), depths, CoverageConfig(max_angle_deg=80.0)).fraction(
+        oblique, K, depth) == anywhere.fraction(oblique, K, depth)
+    # straight down, near the survey: within the limit
+    same = down(0.0, 0.0, 8.0)
+    assert strict.fraction(same, K, floor_depth(same)) > 0.9
+    # the candidate's direction is needed to apply it
+    o, d = image_rays(same, K)
+    with pytest.raises(ValueError, match="needs the candidate's centre"):
+        strict.views_seeing(o + d * floor_depth(same)[:, None], floor_depth(same))
+    with pytest.raises(ValueError, match=r"max_angle_deg must lie in \(0, 180\]"):
+        CoverageConfig(max_angle_deg=0.0)
+
+
 def test_projection_inverts_the_rays_with_distortion():
     k = Intrinsics(40, 30, 30.0, 31.0, 19.0, 16.0, (-0.2, 0.05, 0.001, -0.002))
     c2w = cam2world_from_yaw_pitch((1.0, -2.0, 5.0), 30.0, -40.0)
@@ -125,6 +148,8 @@ def test_mission_refuses_a_coverage_weight_outside_0_1():
 
     with pytest.raises(ValueError, match=r"coverage_weight must lie in \[0, 1\]"):
         MissionConfig(coverage_weight=1.5)
+    with pytest.raises(ValueError, match=r"coverage_max_angle_deg must lie in \(0, 180\]"):
+        MissionConfig(coverage_max_angle_deg=-5.0)
     with pytest.raises(ValueError, match=r"threshold is a probability"):
         preset("quick", threshold=7)
     assert preset("default", coverage_weight=0.0).coverage_weight == 0.0

@@ -193,6 +193,30 @@ def test_blend_selection_leans_farthest_point_towards_the_low_regions():
         select_poses(probs, region, pos, 3, within="blend", floor=1.5)
 
 
+def test_hybrid_selection_fills_the_worst_then_goes_where_no_camera_was():
+    # a line of candidates 0..19 m, cameras at x = 0; one low region at x = 8..11, 11 the worst
+    pos = np.array([[x, 0.0, 4.0] for x in range(20)], float)
+    probs = np.full(20, 0.9)
+    probs[8:12] = [0.3, 0.2, 0.1, 0.05]
+    region = np.zeros(20, int)
+    region[8:12] = 1
+    cams = np.array([[0.0, 0, 4]])
+    sel = select_poses(probs, region, pos, 4, min_spacing_m=2.0, within="hybrid", cameras=cams, share=0.5)
+    assert sel[:2] == [11, 9]  # 'worst', 2 m apart
+    assert sel[2:] == [19, 4]  # then farthest from the cameras and those chosen: x = 19, then x = 4 (4 m from 0 and 9)
+    # share 1 is 'worst' alone; share 0 is farthest point over the allowed candidates
+    assert select_poses(probs, region, pos, 3, 2.0, "hybrid", cams, share=1.0) == select_poses(probs, region, pos, 3, 2.0)
+    assert select_poses(probs, region, pos, 3, 2.0, "hybrid", cams, share=0.0) == farthest_point(pos, 3, cams)
+    allowed = pos[:, 0] < 15  # beyond 15 m no leg reaches
+    sel = select_poses(probs, region, pos, 3, 2.0, "hybrid", cams, share=0.34, allowed=allowed)
+    assert sel[:2] == [11, 5] and max(pos[sel, 0]) < 15  # one 'worst', then farthest among the allowed
+    assert select_poses(probs, np.zeros(20, int), pos, 3, within="hybrid", cameras=cams) == []  # no low region
+    with pytest.raises(ValueError, match="share must lie in"):
+        select_poses(probs, region, pos, 3, within="hybrid", share=2.0)
+    with pytest.raises(ValueError, match="one flag per candidate"):
+        select_poses(probs, region, pos, 3, within="hybrid", allowed=[True, False])
+
+
 def test_farthest_point_starts_away_from_the_cameras_and_spreads():
     pos = np.array([[0.0, 0, 0], [1, 0, 0], [10, 0, 0], [5, 0, 0]])
     assert farthest_point(pos, 3, cameras=[[0.0, 0, 0]]) == [2, 3, 1]
