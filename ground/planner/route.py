@@ -244,7 +244,7 @@ def farthest_point(positions: np.ndarray, k: int, cameras=None, weights=None) ->
 
 def select_poses(probs: np.ndarray, region_of: np.ndarray, positions: np.ndarray, max_poses: int,
                  min_spacing_m: float = 6.0, within: str = "worst", cameras=None,
-                 floor: float = 0.5, share: float = 0.5, allowed=None) -> list[int]:
+                 floor: float = 0.5, share: float = 0.75, allowed=None) -> list[int]:
     """Candidate indices to capture. ``region_of``: region label per candidate (0 = not low);
     ``within``: how a region's share is picked, ``"worst"`` (lowest probability first, spaced
     ``min_spacing_m``) or ``"spread"`` (quality-weighted farthest point from ``cameras``, the
