@@ -211,10 +211,11 @@ class MissionConfig:
     captures and 10 of monument's to the 2 m layer, which holds 12-14 % of the held-out views;
     flight II's worst 16 held-out views then looked down on the centre from above (courtyard:
     15 at 5-10 m, all within 7 m of the centre; monument: all at 7-14 m, within 10 m), where
-    random and farthest-point, spread over the volume, had put some of theirs. The default demos' flights I replanned (held-out 10% PSNR of II, lead
-    over random / farthest): 'worst' 20.90 +0.62/+0.12, 23.58 +3.04/+0.22, 17.27 -0.33/+0.19
+    random and farthest-point, spread over the volume, had put some of theirs. The default
+    demos' flights I replanned (held-out 10% PSNR of II, lead over random / farthest): 'worst' 20.90 +0.62/+0.12, 23.58 +3.04/+0.22, 17.27 -0.33/+0.19
     (courtyard s0, tower_yard s1, monument s2); 'hybrid' at ``hybrid_share`` 0.75 22.23
-    +1.91/+0.89, 23.88 +3.22/+0.50, 17.48 -0.11/+0.41; at 0.5 21.83 +1.51/+0.49, 24.01
+    +1.91/+0.89, 23.88 +3.22/+0.50, 17.48 -0.11/+0.41 (the full demos from scratch: 22.23,
+    23.84, 17.47); at 0.5 21.83 +1.51/+0.49, 24.01
     +3.47/+0.63, 17.00 -0.60/-0.08; 'worst' with ``pose_spacing_m`` 10 21.13 / 23.24 / 17.25.
     Three more seeds, full demos with 'worst' then replanned with 'hybrid' 0.75: courtyard s1
     20.70 +0.88/+0.37 against 21.52 +1.69/+1.18, tower_yard s2 23.40 +3.04/+0.24 against

@@ -45,7 +45,8 @@ class CoverageConfig:
 
     def __post_init__(self):
         if self.max_angle_deg is not None and not 0.0 < self.max_angle_deg <= 180.0:
-            raise ValueError(f"max_angle_deg must lie in (0, 180] degrees, or None for any direction, got {self.max_angle_deg}")
+            raise ValueError(f"max_angle_deg must lie in (0, 180] degrees, or None for any direction, "
+                             f"got {self.max_angle_deg}")
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -118,4 +119,5 @@ class ViewCoverage:
             raise ValueError(f"depth of {depth.size} values for a {intr.width}x{intr.height} camera")
         o, d = image_rays(np.asarray(cam2world, float), intr)
         points = o.astype(float) + d.astype(float) * depth[:, None]
-        return float(np.mean(self.views_seeing(points, depth, origin=np.asarray(cam2world, float)[:3, 3]) >= self.cfg.min_views))
+        seen = self.views_seeing(points, depth, origin=np.asarray(cam2world, float)[:3, 3])
+        return float(np.mean(seen >= self.cfg.min_views))

@@ -203,9 +203,10 @@ def test_hybrid_selection_fills_the_worst_then_goes_where_no_camera_was():
     cams = np.array([[0.0, 0, 4]])
     sel = select_poses(probs, region, pos, 4, min_spacing_m=2.0, within="hybrid", cameras=cams, share=0.5)
     assert sel[:2] == [11, 9]  # 'worst', 2 m apart
-    assert sel[2:] == [19, 4]  # then farthest from the cameras and those chosen: x = 19, then x = 4 (4 m from 0 and 9)
+    assert sel[2:] == [19, 4]  # then farthest from the cameras and those chosen: 19, then 4 (4 m from 0 and 9)
     # share 1 is 'worst' alone; share 0 is farthest point over the allowed candidates
-    assert select_poses(probs, region, pos, 3, 2.0, "hybrid", cams, share=1.0) == select_poses(probs, region, pos, 3, 2.0)
+    worst = select_poses(probs, region, pos, 3, 2.0)
+    assert select_poses(probs, region, pos, 3, 2.0, "hybrid", cams, share=1.0) == worst
     assert select_poses(probs, region, pos, 3, 2.0, "hybrid", cams, share=0.0) == farthest_point(pos, 3, cams)
     allowed = pos[:, 0] < 15  # beyond 15 m no leg reaches
     sel = select_poses(probs, region, pos, 3, 2.0, "hybrid", cams, share=0.34, allowed=allowed)
