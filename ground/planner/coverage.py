@@ -107,8 +107,8 @@ class ViewCoverage:
             ui = np.clip(u, 0, k.width - 1).astype(np.int64)
             vi = np.clip(v, 0, k.height - 1).astype(np.int64)
             seen = inside & (np.abs(depth[vi, ui] - r) <= c.depth_tol * r) & (r <= c.max_distance_ratio * distance)
-            if c.max_angle_deg is not None:
-                seen &= np.einsum("ij,ij->i", mine, _unit(points - c2w[:3, 3])) >= cos_max
+            if c.max_angle_deg is not None:  # the view's ray to each point is (points - centre) / r
+                seen &= np.einsum("ij,ij->i", mine, points - c2w[:3, 3]) >= cos_max * r
             n += seen
         return n
 
