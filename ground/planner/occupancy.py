@@ -65,10 +65,19 @@ class OccupancyMap:
         return cls.from_occupied(lo + 0.5 * cell_m, cell_m, occ)
 
     def cells(self, points) -> tuple[np.ndarray, np.ndarray]:
-        """Each point's nearest cell (N x 3 indices) and whether that cell lies in the map."""
+        """Each point's cell (N x 3 indices) and whether the point lies in the map. A cell
+        holds the points within half a cell of its centre, and the map's own faces belong to
+        its border cells: a point on the flight volume's far face (which the map ends at) is
+        in the map. (Before, the nearest-centre index of such a point fell one past the last
+        cell, so every candidate on the volume's +x and +y faces had no clearance and was
+        rejected as an obstacle: 68 of the demo lattice's 324.)"""
         p = np.atleast_2d(np.asarray(points, float))
-        idx = np.round((p - self.lo) / self.cell_m).astype(int)
-        return idx, np.all((idx >= 0) & (idx < np.array(self.occupied.shape)), axis=1)
+        n = np.array(self.occupied.shape)
+        edge = self.lo - 0.5 * self.cell_m
+        u = (p - edge) / self.cell_m
+        eps = 1e-6
+        inside = np.all((u >= -eps) & (u <= n + eps), axis=1)
+        return np.clip(np.floor(u).astype(int), 0, n - 1), inside
 
     def clearance(self, points) -> np.ndarray:
         """Clearance (m) at each point (nearest cell); 0 outside the map."""

@@ -79,6 +79,21 @@ def test_occupancy_clearance_and_segments():
     assert m.segment_free([-4, 0, 4.5], [4, 0, 4.5], 0.5)
 
 
+def test_the_maps_faces_are_inside_it_and_beyond_them_is_not():
+    m = OccupancyMap.from_density(lambda p: np.zeros(len(p), np.float32), (-4, -4, 0), (4, 4, 4), cell_m=0.5)
+    assert m.occupied.shape == (16, 16, 8) and not m.occupied.any()
+    faces = [[4, 4, 4], [-4, -4, 0], [4, 0, 2], [0, 4, 2], [0, 0, 4]]
+    assert np.all(m.clearance(faces) == np.inf)
+    idx, inside = m.cells(faces)
+    assert inside.all() and idx.max(axis=0).tolist() == [15, 15, 7]
+    assert not m.cells([[4.01, 0, 2], [0, -4.01, 2], [0, 0, 4.3]])[1].any()
+    c = candidate_grid(CandidateConfig(lo=(-4, -4, 0), hi=(4, 4, 4), increment_m=2.0, min_alt_m=0.0,
+                                       look_at=(0, 0, 2)), m)
+    assert c.rejected["inside or near the NeRF's occupancy"] == 0
+    assert c.positions.max(axis=0).tolist() == [4, 4, 4]
+    assert len(c) + c.rejected["too close to the look-at point"] == 5 * 5 * 3
+
+
 def test_occupancy_from_density_finds_a_sphere():
     def alpha(p):
         return (np.linalg.norm(p - np.array([0, 0, 2.0]), axis=1) < 1.0).astype(np.float32)
