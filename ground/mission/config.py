@@ -35,6 +35,20 @@ class MissionConfig:
     13.995 dB held-out 10% PSNR, one run each, before the input filter's fix). On a slower day
     (the CI suite 15 min instead of 12) tower_yard took 120 s and courtyard reached the cap at
     884 steps; with the gradient scatter in parallel, courtyard's 1000 took 128 s that day."""
+    nerf_res: int = 160
+    """the NeRF grid's vertices per axis at the end of its schedule; the two coarser levels it
+    starts from are 0.3 and 0.6 of it (the engine's default: 48 / 96 / 160,
+    :attr:`flynerf.ground.nerf.field.FieldConfig.res_schedule`). Every arm of a mission uses it.
+    Flight I retrained 1000 steps on the default demos' surveys (session 28), held-out 10% /
+    mean PSNR at 160 against 224: courtyard s0 19.69 / 24.62 against 19.80 / 24.37, tower_yard
+    s1 15.85 / 23.01 against 15.21 / 22.22, monument s2 15.99 / 17.54 against 16.82 / 18.75
+    (256: 16.83 / 19.00), in 82-84 s against 133-165 s. Monument's checkered ground is finer
+    than the 160 grid's cells (its worst views from above render it grey); on the other two the
+    finer grid, from 40 views, fits them worse. The whole monument s2 mission at 224 (flight I
+    retrained, the plan redone; against 160 with the same code): held-out 10% PSNR I 16.94, II
+    18.79, random 19.10, farthest 18.97 against 15.99 / 17.43 / 17.65 / 17.55 — every arm
+    better by 1-1.5 dB, the rise +1.86 against +1.44, the plan still behind both baselines, and
+    443 s against 210 s with flight I's images already in hand. 160 stays the default."""
     train_s_I: float = 180.0
     """flight I's time limit (with ``steps_I``: the steps come first). 180 s since session 23
     (150 before): on a slow day here courtyard s0's 1000 steps reached 150 s at 929 steps and
@@ -295,6 +309,8 @@ class MissionConfig:
             v = getattr(self, name)
             if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
                 raise ValueError(f"{name} must be a whole number of steps >= 1, or None to train by time alone, got {v!r}")
+        if isinstance(self.nerf_res, bool) or not isinstance(self.nerf_res, int) or not 16 <= self.nerf_res <= 512:
+            raise ValueError(f"nerf_res must be a whole number of grid vertices per axis in [16, 512], got {self.nerf_res!r}")
         for name in ("train_s_I", "train_s_II"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be a positive number of seconds, got {getattr(self, name)!r}")

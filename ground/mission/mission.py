@@ -224,13 +224,14 @@ class Mission:
         """Train run ``name`` on ``data`` for ``steps`` steps or ``seconds``, whichever budget
         is used first (either may be None, not both)."""
         from flynerf.ground.nerf.data import load_dataset
-        from flynerf.ground.nerf.trainer import TrainConfig, Trainer, resume, warm_start, with_open_sky
+        from flynerf.ground.nerf.trainer import TrainConfig, Trainer, resume, warm_start, with_grid_res, with_open_sky
 
         ds = load_dataset(data, holdout_every=0)
         run = self.out / "runs" / name
         dev = self.cfg.device
         cfg = with_open_sky(TrainConfig(seed=self.cfg.seed, device=dev), self._open_sky(),
                             self.cfg.horizon_margin_deg, self.cfg.far_ground_m)
+        cfg = with_grid_res(cfg, self.cfg.nerf_res)
         if (run / "config.json").is_file():  # a station killed mid-training: go on from its checkpoint
             tr = resume(run, ds, log=lambda m: None, device=dev)
             self.say(f"  resuming {name} at step {tr.step} ({tr.elapsed_s:.0f} s done)")

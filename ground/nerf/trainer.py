@@ -201,6 +201,16 @@ def with_open_sky(cfg: TrainConfig, on: bool | None = True, horizon_margin_deg: 
     return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, sampler=sampler))
 
 
+def with_grid_res(cfg: TrainConfig, res: int) -> TrainConfig:
+    """``cfg`` whose grid ends at ``res`` vertices per axis, its coarser levels scaled to the
+    same shares of it as the default schedule's (48 / 96 / 160)."""
+    default = FieldConfig().res_schedule
+    if not 16 <= int(res) <= 512:
+        raise ValueError(f"grid resolution must lie in [16, 512] vertices per axis, got {res}")
+    sched = tuple(max(8, int(round(r * int(res) / default[-1]))) for r in default[:-1]) + (int(res),)
+    return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, field=dataclasses.replace(cfg.model.field, res_schedule=sched)))
+
+
 def scene_norm_for(ds: NerfDataset) -> SceneNorm:
     """Where the scene is: the declared box, else the point the cameras look at.
 

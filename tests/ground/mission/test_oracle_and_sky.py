@@ -99,3 +99,19 @@ def test_mission_training_budgets_are_whole_steps_or_none_and_positive_seconds()
     for name in ("quick", "default", "full"):
         c = preset(name)
         assert c.steps_I > c.steps_II > 0 and c.train_s_I > c.train_s_II > 0
+
+
+def test_the_grid_resolution_scales_the_whole_schedule_and_refuses_nonsense():
+    from flynerf.ground.cli import _overrides
+    from flynerf.ground.mission.config import MissionConfig
+    from flynerf.ground.nerf.field import FieldConfig
+    from flynerf.ground.nerf.trainer import TrainConfig, with_grid_res
+
+    assert with_grid_res(TrainConfig(), 160).model.field.res_schedule == FieldConfig().res_schedule == (48, 96, 160)
+    assert with_grid_res(TrainConfig(), 224).model.field.res_schedule == (67, 134, 224)
+    assert _overrides(["nerf_res=224"]) == {"nerf_res": 224}
+    for bad in (8, 1000, 160.5, True):
+        with pytest.raises(ValueError, match="nerf_res must be a whole number of grid vertices per axis"):
+            MissionConfig(nerf_res=bad)
+    with pytest.raises(ValueError, match="grid resolution must lie in"):
+        with_grid_res(TrainConfig(), 4)
