@@ -48,7 +48,8 @@ class MissionConfig:
     retrained, the plan redone; against 160 with the same code): held-out 10% PSNR I 16.94, II
     18.79, random 19.10, farthest 18.97 against 15.99 / 17.43 / 17.65 / 17.55 — every arm
     better by 1-1.5 dB, the rise +1.86 against +1.44, the plan still behind both baselines, and
-    443 s against 210 s with flight I's images already in hand. 160 stays the default."""
+    443 s from flight I's images on (about 550 s for the whole demo, against 375 s at 160).
+    160 stays the default."""
     train_s_I: float = 180.0
     """flight I's time limit (with ``steps_I``: the steps come first). 180 s since session 23
     (150 before): on a slow day here courtyard s0's 1000 steps reached 150 s at 929 steps and
