@@ -236,7 +236,12 @@ class MissionConfig:
     20.70 +0.88/+0.37 against 21.52 +1.69/+1.18, tower_yard s2 23.40 +3.04/+0.24 against
     23.23 +2.87/+0.07, monument s0 17.06 -0.27/-0.03 against 17.04 -0.36/-0.05.
     (The held-out poses keep away from every arm's captures, so a baseline's figure moves with
-    the plan too: courtyard's farthest-point arm, trained the same, read 20.78 and 21.34.)"""
+    the plan too: courtyard's farthest-point arm, trained the same, read 20.78 and 21.34.)
+    Session 28, with the candidates on the flight volume's +x and +y faces that the occupancy
+    map had wrongly rejected (:meth:`flynerf.ground.planner.OccupancyMap.cells`; 314 / 317 /
+    319 candidates instead of 243 / 248 / 251), the same flights I replanned: 23.07
+    +2.76/+1.36, 24.06 +2.45/+0.50, 17.43 -0.22/-0.13 (every arm picks from the larger set;
+    farthest-point put 4 / 6 / 9 of its 16 on those faces)."""
     blend_floor: float = 0.5
     """``selection='blend'``: the weight of a candidate outside the low regions in the weighted
     farthest point over every candidate (a low one weighs ``floor + (1 - floor)(1 - quality)``);
@@ -292,8 +297,11 @@ class MissionConfig:
     s1 24.06 / 21.23 / 23.38 / 22.82 (0.61), monument s2 17.25 / 17.59 / 17.07 / 17.76 (0.26).
     The map holds courtyard's plan back (the truth sent 11 of 16 captures to 10-14 m near the
     centre, the evaluator's map 14 to 2 m); on the other two a true map leads farthest-point
-    by -0.57 and +0.69 dB. Off by default: it costs a training run (``train_s_II``) and a
-    ground-truth render of every candidate."""
+    by -0.57 and +0.69 dB. With the 'hybrid' selection (session 28, the default demos'
+    flights I replanned; held-out 10% PSNR of II / oracle, the map's Spearman with the truth):
+    courtyard s0 22.53 / 22.82 (0.27), tower_yard s1 23.90 / 23.09 (0.61), monument s2 17.48 /
+    17.21 (0.26) — a true map plans no better than the evaluator's. Off by default: it costs
+    a training run (``train_s_II``) and a ground-truth render of every candidate."""
     oracle_at_db: float | None = None
     """the oracle arm's threshold in true PSNR: its quality map equals ``threshold`` there
     (:func:`flynerf.ground.mission.simtruth.truth_quality`). None (the default): the PSNR that
