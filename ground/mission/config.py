@@ -242,8 +242,8 @@ class MissionConfig:
     319 candidates instead of 243 / 248 / 251), the same flights I replanned: 23.07
     +2.76/+1.36, 24.06 +2.45/+0.50, 17.43 -0.22/-0.13 (every arm picks from the larger set;
     farthest-point put 4 / 6 / 9 of its 16 on those faces); the full demos from scratch 23.33
-    +3.01/+1.62, 24.05 +2.44/+0.49, 17.43 -0.22/-0.13 (flight II's own images come from a
-    flown plan: courtyard's differ from the replan's by as much as 0.26 dB of II)."""
+    +3.01/+1.62, 24.05 +2.44/+0.49, 17.43 -0.22/-0.13 (flight II's images come from the
+    flown plan, so a replan's flight II can read otherwise: courtyard 23.07 replanned)."""
     blend_floor: float = 0.5
     """``selection='blend'``: the weight of a candidate outside the low regions in the weighted
     farthest point over every candidate (a low one weighs ``floor + (1 - floor)(1 - quality)``);
