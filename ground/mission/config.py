@@ -256,7 +256,12 @@ class MissionConfig:
     """``selection='hybrid'``: the share of the budget picked as 'worst' does (rounded: 12 of
     16); the rest goes by farthest point over every reachable candidate, from the survey's
     cameras and the poses already chosen (1 = 'worst' alone, 0 = the farthest-point
-    baseline). 0.75 against 0.5: see ``selection``"""
+    baseline). 0.75 against 0.5: see ``selection``. Again with the lattice's faces back
+    (session 28; the default full demos' flights I replanned, held-out 10% PSNR of II, lead over
+    random / farthest; courtyard s0, tower_yard s1, monument s2): 0.5 22.70 +2.39/+0.99, 23.99
+    +2.39/+0.43, 17.56 -0.09/+0.01; 0.625 22.69 +2.37/+0.98, 24.10 +2.49/+0.54, 17.55
+    -0.10/0.00; 0.75 in the full demos 23.33 +3.01/+1.62, 24.05 +2.44/+0.49, 17.43
+    -0.22/-0.13 — within the replans' noise on two scenes, behind on courtyard: 0.75 stays"""
     speed_mps: float = 5.0
     order: str = "2opt"
     battery_s: float = 900.0
