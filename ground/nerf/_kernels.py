@@ -16,11 +16,12 @@ __all__ = ["march", "grid_forward", "grid_density", "grid_backward", "adam_rows"
 
 
 @njit(cache=True, inline="always")
-def _contract(x, y, z):
+def _contract(x, y, z, a):
+    """L-inf contraction with the unit cube scaled to ``[-a, a]`` (see :func:`.field.contract`)."""
     n = max(abs(x), abs(y), abs(z))
     if n <= 1.0:
-        return x, y, z
-    s = (2.0 - 1.0 / n) / n
+        return x * a, y * a, z * a
+    s = (2.0 - (2.0 - a) / n) / n
     return x * s, y * s, z * s
 
 
@@ -47,13 +48,21 @@ def _outer(te, m, n_outer, far):
 
 @njit(cache=True, inline="always")
 def _grid_point(o, d, r, t, inv_ext, contracted):
-    """Grid coordinates of the normalised point ``o[r] + t d[r]``."""
+    """Grid coordinates of the normalised point ``o[r] + t d[r]``. ``contracted``: 0 for a
+    bounded scene, else the grid coordinate of the box of interest's faces (its inner scale,
+    :attr:`..model.SceneNorm.inner_scale`)."""
     x = (o[r, 0] + d[r, 0] * t) * inv_ext[0]
     y = (o[r, 1] + d[r, 1] * t) * inv_ext[1]
     z = (o[r, 2] + d[r, 2] * t) * inv_ext[2]
-    if contracted:
-        return _contract(x, y, z)
+    if contracted > 0.0:
+        return _contract(x, y, z, contracted)
     return x, y, z
+
+
+@njit(cache=True, inline="always")
+def _inner_scale(contracted):
+    """Grid units per unit of box coordinates inside the box: ``contracted``'s scale, or 1."""
+    return contracted if contracted > 0.0 else 1.0
 
 
 @njit(cache=True, inline="always")
@@ -97,13 +106,13 @@ def _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer,
                     xg[p, 0], xg[p, 1], xg[p, 2] = x, y, z
                 p += 1
             k += 1
-    if contracted:
+    if contracted > 0.0:
         te = _outer_start(o, r, t0, t1, near)
         for m in range(n_outer):
             t, seg = _outer(te, m, n_outer, far)
             if _above_sky(o, d, r, t, inv_ext, sky):
                 continue
-            x, y, z = _grid_point(o, d, r, t, inv_ext, True)
+            x, y, z = _grid_point(o, d, r, t, inv_ext, contracted)
             if _occupied(x, y, z, occ, cells, bound):
                 if write:
                     rid[p], ts[p], deltas[p] = r, t, seg
@@ -117,7 +126,7 @@ def march(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sk
     """Occupied samples along each ray: (ray_id, t, delta, xg) flat, grouped by ray.
 
     Points are normalised ``o + t d``; grid coordinates are them times ``inv_ext`` per axis,
-    contracted when ``contracted``."""
+    contracted when ``contracted`` > 0 (the inner scale, see :func:`_grid_point`)."""
     n = o.shape[0]
     counts = np.zeros(n, np.int64)
     no_i, no_f, no_x = np.empty(0, np.int64), np.empty(0, np.float32), np.empty((0, 3), np.float32)
@@ -345,6 +354,7 @@ def render_rays(o, d, t0, t1, step, occ, cells, bound, contracted, n_outer, far,
     n = o.shape[0]
     cell_g = 2.0 * bound / cells
     block_g = cell_g * block
+    a_in = _inner_scale(contracted)
     for r in prange(n):
         trans = 1.0
         rgb = np.zeros(3)
@@ -354,8 +364,8 @@ def render_rays(o, d, t0, t1, step, occ, cells, bound, contracted, n_outer, far,
         if t1[r] > t0[r]:
             n_inner = int(np.ceil((t1[r] - t0[r]) / step))
         te = _outer_start(o, r, t0, t1, near)
-        total = n_inner + (n_outer if contracted else 0)
-        dgx, dgy, dgz = d[r, 0] * inv_ext[0], d[r, 1] * inv_ext[1], d[r, 2] * inv_ext[2]
+        total = n_inner + (n_outer if contracted > 0.0 else 0)
+        dgx, dgy, dgz = d[r, 0] * inv_ext[0] * a_in, d[r, 1] * inv_ext[1] * a_in, d[r, 2] * inv_ext[2] * a_in
         k = -1
         while k + 1 < total:
             k += 1
@@ -365,7 +375,7 @@ def render_rays(o, d, t0, t1, step, occ, cells, bound, contracted, n_outer, far,
                     k = n_inner - 1
                     continue
                 seg = step
-                gx, gy, gz = _grid_point(o, d, r, t, inv_ext, False)  # inside the box: no contraction
+                gx, gy, gz = _grid_point(o, d, r, t, inv_ext, contracted)  # inside the box: the inner scale
                 bi = min(max(int(np.floor((gx + bound) / block_g)), 0), coarse_cells - 1)
                 bj = min(max(int(np.floor((gy + bound) / block_g)), 0), coarse_cells - 1)
                 bk = min(max(int(np.floor((gz + bound) / block_g)), 0), coarse_cells - 1)
@@ -430,6 +440,7 @@ def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer,
     samples kept, and so every output, are the same as marching them all."""
     n = o.shape[0]
     block_g = block * 2.0 * bound / cells
+    a_in = _inner_scale(contracted)
     for r in prange(n):
         base = r * cap
         m = 0
@@ -440,9 +451,9 @@ def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer,
         if t1[r] > t0[r]:
             n_inner = int(np.ceil((t1[r] - t0[r]) / step))
         te = _outer_start(o, r, t0, t1, near)
-        total = n_inner + (n_outer if contracted else 0)
+        total = n_inner + (n_outer if contracted > 0.0 else 0)
         tmp = np.zeros(3)
-        dgx, dgy, dgz = d[r, 0] * inv_ext[0], d[r, 1] * inv_ext[1], d[r, 2] * inv_ext[2]
+        dgx, dgy, dgz = d[r, 0] * inv_ext[0] * a_in, d[r, 1] * inv_ext[1] * a_in, d[r, 2] * inv_ext[2] * a_in
         k = -1
         while k + 1 < total:
             k += 1

@@ -53,8 +53,10 @@ def train_config(a):
         model = dataclasses.replace(model, field=dataclasses.replace(model.field, sh_degree=a.sh_degree))
     if a.far_ground is not None and not a.far_ground > 0:
         raise SystemExit(f"--far-ground takes a distance > 0 (world units), got {a.far_ground}")
-    return with_open_sky(dataclasses.replace(cfg, model=model), {"auto": None, "on": True, "off": False}[a.open_sky],
-                         far_ground_m=a.far_ground)
+    if not 0.0 < a.inner_share < 1.0:
+        raise SystemExit(f"--inner-share takes a share of the grid strictly between 0 and 1, got {a.inner_share}")
+    return with_open_sky(dataclasses.replace(cfg, model=model, inner_share=a.inner_share),
+                         {"auto": None, "on": True, "off": False}[a.open_sky], far_ground_m=a.far_ground)
 
 
 def add_train_args(p: argparse.ArgumentParser) -> None:
@@ -80,6 +82,9 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--far-ground", type=float, default=None, metavar="M",
                    help="with the open sky: the ground plane z = 0 farther than M (world units) from the box's centre "
                         "is a learned far-ground texture, not grid (default: off)")
+    p.add_argument("--inner-share", type=float, default=0.5, metavar="S",
+                   help="unbounded scene: the share of the grid, along each axis, given to the box of interest "
+                        "(the contracted world beyond it gets the rest; default 0.5)")
 
 
 def _setup(device: str) -> None:

@@ -59,8 +59,9 @@ def mesh(model: NerfModel, level_alpha: float = 0.5) -> tuple[np.ndarray, np.nda
     f = model.field
     sigma = f.vertex_density().cpu().numpy()
     r = f.res
-    if f.contracted:  # the unit cube of normalised space is the middle half of the grid
-        lo, hi = r // 4, r - r // 4
+    if f.contracted:  # the box of interest: the grid's middle inner_share
+        lo = max(int(np.floor((r - 1) * (2.0 - model.norm.inner_scale) / 4.0)), 0)
+        hi = r - lo
         sigma = sigma[lo:hi, lo:hi, lo:hi]
         origin, span = -2.0 + 4.0 * lo / (r - 1), 4.0 / (r - 1)
     else:

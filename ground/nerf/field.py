@@ -10,6 +10,8 @@ The grid spans [-1, 1]^3 of normalised scene coordinates when the scene is bound
 [-2, 2]^3 of *contracted* coordinates when it is not: inside the unit cube points are left as
 they are, outside ``x -> (2 - 1/|x|_inf) x / |x|_inf`` (mip-NeRF 360's contraction with the
 L-inf norm, as nerfstudio does for its grids), so the whole unbounded world fits in the grid.
+The unit cube (the box of interest) may take more or less than that half of the grid:
+:func:`contract`'s ``inner``, set by :attr:`.model.SceneNorm.inner_share`.
 """
 
 from __future__ import annotations
@@ -97,10 +99,12 @@ class FieldConfig:
     """'numba' (fused CPU kernels), 'torch' (embedding_bag; any device), or 'auto' (numba on CPU)"""
 
 
-def contract(x: torch.Tensor) -> torch.Tensor:
-    """L-inf scene contraction: R^3 -> [-2, 2]^3, the identity inside the unit cube."""
+def contract(x: torch.Tensor, inner: float = 1.0) -> torch.Tensor:
+    """L-inf scene contraction: R^3 -> [-2, 2]^3. The unit cube is scaled to [-inner, inner]
+    (``inner`` in (0, 2); 1, mip-NeRF 360's, is the identity there), everything beyond it
+    squeezed into the shell between: ``x -> (2 - (2 - inner) / |x|_inf) x / |x|_inf``."""
     n = x.abs().amax(-1, keepdim=True).clamp(min=1e-9)
-    return torch.where(n <= 1, x, (2 - 1 / n) * x / n)
+    return torch.where(n <= 1, inner * x, (2 - (2 - inner) / n) * x / n)
 
 
 class GridField(torch.nn.Module):

@@ -43,13 +43,32 @@ class SceneNorm:
     ``x_n = (x - center) / half_size``; the region of interest is the box |x_n| <= extent
     (extent <= 1 per axis: a flat drone scene gets a flat box, so cameras above it are outside
     it and the air between them and the scene holds no samples); grid coordinates are
-    ``x_n / extent``, contracted beyond the unit cube when the scene is unbounded.
+    ``x_n / extent``, contracted beyond the unit cube when the scene is unbounded — and then
+    the box takes ``inner_share`` of the grid's vertices along each axis, the contracted world
+    beyond it the rest (:func:`.field.contract` with ``inner_scale``).
     """
 
     center: tuple[float, float, float]
     half_size: float
     contracted: bool
     extent: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    inner_share: float = 0.5
+    """unbounded scenes: the share of the grid, along each axis, given to the box of interest
+    (0.5: mip-NeRF 360's contraction, half the grid for the world beyond)"""
+
+    def __post_init__(self):
+        if not 0.0 < float(self.inner_share) < 1.0:
+            raise ValueError(f"inner_share must lie strictly between 0 and 1, got {self.inner_share}")
+
+    @property
+    def inner_scale(self) -> float:
+        """Grid coordinate of the box's faces: 2 * inner_share when contracted, else 1."""
+        return 2.0 * float(self.inner_share) if self.contracted else 1.0
+
+    @property
+    def kernel_contraction(self) -> float:
+        """What the numba kernels take for contraction: 0 bounded, else the inner scale."""
+        return self.inner_scale if self.contracted else 0.0
 
     def to_norm(self, o: torch.Tensor) -> torch.Tensor:
         return (o - torch.tensor(self.center, dtype=o.dtype, device=o.device)) / self.half_size
@@ -59,20 +78,20 @@ class SceneNorm:
 
     def norm_to_grid(self, x_n: torch.Tensor) -> torch.Tensor:
         x = x_n / torch.tensor(self.extent, dtype=x_n.dtype, device=x_n.device)
-        return contract(x) if self.contracted else x
+        return contract(x, self.inner_scale) if self.contracted else x
 
     def grid_to_norm(self, xg: torch.Tensor) -> torch.Tensor:
-        """Inverse of ``norm_to_grid`` inside the unit cube of grid space."""
-        return xg * torch.tensor(self.extent, dtype=xg.dtype, device=xg.device)
+        """Inverse of ``norm_to_grid`` inside the box (|xg| <= ``inner_scale``)."""
+        return xg / self.inner_scale * torch.tensor(self.extent, dtype=xg.dtype, device=xg.device)
 
     def to_dict(self) -> dict:
         return {"center": list(self.center), "half_size": self.half_size, "contracted": self.contracted,
-                "extent": list(self.extent)}
+                "extent": list(self.extent), "inner_share": self.inner_share}
 
     @classmethod
     def from_dict(cls, d: dict) -> "SceneNorm":
         return cls(tuple(d["center"]), float(d["half_size"]), bool(d["contracted"]),
-                   tuple(d.get("extent", (1.0, 1.0, 1.0))))
+                   tuple(d.get("extent", (1.0, 1.0, 1.0))), float(d.get("inner_share", 0.5)))
 
 
 @dataclass(frozen=True)
@@ -223,7 +242,7 @@ class NerfModel(torch.nn.Module):
         rgb, depth, acc = np.zeros((n, 3), np.float32), np.zeros(n, np.float32), np.zeros(n, np.float32)
         basis = sh_basis(d, f.cfg.sh_degree).contiguous().numpy()
         _kernels.render_rays(o.numpy(), d.numpy(), t0.numpy(), t1.numpy(), self.step_size(), occ.occ.view(-1).numpy(),
-                             occ.res - 1, occ.bound, self.norm.contracted, sc.n_outer, sc.far, sc.sky(self.norm), sc.near,
+                             occ.res - 1, occ.bound, self.norm.kernel_contraction, sc.n_outer, sc.far, sc.sky(self.norm), sc.near,
                              1.0 / np.asarray(self.norm.extent, np.float64), f.res, f.density.detach().numpy(),
                              f.colour.detach().numpy(), basis, f.n_sh, f.cfg.density_shift, sc.render_min_transmittance,
                              rgb, depth, acc, *self._coarse_occupancy())
@@ -331,7 +350,7 @@ class _FusedRender(torch.autograd.Function):
         col, trans, dsp = np.empty((slots, 3), np.float32), np.empty(slots, np.float32), np.empty(slots, np.float32)
         ts, dist = np.empty(slots, np.float32), np.empty(n, np.float32)
         _kernels.train_forward(o.numpy(), d.numpy(), t0.numpy(), t1.numpy(), u.contiguous().numpy(), step,
-                               occ.occ.view(-1).numpy(), occ.res - 1, occ.bound, norm.contracted, sc.n_outer, sc.far,
+                               occ.occ.view(-1).numpy(), occ.res - 1, occ.bound, norm.kernel_contraction, sc.n_outer, sc.far,
                                sc.sky(norm), sc.near, 1.0 / np.asarray(norm.extent, np.float64), f.res, density.detach().numpy(),
                                colour.detach().numpy(), basis, f.n_sh, f.cfg.density_shift, sc.min_transmittance, cap,
                                rgb, acc, depth, dist, counts, xg, sigma, delta, col, trans, dsp, ts,

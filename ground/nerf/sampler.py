@@ -193,7 +193,7 @@ class OccupancyGrid:
 
 def step_size(norm, res: int, cfg: SamplerConfig) -> float:
     """``step_ratio`` of the finest voxel side, in normalised units."""
-    cells_per_unit = (res - 1) / (4.0 if norm.contracted else 2.0)
+    cells_per_unit = (res - 1) / (4.0 if norm.contracted else 2.0) * norm.inner_scale
     return cfg.step_ratio * min(norm.extent) / cells_per_unit
 
 
@@ -215,7 +215,7 @@ def sample_rays(o: torch.Tensor, d: torch.Tensor, norm, occ: OccupancyGrid, res:
 
         ext = np.asarray(norm.extent, np.float64)
         out = _kernels.march(o.contiguous().numpy(), d.contiguous().numpy(), t0.numpy(), t1.numpy(), u.numpy(),
-                             step, occ.occ.view(-1).numpy(), occ.res - 1, occ.bound, contracted, cfg.n_outer,
+                             step, occ.occ.view(-1).numpy(), occ.res - 1, occ.bound, norm.kernel_contraction, cfg.n_outer,
                              cfg.far, cfg.sky(norm), cfg.near, 1.0 / ext)
         return Samples(*(torch.from_numpy(a) for a in out))
     counts = ((t1 - t0) / step).ceil().clamp(min=0).long()

@@ -54,6 +54,9 @@ class TrainConfig:
     lr_small: float = 0.01
     """learning rate of the environment map and appearance terms"""
     lr_pose: float = 5e-4
+    inner_share: float = 0.5
+    """unbounded scenes: the share of the grid's vertices, along each axis, given to the box
+    of interest; the contracted world beyond it gets the rest (:class:`.model.SceneNorm`)"""
     occupancy_every: int = 16
     carve: bool = True
     """carve empty space where views see the declared background (only if one is declared)"""
@@ -90,7 +93,12 @@ def apply_preset(cfg: TrainConfig, ds: NerfDataset) -> TrainConfig:
     * **object** (declared background, carved): 1-voxel steps and no TV — the carving already
       removes the ambiguity (totem, Blender format: 30.1 dB vs 25.2 dB with the scene preset);
     * **scene** (unknown background, contracted, few views): 2-voxel steps and TV diffusion
-      against floaters (courtyard, 60 views at 128x96: 25.2 dB vs 15.5 dB without them).
+      against floaters (courtyard, 60 views at 128x96: 25.2 dB vs 15.5 dB without them). The
+      2 voxels are those of a box given half the grid: with ``inner_share`` s the step is 4 s
+      of the box's finer voxels, the same length in the scene, so a larger share buys finer
+      cells, not more samples. Flight I of the three demo missions (1000 steps, held-out 10% /
+      mean PSNR) at share 0.75: 2 fine voxels monument 17.15 / 19.60 dB in 90 s, courtyard
+      20.21 / 24.93; 3 fine voxels (this rule) 17.28 / 19.52 in 81 s, 20.48 / 24.92 in 77 s.
 
     The distortion loss (unless ``distortion`` is set) is 0.01 for objects and off for scenes
     (``flynerf bench nerf``, 2-core CPU): totem 600 s 30.15 dB and 31.3 views/s with it against
@@ -128,6 +136,8 @@ def apply_preset(cfg: TrainConfig, ds: NerfDataset) -> TrainConfig:
     if kind not in ("object", "scene"):
         raise ValueError(f"preset must be auto, object, scene or none, got {cfg.preset!r}")
     step, tv_d, tv_c, dist = (1.0, 0.0, 0.0, 0.01) if kind == "object" else (2.0, 0.02, 0.005, 0.0)
+    if kind == "scene" and ds.background is None:  # contracted: the step stays 2 voxels of a half-grid box
+        step *= cfg.inner_share / 0.5
     aa = (kind == "object") if cfg.model.antialias is None else cfg.model.antialias
     sky = cfg.model.sampler.open_sky
     if sky is None:
@@ -211,7 +221,7 @@ def with_grid_res(cfg: TrainConfig, res: int) -> TrainConfig:
     return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, field=dataclasses.replace(cfg.model.field, res_schedule=sched)))
 
 
-def scene_norm_for(ds: NerfDataset) -> SceneNorm:
+def scene_norm_for(ds: NerfDataset, inner_share: float = 0.5) -> SceneNorm:
     """Where the scene is: the declared box, else the point the cameras look at.
 
     Bounded (no contraction) exactly when the dataset declares its background: then nothing
@@ -232,7 +242,7 @@ def scene_norm_for(ds: NerfDataset) -> SceneNorm:
         half = (hi - lo) / 2 + 0.05 * float((hi - lo).max())
         scale = float(half.max())
         return SceneNorm(tuple(float(x) for x in (lo + hi) / 2), scale, contracted,
-                         tuple(float(x) for x in half / scale))
+                         tuple(float(x) for x in half / scale), inner_share)
     origins = c2w[:, :3, 3]
     center = geometry.nearest_point_to_lines(origins, c2w[:, :3, 2])
     dist = float(np.median(np.linalg.norm(origins - center, axis=1)))
@@ -241,7 +251,7 @@ def scene_norm_for(ds: NerfDataset) -> SceneNorm:
     half = dist * math.sin(half_fov) * 1.1
     if contracted:
         half = max(half, 1.05 * float(np.abs(origins - center).max()))
-    return SceneNorm(tuple(float(x) for x in center), half, contracted)
+    return SceneNorm(tuple(float(x) for x in center), half, contracted, inner_share=inner_share)
 
 
 class Trainer:
@@ -261,7 +271,7 @@ class Trainer:
         self.log = log or (lambda msg: print(msg, file=sys.stderr))
         torch.manual_seed(cfg.seed)
         self.gen = torch.Generator().manual_seed(cfg.seed)
-        self.norm = norm or scene_norm_for(ds)
+        self.norm = norm or scene_norm_for(ds, cfg.inner_share)
         mcfg = cfg.model
         if ds.fmt == "blender" and mcfg.appearance:
             mcfg = dataclasses.replace(mcfg, appearance=False)  # synthetic: no exposure changes

@@ -115,3 +115,31 @@ def test_the_grid_resolution_scales_the_whole_schedule_and_refuses_nonsense():
             MissionConfig(nerf_res=bad)
     with pytest.raises(ValueError, match="grid resolution must lie in"):
         with_grid_res(TrainConfig(), 4)
+
+
+def test_the_boxs_share_of_the_grid_is_a_mission_setting_and_refuses_nonsense(tmp_path, monkeypatch):
+    """``nerf_inner_share`` reaches the trainer of every arm (a stand-in Trainer records the
+    config it is given) and is refused outside (0, 1)."""
+    from flynerf.ground.cli import _overrides
+    from flynerf.ground.mission import mission as mission_mod
+    from flynerf.ground.mission.config import MissionConfig
+    from flynerf.ground.nerf import trainer as trainer_mod
+
+    assert _overrides(["nerf_inner_share=0.75"]) == {"nerf_inner_share": 0.75}
+    for bad in (0.0, 1.0, -0.5, 1.5):
+        with pytest.raises(ValueError, match="nerf_inner_share must lie strictly between 0 and 1"):
+            MissionConfig(nerf_inner_share=bad)
+    seen = []
+
+    class Recorder:
+        def __init__(self, ds, cfg, log=None):
+            seen.append(cfg)
+
+        def fit(self, **kw):
+            return {"steps": 0}
+
+    monkeypatch.setattr(trainer_mod, "Trainer", Recorder)
+    monkeypatch.setattr("flynerf.ground.nerf.data.load_dataset", lambda *a, **k: type("D", (), {"train_idx": [0]})())
+    m = mission_mod.Mission(tmp_path, MissionConfig(nerf_inner_share=0.7, nerf_res=96), say=lambda s: None)
+    m._train("I", tmp_path / "data", steps=1)
+    assert seen[0].inner_share == 0.7 and seen[0].model.field.res_schedule[-1] == 96

@@ -68,15 +68,15 @@ def test_grid_adam_backends_agree():
     assert torch.allclose(a.colour, b.colour, atol=1e-4)
 
 
-@pytest.mark.parametrize("open_sky", [False, True])
-def test_march_matches_torch_sampler(open_sky):
+@pytest.mark.parametrize("open_sky, inner_share", [(False, 0.5), (True, 0.5), (True, 0.75)])
+def test_march_matches_torch_sampler(open_sky, inner_share):
     torch.manual_seed(2)
     occ = OccupancyGrid(20, 2.0)
     occ.occ = torch.rand(19, 19, 19) > 0.6
     o = torch.rand(64, 3) * 1.6 - 0.8
     d = torch.nn.functional.normalize(torch.randn(64, 3), dim=-1)
     cfg = SamplerConfig(n_outer=8, open_sky=open_sky)
-    norm = SceneNorm((0.0, 0.0, 0.0), 1.0, True, (1.0, 1.0, 0.5))
+    norm = SceneNorm((0.0, 0.0, 0.0), 1.0, True, (1.0, 1.0, 0.5), inner_share)
     gen_a, gen_b = torch.Generator().manual_seed(5), torch.Generator().manual_seed(5)
     s_torch = sample_rays(o, d, norm, occ, 20, cfg, gen_a, backend="torch")
     s_numba = sample_rays(o, d, norm, occ, 20, cfg, gen_b, backend="numba")

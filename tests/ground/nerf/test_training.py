@@ -132,6 +132,71 @@ def test_fused_render_matches_the_training_path(trained):
     assert torch.allclose(slow.depth, fast.depth, atol=1e-3)
 
 
+def test_the_contraction_gives_the_box_its_share_of_the_grid():
+    """With ``inner_share`` s the box of interest fills grid coordinates [-2s, 2s]; beyond it
+    the contraction is continuous at the box's faces, grows along a ray and never reaches the
+    grid's edge; grid_to_norm undoes it inside; old checkpoints (no share) read 0.5."""
+    from flynerf.ground.nerf.field import contract
+    from flynerf.ground.nerf.model import SceneNorm
+
+    for share in (0.5, 0.75):
+        norm = SceneNorm((1.0, 2.0, 0.0), 4.0, True, (1.0, 0.8, 0.5), share)
+        a = 2 * share
+        corner = torch.tensor([[4.0, 3.2, 2.0]]) + torch.tensor([1.0, 2.0, 0.0])  # the box's corner, world
+        assert torch.allclose(norm.norm_to_grid(norm.to_norm(corner)), torch.full((1, 3), a))
+        x = torch.rand(200, 3) * 2 - 1
+        assert torch.allclose(contract(x, a), a * x)
+        assert torch.allclose(norm.grid_to_norm(norm.norm_to_grid(x * torch.tensor(norm.extent))),
+                              x * torch.tensor(norm.extent), atol=1e-6)
+        d = torch.nn.functional.normalize(torch.randn(50, 3), dim=-1)
+        t = torch.linspace(0.0, 500.0, 4001)
+        g = contract(d[:, None] * t[None, :, None], a).abs().amax(-1)  # (ray, t): the L-inf norm
+        assert (g[:, 1:] >= g[:, :-1] - 1e-6).all() and float(g.max()) < 2.0
+        on_face = d / d.abs().amax(-1, keepdim=True)  # where each ray leaves the unit cube
+        gap = contract(on_face * (1 + 1e-4), a) - contract(on_face * (1 - 1e-4), a)
+        assert float(gap.abs().max()) < 1e-3  # no jump at the box's faces
+        back = SceneNorm.from_dict(norm.to_dict())
+        assert back == norm
+    old = SceneNorm.from_dict({"center": [0, 0, 0], "half_size": 1.0, "contracted": True, "extent": [1, 1, 1]})
+    assert old.inner_share == 0.5 and old.inner_scale == 1.0
+    assert SceneNorm((0.0, 0.0, 0.0), 1.0, False, inner_share=0.75).inner_scale == 1.0  # bounded: no contraction
+    for bad in (0.0, 1.0, -0.2, 1.5):
+        with pytest.raises(ValueError, match="inner_share"):
+            SceneNorm((0.0, 0.0, 0.0), 1.0, True, inner_share=bad)
+
+
+@pytest.mark.parametrize("share", [0.5, 0.75])
+def test_render_fast_and_the_mesh_follow_the_boxs_share(share):
+    """An unbounded field holding a ball inside the box: the fused renderer agrees with the
+    training path, and the mesh's vertices lie on the ball in world units, whatever share of
+    the grid the box has."""
+    from flynerf.ground.nerf.model import NerfModel, SceneNorm
+
+    norm = SceneNorm((10.0, -5.0, 2.0), 4.0, True, (1.0, 1.0, 0.5), share)
+    m = NerfModel(ModelConfig(field=FieldConfig(res_schedule=(48,)), appearance=False), norm, 1, None)
+    xg = m.field.vertex_positions()
+    world = norm.to_world(norm.grid_to_norm(xg))
+    centre = torch.tensor([11.0, -5.0, 2.0])
+    inside_box = (xg.abs() <= norm.inner_scale).all(1)
+    ball = ((world - centre).norm(dim=1) < 1.2) & inside_box
+    m.field.density.data = torch.where(ball, 40.0, -30.0)[:, None]
+    m.field.colour.data = torch.randn_like(m.field.colour)
+    m.update_occupancy()
+    m.eval()
+    o = torch.tensor([[11.0, -12.0, 3.0]]).expand(200, 3).contiguous()
+    d = torch.nn.functional.normalize(centre - o + torch.randn(200, 3) * 0.15, dim=-1)
+    with torch.no_grad():
+        slow, fast = m(o, d), m.render_fast(o, d)
+    assert float(fast.acc.max()) > 0.99
+    assert torch.allclose(slow.rgb, fast.rgb, atol=1e-4) and torch.allclose(slow.acc, fast.acc, atol=1e-4)
+    hit = fast.acc > 0.99
+    near = float((centre - o[0]).norm()) - 1.2  # the ball's near side, 5.87 m away
+    assert (fast.depth[hit] - near).abs().max() < 0.6  # give or take a voxel's blur (0.34 m at 0.5)
+    v, f, _ = mesh(m)
+    r = np.linalg.norm(v - centre.numpy(), axis=1)
+    assert len(f) > 100 and abs(float(np.median(r)) - 1.2) < 0.25, float(np.median(r))
+
+
 def test_appearance_is_centred_so_novel_views_get_the_average_image():
     # per-image colour transforms can drift together while the field drifts the other way;
     # centred, a transform common to every image changes nothing and the identity that novel
@@ -148,9 +213,10 @@ def test_appearance_is_centred_so_novel_views_get_the_average_image():
     assert torch.allclose(m.appearance_of(torch.arange(5)).mean(0), torch.zeros(3, 4), atol=1e-6)
 
 
-@pytest.mark.parametrize("sh_degree, contracted, open_sky", [(0, True, False), (1, True, False), (0, False, False),
-                                                        (0, True, True)])
-def test_fused_training_kernel_matches_the_torch_steps(sh_degree, contracted, open_sky):
+@pytest.mark.parametrize("sh_degree, contracted, open_sky, inner_share",
+                         [(0, True, False, 0.5), (1, True, False, 0.5), (0, False, False, 0.5), (0, True, True, 0.5),
+                          (1, True, True, 0.7)])
+def test_fused_training_kernel_matches_the_torch_steps(sh_degree, contracted, open_sky, inner_share):
     """The fused march + shade + composite kernel and its hand-written backward against the same
     samples through separate torch ops and autograd: outputs and every gradient."""
     from flynerf.ground.nerf.model import NerfModel, SceneNorm
@@ -158,7 +224,7 @@ def test_fused_training_kernel_matches_the_torch_steps(sh_degree, contracted, op
     torch.manual_seed(0)
     cfg = ModelConfig(field=FieldConfig(res_schedule=(24,), sh_degree=sh_degree), appearance=True,
                       sampler=SamplerConfig(open_sky=open_sky))
-    m = NerfModel(cfg, SceneNorm((0.0, 0.0, 0.0), 1.0, contracted, (1.0, 1.0, 0.5)), 3, None)
+    m = NerfModel(cfg, SceneNorm((0.0, 0.0, 0.0), 1.0, contracted, (1.0, 1.0, 0.5), inner_share), 3, None)
     m.field.density.data = 2.0 * torch.randn_like(m.field.density) + 1.0
     m.field.colour.data = torch.randn_like(m.field.colour)
     m.appearance.data = 0.05 * torch.randn_like(m.appearance)
@@ -188,15 +254,15 @@ def test_fused_training_kernel_matches_the_torch_steps(sh_degree, contracted, op
         assert torch.allclose(a, b, atol=1e-4 * scale, rtol=1e-3), (name, float((a - b).abs().max()), scale)
 
 
-@pytest.mark.parametrize("contracted", [True, False])
-def test_the_fused_kernel_jumps_empty_blocks_without_losing_a_sample(contracted, monkeypatch):
+@pytest.mark.parametrize("contracted, inner_share", [(True, 0.5), (False, 0.5), (True, 0.7)])
+def test_the_fused_kernel_jumps_empty_blocks_without_losing_a_sample(contracted, inner_share, monkeypatch):
     """Training rays through a sparse field (two blobs in empty space): jumping runs of samples
     in empty 8^3-cell blocks gives the same outputs and gradients, bit for bit, as testing every
     sample (the block map forced all occupied)."""
     from flynerf.ground.nerf.model import NerfModel, SceneNorm
 
     cfg = ModelConfig(field=FieldConfig(res_schedule=(64,)), sampler=SamplerConfig())
-    m = NerfModel(cfg, SceneNorm((0.0, 0.0, 0.0), 1.0, contracted, (1.0, 1.0, 0.5)), 3, None)
+    m = NerfModel(cfg, SceneNorm((0.0, 0.0, 0.0), 1.0, contracted, (1.0, 1.0, 0.5), inner_share), 3, None)
     g = torch.linspace(-m.field.bound, m.field.bound, m.field.res)
     x, y, z = torch.meshgrid(g, g, g, indexing="ij")
     blob = lambda c, r: ((x - c[0]) ** 2 + (y - c[1]) ** 2 + (z - c[2]) ** 2 < r * r)  # noqa: E731
@@ -542,3 +608,21 @@ def test_open_sky_is_on_by_default_for_an_upright_z_up_capture_without_a_box():
     down = _ring_dataset(4.0, None)  # nadir views have no up: not taken for an upright capture
     down.cam2world = np.stack([geometry.look_at_cam2world(c[:3, 3] + [0, 0, 5], c[:3, 3]) for c in down.cam2world])
     assert not upright_z_up(down)
+
+
+def test_the_scene_presets_step_keeps_its_length_whatever_the_boxs_share():
+    """A contracted scene's step is 2 voxels of a half-grid box: with a share of 0.75 it is 3 of
+    the finer voxels, the same length in the scene; a bounded capture keeps its own steps."""
+    from flynerf.ground.nerf.sampler import step_size
+    from flynerf.ground.nerf.trainer import apply_preset, scene_norm_for
+
+    ds = _ring_dataset(4.0, None)
+    lengths = []
+    for share in (0.5, 0.75):
+        cfg = apply_preset(TrainConfig(inner_share=share), ds)
+        assert cfg.model.sampler.step_ratio == pytest.approx(4 * share)
+        lengths.append(step_size(scene_norm_for(ds, share), 160, cfg.model.sampler))
+    assert lengths[0] == pytest.approx(lengths[1])
+    obj = _ring_dataset(4.0, np.ones(3, np.float32))
+    assert apply_preset(TrainConfig(inner_share=0.75), obj).model.sampler.step_ratio == 1.0
+    assert apply_preset(TrainConfig(inner_share=0.75, preset="scene"), obj).model.sampler.step_ratio == 2.0
