@@ -265,7 +265,8 @@ def test_the_fused_kernel_jumps_empty_blocks_without_losing_a_sample(contracted,
     m = NerfModel(cfg, SceneNorm((0.0, 0.0, 0.0), 1.0, contracted, (1.0, 1.0, 0.5), inner_share), 3, None)
     g = torch.linspace(-m.field.bound, m.field.bound, m.field.res)
     x, y, z = torch.meshgrid(g, g, g, indexing="ij")
-    blob = lambda c, r: ((x - c[0]) ** 2 + (y - c[1]) ** 2 + (z - c[2]) ** 2 < r * r)  # noqa: E731
+    a = m.norm.inner_scale  # the blobs stay where they are in the scene, whatever the box's share
+    blob = lambda c, r: ((x - a * c[0]) ** 2 + (y - a * c[1]) ** 2 + (z - a * c[2]) ** 2 < (a * r) ** 2)  # noqa: E731
     inside = blob((0.3, 0.2, -0.1), 0.25) | blob((-0.4, -0.3, 0.2), 0.15)
     m.field.density.data = torch.where(inside, 6.0, -30.0).reshape(-1, 1)
     m.field.colour.data = torch.randn_like(m.field.colour)
