@@ -50,28 +50,36 @@ class MissionConfig:
     better by 1-1.5 dB, the rise +1.86 against +1.44, the plan still behind both baselines, and
     443 s from flight I's images on (about 550 s for the whole demo, against 375 s at 160).
     160 stays the default."""
-    nerf_inner_share: float = 0.75
+    nerf_inner_share: float = 0.85
     """the share of the NeRF grid's vertices, along each axis, given to the region of interest;
     the contracted world beyond it — the ground out to ``far_ground_m``, whatever stands
     there — gets the rest (:attr:`flynerf.ground.nerf.model.SceneNorm.inner_share`; 0.5 is
     mip-NeRF 360's contraction, the engine's default). Every arm of a mission uses it. With
-    the open sky and the far ground the shell beyond the box holds little, so 0.75 gives the
-    box 120 of the 160 vertices instead of 80 at the same step length in the scene and the
-    same training time. Flight I retrained 1000 steps on the default demos' surveys (session
-    29), held-out 10% / mean PSNR, 0.5 -> 0.75: courtyard s0 19.69 / 24.62 -> 20.48 / 24.92,
-    tower_yard s1 15.85 / 23.01 -> 15.77 / 23.38, monument s2 15.99 / 17.54 -> 17.28 / 19.52
-    dB (its checkered ground resolves, as at ``nerf_res`` 224, in 81 s instead of 133-165 s).
-    The full default demos, held-out 10% PSNR I / II / random / farthest at 0.75 against 0.5
-    (session 28): courtyard s0 20.48 / 23.21 / 21.61 / 21.87 against 19.69 / 23.33 / 20.32 /
-    21.71 (rise +2.73, leads +1.60 / +1.34: every target met); tower_yard s1 15.77 / 24.46 /
-    21.79 / 23.75 against 15.85 / 24.05 / 21.61 / 23.56 (+8.69, +2.67 / +0.71); monument s2
-    17.28 / 19.56 / 19.36 / 19.58 against 15.99 / 17.43 / 17.65 / 17.55 (+2.29 against +1.44,
-    the plan level with the baselines instead of behind them). Every arm's mean PSNR rose
-    (flight II 27.16 / 27.89 / 21.27 dB against 26.79 / 27.28 / 19.25) and so did its SSIM
-    (monument's flight II 0.53 -> 0.69); wall 423 / 396 / 442 s against 370 / 399 / 420 (the
-    finer box touches more vertices a step: flight I's 1000 steps 94 s on courtyard against
-    69 s). With 2 of the finer voxels a step instead of 3 (60-80 s slower) courtyard's
-    baselines came out 21.55 / 22.64 and its plan's lead over farthest point +0.64."""
+    the open sky and the far ground the shell beyond the box holds little, so 0.85 gives the
+    box 136 of the 160 vertices instead of 80, at the same step length in the scene. Flight I
+    retrained 1000 steps on the default demos' surveys (session 29), held-out 10% / mean PSNR,
+    0.5 -> 0.75: courtyard s0 19.69 / 24.62 -> 20.48 / 24.92, tower_yard s1 15.85 / 23.01 ->
+    15.77 / 23.38, monument s2 15.99 / 17.54 -> 17.28 / 19.52 dB (its checkered ground
+    resolves, as at ``nerf_res`` 224, in 81 s instead of 133-165 s). The full default demos,
+    held-out 10% PSNR I / II / random / farthest (rise; leads over random / farthest; wall):
+
+    * 0.5: courtyard 19.69 / 23.33 / 20.32 / 21.71 (+3.64; +3.01 / +1.62; 370 s), tower_yard
+      15.85 / 24.05 / 21.61 / 23.56 (+8.19; +2.44 / +0.49; 399 s), monument 15.99 / 17.43 /
+      17.65 / 17.55 (+1.44; -0.22 / -0.13; 420 s);
+    * 0.75: courtyard 20.48 / 23.21 / 21.61 / 21.87 (+2.73; +1.60 / +1.34; 423 s), tower_yard
+      15.77 / 24.46 / 21.79 / 23.75 (+8.69; +2.67 / +0.71; 396 s), monument 17.28 / 19.56 /
+      19.36 / 19.58 (+2.29; +0.20 / -0.02; 442 s);
+    * 0.85: courtyard 19.84 / 23.56 / 21.32 / 21.88 (+3.72; +2.25 / +1.68; 471 s), tower_yard
+      15.68 / 24.43 / 21.78 / 23.92 (+8.75; +2.65 / +0.51; 471 s), monument 17.15 / 19.85 /
+      19.55 / 19.87 (+2.70; +0.30 / -0.02; 418 s).
+
+    0.85 is the one share at which the 10% quantile rises by 2.5 dB on all three; 0.75 and 0.85
+    differ by about the demos' own noise (0.3 dB: held-out poses depend on every arm's
+    captures). Every arm's mean PSNR and SSIM rose over 0.5 on every scene (flight II at 0.85:
+    27.21 / 28.03 / 21.65 dB against 26.79 / 27.28 / 19.25; monument's SSIM 0.533 -> 0.705); the
+    finer box touches more vertices a step (courtyard's flight I 1000 steps: 69 / 92 / 116 s at
+    0.5 / 0.75 / 0.85). With 2 of the finer voxels a step instead of the preset's length (0.75)
+    the demos ran 60-80 s longer and courtyard's plan led farthest point by only +0.64."""
     train_s_I: float = 180.0
     """flight I's time limit (with ``steps_I``: the steps come first). 180 s since session 23
     (150 before): on a slow day here courtyard s0's 1000 steps reached 150 s at 929 steps and

@@ -13,7 +13,6 @@ through the plan key.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import json
 import logging
 import threading
@@ -230,9 +229,9 @@ class Mission:
         ds = load_dataset(data, holdout_every=0)
         run = self.out / "runs" / name
         dev = self.cfg.device
-        cfg = with_open_sky(TrainConfig(seed=self.cfg.seed, device=dev), self._open_sky(),
-                            self.cfg.horizon_margin_deg, self.cfg.far_ground_m)
-        cfg = dataclasses.replace(with_grid_res(cfg, self.cfg.nerf_res), inner_share=self.cfg.nerf_inner_share)
+        cfg = with_open_sky(TrainConfig(seed=self.cfg.seed, device=dev, inner_share=self.cfg.nerf_inner_share),
+                            self._open_sky(), self.cfg.horizon_margin_deg, self.cfg.far_ground_m)
+        cfg = with_grid_res(cfg, self.cfg.nerf_res)
         if (run / "config.json").is_file():  # a station killed mid-training: go on from its checkpoint
             tr = resume(run, ds, log=lambda m: None, device=dev)
             self.say(f"  resuming {name} at step {tr.step} ({tr.elapsed_s:.0f} s done)")
