@@ -4,7 +4,8 @@ The held-out scenes are the ones its model card names. Their renders come from `
 (a folder made by ``flynerf evaluator dataset``, with ``--heldout`` for the simulator's test
 scenes); when it holds none for those scenes, a small held-out set is generated first into the
 cache (``--nerfs-per-scene`` NeRFs of varied quality per scene, once: about two minutes a NeRF on
-a 2-core CPU), its NeRFs trained with the open sky (and the far ground) when the card says the model's were.
+a 2-core CPU), its NeRFs trained with the open sky (and the far ground) when the card says the model's were, and
+with the box of interest's share of the grid the card names.
 Scoring speed is onnxruntime batch scoring including preprocessing, best of three passes.
 """
 
@@ -40,9 +41,12 @@ def main(argv: list[str]) -> int:
     if not test_scenes:
         raise SystemExit(f"flynerf bench evaluator: {path.parent}/model.json names no held-out scenes")
     sky, ground = card.get("open_sky_margin_deg"), card.get("far_ground_m")
+    share = card.get("inner_share")  # None (not recorded, or mixed): the engine's default
+    share = None if share == 0.5 else share
     if a.data is None:
         a.data = Path.home() / ".cache" / "flynerf" / ("evaluator-heldout" + (f"-o{sky:g}" if sky is not None else "")
-                                                      + (f"-f{ground:g}" if sky is not None and ground is not None else ""))
+                                                      + (f"-f{ground:g}" if sky is not None and ground is not None else "")
+                                                      + (f"-i{share:g}" if share is not None else ""))
     rows = [r for r in (load_rows(a.data) if a.data.is_dir() else []) if r["scene"] in test_scenes and not r.get("truth")]
     if not rows:
         print(f"no held-out renders in {a.data}: generating them (once)", file=sys.stderr)
@@ -54,6 +58,8 @@ def main(argv: list[str]) -> int:
             variants = plan_variants(test_scenes, a.nerfs_per_scene * len(test_scenes), seed=4242)
         if sky is not None:
             variants = [dataclasses.replace(v, open_sky_margin_deg=sky, far_ground_m=ground) for v in variants]
+        if share is not None:
+            variants = [dataclasses.replace(v, inner_share=share) for v in variants]
         generate(a.data, variants, progress=lambda m: print(m, file=sys.stderr, flush=True))
         rows = [r for r in load_rows(a.data) if r["scene"] in test_scenes and not r.get("truth")]
     scorer = Scorer(path)

@@ -73,6 +73,9 @@ def cmd_dataset(argv) -> int:
     p.add_argument("--far-ground", type=float, default=None, metavar="M",
                    help="with --open-sky: the ground farther than M metres from the scene's centre is the NeRF's "
                         "far-ground texture, as in the mission (its default: 40); off by default")
+    p.add_argument("--inner-share", type=float, default=None, metavar="S",
+                   help="the share of the contracted grid every NeRF's box of interest takes, as the mission's "
+                        "nerf_inner_share (its default: 0.85); default: the engine's (0.5)")
     p.add_argument("--views-per-nerf", type=int, default=64)
     p.add_argument("--max-steps", type=int, default=1500)
     p.add_argument("--size", default="128x96")
@@ -91,7 +94,12 @@ def cmd_dataset(argv) -> int:
     if a.far_ground is not None and not a.far_ground > 0:
         raise SystemExit(f"flynerf evaluator dataset: --far-ground takes metres > 0, got {a.far_ground}")
 
+    if a.inner_share is not None and not 0.0 < a.inner_share < 1.0:
+        raise SystemExit(f"flynerf evaluator dataset: --inner-share takes a share in (0, 1), got {a.inner_share}")
+
     def sky(vs):
+        if a.inner_share is not None:
+            vs = [dataclasses.replace(v, inner_share=a.inner_share) for v in vs]
         return vs if a.open_sky is None else [dataclasses.replace(v, open_sky_margin_deg=a.open_sky,
                                                                   far_ground_m=a.far_ground) for v in vs]
 
@@ -288,8 +296,10 @@ def cmd_ship(argv) -> int:
     nerfs = len({r["nerf"] for r in rows})
     skies = {r["settings"].get("open_sky_margin_deg") for r in rows}
     grounds = {r["settings"].get("far_ground_m") for r in rows}
+    shares = {r["settings"].get("inner_share") or 0.5 for r in rows}  # rows without one: the engine's default
     card = {"open_sky_margin_deg": skies.pop() if len(skies) == 1 else None,
             "far_ground_m": grounds.pop() if len(grounds) == 1 else None,
+            "inner_share": shares.pop() if len(shares) == 1 else None,
             "test_scenes": rep["test_scenes"], "train_scenes": sorted(set(per_scene) - set(rep["test_scenes"])),
             "renders": len(rows), "nerfs": nerfs, "low_fraction": round(sum(lows.values()) / max(1, len(rows)), 3),
             "n_train_balanced": rep["n_train"], "params": rep["params"], "model": body["model"],
@@ -311,6 +321,8 @@ def cmd_ship(argv) -> int:
                    if card["far_ground_m"] is not None else "")
                 + ", as the mission trains by default: the model has seen clean-sky renders, not fog."]
                if card["open_sky_margin_deg"] is not None else []),
+             (f"Every NeRF's box of interest took {card['inner_share']:g} of its grid's vertices along each axis."
+              if card["inner_share"] is not None else "The NeRFs' boxes of interest took different shares of their grids."),
              *([f"The held-out scenes' renders are a dataset of their own (`{Path(rep['test_data']).name}/`, made by",
                 "`flynerf evaluator dataset --heldout`): the simulator's test scenes, the ones the mission is",
                 "demonstrated on; every training scene was trained on."] if rep.get("test_data") else []), "",

@@ -22,7 +22,8 @@ with every surface and the sun drawn at random, so the data is not the training 
 Any variant may be trained with the open sky (``open_sky_margin_deg``; ``flynerf evaluator
 dataset --open-sky``) and, with it, the far ground (``far_ground_m``; ``--far-ground M``), as the
 mission trains by default: its renders show the environment map's clean sky and the far-ground
-texture where the others show the grid's fog.
+texture where the others show the grid's fog. ``inner_share`` (``--inner-share S``) gives the box of
+interest the mission's share of the grid (``MissionConfig.nerf_inner_share``) instead of the engine's.
 
 Layout: ``OUT/renders/<nerf>_<k>.png``, ``OUT/rows/<nerf>.jsonl`` (one row per render: scene,
 scene seed, NeRF settings, pose, PSNR, SSIM, label, path) and ``OUT/manifest.csv`` rebuilt from
@@ -72,8 +73,14 @@ class NerfVariant:
     """with ``open_sky_margin_deg``: the ground farther out than this from the box's centre is
     the model's far-ground texture, as in the mission (``MissionConfig.far_ground_m``); None:
     the trainer's default (nowhere)"""
+    inner_share: float | None = None
+    """the share of the contracted grid the box of interest takes (``TrainConfig.inner_share``);
+    None: the engine's default (0.5). The mission trains at ``MissionConfig.nerf_inner_share``
+    (0.85), whose renders resolve fine ground the default's blur"""
 
     def __post_init__(self):
+        if self.inner_share is not None and not 0.0 < self.inner_share < 1.0:
+            raise ValueError(f"inner_share must lie in (0, 1), got {self.inner_share}")
         if self.far_ground_m is not None:
             if self.open_sky_margin_deg is None:
                 raise ValueError("far_ground_m needs the open sky (open_sky_margin_deg): the far ground is part of it")
@@ -87,7 +94,8 @@ class NerfVariant:
                 + (f"-a{self.survey_alt_offset_m:g}" if self.survey_alt_offset_m else "")
                 + (f"-x{self.restyle}" if self.restyle else "")
                 + (f"-o{self.open_sky_margin_deg:g}" if self.open_sky_margin_deg is not None else "")
-                + (f"-f{self.far_ground_m:g}" if self.far_ground_m is not None else ""))
+                + (f"-f{self.far_ground_m:g}" if self.far_ground_m is not None else "")
+                + (f"-i{self.inner_share:g}" if self.inner_share is not None else ""))
 
 
 def plan_variants(scenes: list[str], n_nerfs: int, seed: int = 0, max_steps: int = 1500,
@@ -224,7 +232,7 @@ def _one(v: NerfVariant, out: Path, eval_views: int, size: tuple[int, int], rule
                 fr["transform_matrix"][2][3] += float(rng.normal(0, v.pose_noise_m))
             (Path(tmp) / "transforms.json").write_text(json.dumps(body))
         ds = load_dataset(tmp, holdout_every=0)
-        cfg = TrainConfig(seed=v.seed)
+        cfg = TrainConfig(seed=v.seed) if v.inner_share is None else TrainConfig(seed=v.seed, inner_share=v.inner_share)
         if v.open_sky_margin_deg is not None:
             cfg = with_open_sky(cfg, True, v.open_sky_margin_deg, v.far_ground_m)
         tr = Trainer(ds, cfg, log=lambda m: None)

@@ -95,6 +95,12 @@ class Scorer:
         """The far ground's distance its training NeRFs had (None: none, or not known)."""
         return self.card.get("far_ground_m")
 
+    @property
+    def inner_share(self) -> float | None:
+        """The share of the grid its training NeRFs' box of interest took (cards from before the
+        share was recorded: the engine's default then, 0.5; None: mixed, or no card)."""
+        return self.card.get("inner_share", 0.5) if self.card else None
+
     def score(self, images, batch_size: int = 64) -> np.ndarray:
         """Probabilities (N,) that each image (N, H, W, 3; uint8 or float in [0, 1]) is high quality."""
         x = self.prep(images)

@@ -27,7 +27,7 @@ from flynerf.shared.messages import CapturePose
 
 from .config import MissionConfig
 
-__all__ = ["Mission", "MissionError", "MissionStopped"]
+__all__ = ["Mission", "MissionError", "MissionStopped", "evaluator_notes"]
 
 log = logging.getLogger(__name__)
 
@@ -47,6 +47,28 @@ DRONE_STAGES = ("flight_I", "send", "flight_II")
 def _json(path: Path, body) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write(path, json.dumps(body, indent=1), fsync=False)
+
+
+def evaluator_notes(cfg: MissionConfig, open_sky: bool, has_roi: bool, sky: float | None, ground: float | None,
+                    share: float | None) -> list[str]:
+    """Where the renders the evaluator learned from (its card's open-sky margin, far ground and
+    box share; None: none, mixed or not known) differ from those of a mission with ``cfg`` whose
+    NeRFs have the open sky or not (``open_sky``): one line each, with the setting that would
+    render what it learned."""
+    out = []
+    if (sky is not None) != open_sky:
+        out.append(f"the evaluator learned from renders {'with' if sky is not None else 'without'} the open sky, "
+                   f"this mission's NeRF has it {'on' if open_sky else 'off'}"
+                   + (" (--set open_sky=true renders what it learned)" if sky is not None and has_roi else
+                      " (--set open_sky=false renders what it learned)" if sky is None else ""))
+    mine = cfg.far_ground_m if np.isfinite(cfg.far_ground_m) else None
+    if sky is not None and open_sky and ground != mine:
+        say_m = lambda m: "off" if m is None else f"at {m:g} m"  # noqa: E731
+        out.append(f"the evaluator learned from renders with the far ground {say_m(ground)}, this mission's is {say_m(mine)}")
+    if share is not None and abs(share - cfg.nerf_inner_share) > 1e-9:
+        out.append(f"the evaluator learned from NeRFs whose box of interest took {share:g} of the grid, this mission's "
+                   f"takes {cfg.nerf_inner_share:g} (--set nerf_inner_share={share:g} renders what it learned)")
+    return out
 
 
 class Mission:
@@ -366,19 +388,12 @@ class Mission:
         rows = json.loads((self.out / "quality" / "quality.json").read_text())["candidates"]
         probs = np.array([r["probability"] for r in rows], float)
         sky = getattr(self.scorer, "open_sky_margin_deg", None)
-        if (sky is not None) != self._open_sky():
-            self.say(f"  note: the evaluator learned from renders {'with' if sky is not None else 'without'} the open sky, "
-                     f"this mission's NeRF has it {'on' if self._open_sky() else 'off'}"
-                     + (" (--set open_sky=true renders what it learned)" if sky is not None and self._roi() else
-                        " (--set open_sky=false renders what it learned)" if sky is None else ""))
         ground = getattr(self.scorer, "far_ground_m", None)
-        mine = self.cfg.far_ground_m if np.isfinite(self.cfg.far_ground_m) else None
-        if sky is not None and self._open_sky() and ground != mine:
-            say_m = lambda m: "off" if m is None else f"at {m:g} m"  # noqa: E731
-            self.say(f"  note: the evaluator learned from renders with the far ground {say_m(ground)}, "
-                     f"this mission's is {say_m(mine)}")
+        share = getattr(self.scorer, "inner_share", None)
+        for line in evaluator_notes(self.cfg, self._open_sky(), self._roi() is not None, sky, ground, share):
+            self.say(f"  note: {line}")
         out = {"scored": len(quality), "low": int((quality < self.cfg.threshold).sum()),
-               "evaluator_open_sky_margin_deg": sky, "evaluator_far_ground_m": ground,
+               "evaluator_open_sky_margin_deg": sky, "evaluator_far_ground_m": ground, "evaluator_inner_share": share,
                "mean_probability": float(np.mean(probs)) if len(probs) else None, "coverage_weight": w}
         if coverage is not None and rows:
             out["mean_coverage"] = round(float(np.mean([r["coverage"] for r in rows])), 4)

@@ -151,19 +151,21 @@ def test_generate_a_restyled_variant(tmp_path):
     assert np.abs(got - want).max() < 1 / 255 + 1e-6 and np.abs(got - plain).mean() > 0.02
 
 
-def test_generate_an_open_sky_variant(tmp_path):
-    """--open-sky trains the variant's NeRF as the mission does with its open sky: the row says
-    so, and the renders are not those of the same variant without it."""
-    v = NerfVariant("village", 2, 6, 12, seed=1, coverage="survey")
-    sky = dataclasses.replace(v, open_sky_margin_deg=3.0)
-    assert sky.name == v.name + "-o3"
-    for variant, out in ((v, tmp_path / "plain"), (sky, tmp_path / "sky")):
-        generate(out, [variant], eval_views=2, size=(48, 36), progress=lambda m: None)
-    plain, open_ = load_rows(tmp_path / "plain"), load_rows(tmp_path / "sky")
-    assert open_[0]["settings"]["open_sky_margin_deg"] == 3.0 and plain[0]["settings"]["open_sky_margin_deg"] is None
+@pytest.mark.parametrize("field, value, suffix", [("open_sky_margin_deg", 3.0, "-o3"), ("inner_share", 0.85, "-i0.85")])
+def test_a_variant_trained_as_the_mission_trains_says_so_and_renders_otherwise(tmp_path, field, value, suffix):
+    """--open-sky (the mission's open sky) and --inner-share (the mission's box of interest)
+    train the variant's NeRF as the mission does: the name and the row say so, and the renders
+    are not those of the same variant without it."""
     from PIL import Image
 
-    a, b = (np.asarray(Image.open(d / r[0]["path"]), np.float32) for d, r in ((tmp_path / "plain", plain), (tmp_path / "sky", open_)))
+    v = NerfVariant("village", 2, 6, 12, seed=1, coverage="survey")
+    other = dataclasses.replace(v, **{field: value})
+    assert other.name == v.name + suffix
+    for variant, out in ((v, tmp_path / "plain"), (other, tmp_path / "other")):
+        generate(out, [variant], eval_views=2, size=(48, 36), progress=lambda m: None)
+    plain, rows = load_rows(tmp_path / "plain"), load_rows(tmp_path / "other")
+    assert rows[0]["settings"][field] == value and plain[0]["settings"][field] is None
+    a, b = (np.asarray(Image.open(d / r[0]["path"]), np.float32) for d, r in ((tmp_path / "plain", plain), (tmp_path / "other", rows)))
     assert np.abs(a - b).mean() > 1e-3
 
 
@@ -182,6 +184,12 @@ def test_generate_a_far_ground_variant(tmp_path):
         NerfVariant("village", 2, 6, 12, open_sky_margin_deg=3.0, far_ground_m=0.0)
 
 
+def test_a_variant_refuses_a_box_share_outside_0_1():
+    for bad in (0.0, 1.0, 1.5):
+        with pytest.raises(ValueError, match=r"inner_share must lie in \(0, 1\)"):
+            NerfVariant("village", 2, 6, 12, inner_share=bad)
+
+
 def test_cli_dataset_refuses_a_bad_open_sky_margin(tmp_path):
     from flynerf.ground.evaluator.cli import cmd_dataset
 
@@ -191,6 +199,8 @@ def test_cli_dataset_refuses_a_bad_open_sky_margin(tmp_path):
         cmd_dataset(["--out", str(tmp_path / "d"), "--far-ground", "40"])
     with pytest.raises(SystemExit, match="--far-ground takes metres > 0"):
         cmd_dataset(["--out", str(tmp_path / "d"), "--open-sky", "--far-ground", "-1"])
+    with pytest.raises(SystemExit, match=r"--inner-share takes a share in \(0, 1\)"):
+        cmd_dataset(["--out", str(tmp_path / "d"), "--inner-share", "1"])
     assert not (tmp_path / "d").exists()
 
 
@@ -257,7 +267,17 @@ def test_ship_records_the_sky_its_nerfs_were_trained_with(tmp_path):
 
     scorer = Scorer(tmp_path / "ship" / "evaluator.onnx")
     assert scorer.open_sky_margin_deg == 3.0 and scorer.far_ground_m == 40.0  # what the mission checks
-    rows[0]["settings"]["open_sky_margin_deg"] = None  # one fog render: the card cannot name one sky
+    assert card["inner_share"] == 0.5 and scorer.inner_share == 0.5  # rows without a share: the engine's default
+    assert "took 0.5 of its grid's vertices" in (tmp_path / "ship" / "MODEL_CARD.md").read_text()
+    for r in rows:
+        r["settings"]["inner_share"] = 0.85
     (tmp_path / "d" / "rows" / "all.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     assert cmd_ship([str(tmp_path / "m"), "--data", str(tmp_path / "d"), "--dest", str(tmp_path / "ship")]) == 0
-    assert json.loads((tmp_path / "ship" / "model.json").read_text())["open_sky_margin_deg"] is None
+    assert Scorer(tmp_path / "ship" / "evaluator.onnx").inner_share == 0.85
+    rows[0]["settings"]["open_sky_margin_deg"] = None  # one fog render: the card cannot name one sky
+    rows[1]["settings"]["inner_share"] = None  # nor one share
+    (tmp_path / "d" / "rows" / "all.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert cmd_ship([str(tmp_path / "m"), "--data", str(tmp_path / "d"), "--dest", str(tmp_path / "ship")]) == 0
+    card = json.loads((tmp_path / "ship" / "model.json").read_text())
+    assert card["open_sky_margin_deg"] is None and card["inner_share"] is None
+    assert Scorer(tmp_path / "ship" / "evaluator.onnx").inner_share is None

@@ -143,3 +143,21 @@ def test_the_boxs_share_of_the_grid_is_a_mission_setting_and_refuses_nonsense(tm
     m = mission_mod.Mission(tmp_path, MissionConfig(nerf_inner_share=0.7, nerf_res=96), say=lambda s: None)
     m._train("I", tmp_path / "data", steps=1)
     assert seen[0].inner_share == 0.7 and seen[0].model.field.res_schedule[-1] == 96
+
+
+def test_the_mission_notes_where_the_evaluators_renders_differ_from_its_own():
+    """The evaluator's card names the sky, far ground and box share of the NeRFs it learned
+    from; the mission says which of them its own NeRFs do not share, and nothing when all match."""
+    from flynerf.ground.mission.config import MissionConfig
+    from flynerf.ground.mission.mission import evaluator_notes
+
+    cfg = MissionConfig()  # open sky, far ground 40 m, share 0.85
+    assert evaluator_notes(cfg, True, True, 3.0, 40.0, 0.85) == []
+    assert evaluator_notes(cfg, True, True, 3.0, 40.0, None) == []  # a mixed card: nothing to compare
+    (line,) = evaluator_notes(cfg, True, True, 3.0, 40.0, 0.5)
+    assert "took 0.5 of the grid" in line and "takes 0.85" in line and "--set nerf_inner_share=0.5" in line
+    (line,) = evaluator_notes(cfg, True, True, 3.0, None, 0.85)
+    assert "far ground off" in line and "at 40 m" in line
+    sky, share = evaluator_notes(cfg, True, True, None, None, 0.5)  # the shipped card: fog, the engine's share
+    assert "without the open sky" in sky and "--set open_sky=false" in sky and "took 0.5 of the grid" in share
+    assert evaluator_notes(MissionConfig(nerf_inner_share=0.5), False, True, None, None, 0.5) == []
