@@ -97,26 +97,26 @@ def cmd_dataset(argv) -> int:
     if a.inner_share is not None and not 0.0 < a.inner_share < 1.0:
         raise SystemExit(f"flynerf evaluator dataset: --inner-share takes a share in (0, 1), got {a.inner_share}")
 
-    def sky(vs):
-        if a.inner_share is not None:
-            vs = [dataclasses.replace(v, inner_share=a.inner_share) for v in vs]
-        return vs if a.open_sky is None else [dataclasses.replace(v, open_sky_margin_deg=a.open_sky,
-                                                                  far_ground_m=a.far_ground) for v in vs]
+    as_asked = {**({"inner_share": a.inner_share} if a.inner_share is not None else {}),
+                **({"open_sky_margin_deg": a.open_sky, "far_ground_m": a.far_ground} if a.open_sky is not None else {})}
+
+    def trained_as_asked(vs):  # the box share, open sky and far ground the flags ask for
+        return [dataclasses.replace(v, **as_asked) for v in vs]
 
     if a.heldout:
         if a.truth:
             raise SystemExit("flynerf evaluator dataset: --truth is for training data, not with --heldout")
         try:
-            variants = sky(plan_heldout_variants(a.scenes, a.heldout, a.seed + 4242))
+            variants = trained_as_asked(plan_heldout_variants(a.scenes, a.heldout, a.seed + 4242))
         except ValueError as e:
             raise SystemExit(f"flynerf evaluator dataset --heldout: {e}") from None
         print(generate(a.out, variants, a.views_per_nerf, (w, h), progress=say))
         return 0
     a.scenes = a.scenes or SPLITS["train"]
-    variants = sky(plan_variants(a.scenes, a.nerfs, a.seed, a.max_steps)
-                   + plan_coverage_variants(a.scenes, a.coverage_nerfs, a.seed)
-                   + plan_coverage_variants(a.scenes, a.high_survey_nerfs, a.seed, tuple(a.survey_alt_offsets))
-                   + plan_restyled_variants(a.scenes, a.restyled_nerfs, a.seed, a.max_steps))
+    variants = trained_as_asked(plan_variants(a.scenes, a.nerfs, a.seed, a.max_steps)
+                                + plan_coverage_variants(a.scenes, a.coverage_nerfs, a.seed)
+                                + plan_coverage_variants(a.scenes, a.high_survey_nerfs, a.seed, tuple(a.survey_alt_offsets))
+                                + plan_restyled_variants(a.scenes, a.restyled_nerfs, a.seed, a.max_steps))
     manifest = generate(a.out, variants, a.views_per_nerf, (w, h), progress=say)
     if a.truth:
         add_truth_rows(a.out, (w, h), progress=say)
