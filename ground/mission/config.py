@@ -175,6 +175,27 @@ class MissionConfig:
     (monument s2) of their error on far background, against 21 / 24 % and 15 / 0 % with the
     open sky alone; tower_yard s1's stays 91 / 53 % — its sky above the horizon, which flight
     I's downward views never saw"""
+    nerf_sky_profile: int = 8
+    """with ``open_sky``: cells of the NeRFs' sky profile, a sky colour by elevation alone
+    added to the environment map's above the horizon (:attr:`flynerf.ground.nerf.model.ModelConfig.sky_profile`;
+    0: none). Every arm uses it. Tower_yard s1's worst held-out views (low, looking across the
+    scene at the horizon) had 56-79 % of their squared error in the sky: flight I's downward
+    views never saw it, and each arm's captures taught the environment map only the azimuths
+    they looked in. The default demos' flights I retrained from their surveys and every arm
+    trained again on the same images (session 31; held-out 10% PSNR I / II / random /
+    farthest, none -> 8 cells): courtyard s0 19.84 / 23.56 / 21.32 / 21.88 -> 19.56 / 23.30 /
+    21.56 / 21.68, tower_yard s1 15.68 / 24.43 / 21.78 / 23.92 -> 15.68 / 25.72 / 24.79 /
+    26.00, monument s2 17.15 / 19.85 / 19.55 / 19.87 -> 17.15 / 19.92 / 20.00 / 19.86 (flight
+    II's mean PSNR 27.21 / 28.03 / 21.65 -> 27.39 / 29.20 / 21.86 dB). Flight II is as good or
+    better on all three, tower_yard's by 1.3 dB, and its baselines gain more: the plan's lead
+    there over random 2.65 -> 0.93 dB, over farthest point 0.51 -> -0.28 — what the sky cost
+    the arms whose captures looked elsewhere, not what their captures found. 32 cells:
+    tower_yard 15.68 / 25.71 / 24.72 / 25.74, courtyard's flight I 19.15. The full default demos
+    with 8 cells (held-out 10% PSNR I / II / random / farthest; rise; leads over random /
+    farthest; wall): courtyard s0 19.56 / 23.37 / 21.56 / 21.68 (+3.81; +1.81 / +1.69; 443 s),
+    tower_yard s1 15.68 / 25.72 / 24.79 / 26.00 (+10.04; +0.93 / -0.28; 441 s), monument s2
+    17.15 / 19.92 / 20.00 / 19.86 (+2.77; -0.08 / +0.06; 454 s). (The evaluator's NeRFs had no
+    profile.)"""
     seed: int = 0
     input_filter: bool = True
     """drop blurred / badly exposed frames before training; blurred means less sharp than both
@@ -357,6 +378,9 @@ class MissionConfig:
                 raise ValueError(f"{name} must be a whole number of steps >= 1, or None to train by time alone, got {v!r}")
         if isinstance(self.nerf_res, bool) or not isinstance(self.nerf_res, int) or not 16 <= self.nerf_res <= 512:
             raise ValueError(f"nerf_res must be a whole number of grid vertices per axis in [16, 512], got {self.nerf_res!r}")
+        if isinstance(self.nerf_sky_profile, bool) or not isinstance(self.nerf_sky_profile, int) or \
+                self.nerf_sky_profile < 0 or self.nerf_sky_profile == 1:
+            raise ValueError(f"nerf_sky_profile must be 0 (none) or a whole number of cells >= 2, got {self.nerf_sky_profile!r}")
         if not 0.0 < self.nerf_inner_share < 1.0:
             raise ValueError(f"nerf_inner_share must lie strictly between 0 and 1 (a share of the grid), "
                              f"got {self.nerf_inner_share!r}")

@@ -13,6 +13,7 @@ through the plan key.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import logging
 import threading
@@ -254,6 +255,8 @@ class Mission:
         cfg = with_open_sky(TrainConfig(seed=self.cfg.seed, device=dev, inner_share=self.cfg.nerf_inner_share),
                             self._open_sky(), self.cfg.horizon_margin_deg, self.cfg.far_ground_m)
         cfg = with_grid_res(cfg, self.cfg.nerf_res)
+        if self._open_sky() and self.cfg.nerf_sky_profile:
+            cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, sky_profile=self.cfg.nerf_sky_profile))
         if (run / "config.json").is_file():  # a station killed mid-training: go on from its checkpoint
             tr = resume(run, ds, log=lambda m: None, device=dev)
             self.say(f"  resuming {name} at step {tr.step} ({tr.elapsed_s:.0f} s done)")

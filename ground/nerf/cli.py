@@ -55,6 +55,9 @@ def train_config(a):
         raise SystemExit(f"--far-ground takes a distance > 0 (world units), got {a.far_ground}")
     if not 0.0 < a.inner_share < 1.0:
         raise SystemExit(f"--inner-share takes a share of the grid strictly between 0 and 1, got {a.inner_share}")
+    if a.sky_profile < 0 or a.sky_profile == 1:
+        raise SystemExit(f"--sky-profile takes 0 (none) or a number of cells >= 2, got {a.sky_profile}")
+    model = dataclasses.replace(model, sky_profile=a.sky_profile)
     return with_open_sky(dataclasses.replace(cfg, model=model, inner_share=a.inner_share),
                          {"auto": None, "on": True, "off": False}[a.open_sky], far_ground_m=a.far_ground)
 
@@ -85,6 +88,9 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--inner-share", type=float, default=0.5, metavar="S",
                    help="unbounded scene: the share of the grid, along each axis, given to the box of interest "
                         "(the contracted world beyond it gets the rest; default 0.5)")
+    p.add_argument("--sky-profile", type=int, default=0, metavar="N",
+                   help="with the open sky: N cells of a learned sky colour by elevation alone, above the horizon, "
+                        "added to the environment map (carries a sky seen one way to every azimuth; default 0: none)")
 
 
 def _setup(device: str) -> None:

@@ -102,6 +102,23 @@ class ModelConfig:
     """per-image affine colour correction"""
     pose_refine: bool = False
     """learn per-image camera corrections"""
+    sky_profile: int = 0
+    """cells of a learned **sky profile** (0: none): a logit per colour channel as a function
+    of the ray's elevation alone, added to the environment map's for a ray that rises (none
+    under the horizon: what a view sees there depends on its height — from 2 m up the
+    simulator's ground ends 1.9 degrees down, from 6 m 5.7 — which a profile of direction
+    would carry to every height; one that did painted the sky over the ground's last metres
+    in every view from 6 m). Its cells are even in ``sqrt(z)`` of the unit direction's up
+    component (z-up frame), fine near the horizon where a sky's colour changes fastest,
+    linearly interpolated. A sky is much the same all round the horizon, and
+    the profile carries what a few views saw of it to every azimuth, where the degree-3
+    harmonics of the map, fitted to the directions the views looked in, say anything at all
+    (a survey's downward views see the sky near the horizon only at the top of a few frames).
+    The mission uses 8 (:attr:`flynerf.ground.mission.config.MissionConfig.nerf_sky_profile`,
+    where it is measured): 32 cells were as good where the sky was seen widely and worse where
+    a survey saw a thin band of it (courtyard: 7 cells trained, the rest left at zero beside
+    them); the harmonics held down by an L2 penalty of 1e-3, so that the profile took the
+    whole sky, cost courtyard's flight I 2.6 dB (the map also draws the band under the horizon)."""
     antialias: bool | None = None
     """adaptive anti-aliasing (None = by the training preset: on for objects, off for scenes):
     at high-contrast pixels (:func:`.rays.contrast_edges` of the training image, or of the first
@@ -153,6 +170,9 @@ class NerfModel(torch.nn.Module):
         self.fixed_background = (None if background is None
                                  else torch.as_tensor(background, dtype=torch.float32, device=device))
         self.env = torch.nn.Parameter(torch.zeros(3, 16, device=device))
+        if cfg.sky_profile < 0 or cfg.sky_profile == 1:
+            raise ValueError(f"sky_profile must be 0 (none) or at least 2 cells, got {cfg.sky_profile}")
+        self.sky = torch.nn.Parameter(torch.zeros(3, cfg.sky_profile, device=device))  # (ModelConfig.sky_profile)
         # the far ground (SamplerConfig.far_ground_m): logits of a polar texture, coarse + fine
         self.ground = torch.nn.ParameterList([torch.nn.Parameter(torch.zeros(1, 3, b, a, device=device))
                                               for a, b in GROUND_TEXTURE])
@@ -172,12 +192,24 @@ class NerfModel(torch.nn.Module):
         if self.fixed_background is not None:
             return self.fixed_background.expand(len(d), 3)
         env = (self.env[None] * sh_basis(d, 3)[:, None, :]).sum(-1)
+        if self.sky.shape[1]:
+            env = env + self.sky_logit(d)
         far, uv = self.far_ground(o, d)
         if far is None or not bool(far.any()):
             return torch.sigmoid(env)
         idx = torch.nonzero(far)[:, 0]
         logit = env[idx] + sum(_wrap_sample(tex, uv[idx]) for tex in self.ground)
         return torch.sigmoid(env.index_copy(0, idx, logit))
+
+    def sky_logit(self, d: torch.Tensor) -> torch.Tensor:
+        """The sky profile's logits (R, 3) for unit directions ``d`` (see ``ModelConfig.sky_profile``)."""
+        z = d[:, 2].detach()  # (no gradient to a refined pose: sqrt's is infinite at the horizon)
+        k = self.sky.shape[1]
+        x = z.clamp(0.0, 1.0).sqrt() * (k - 1)
+        i0 = x.floor().clamp(0, k - 2).long()
+        w = (x - i0)[:, None].to(self.sky.dtype)
+        above = (z[:, None] > 0).to(self.sky.dtype)
+        return (self.sky[:, i0] * (1 - w.T) + self.sky[:, i0 + 1] * w.T).T * above
 
     def far_ground(self, o: torch.Tensor, d: torch.Tensor):
         """Which rays meet the ground plane beyond the sampler's ``far_ground_m`` (as the

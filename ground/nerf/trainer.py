@@ -328,7 +328,7 @@ class Trainer:
         m = self.model
         self.opt_grid = GridAdam(m.field, self.cfg.lr_grid, self.cfg.lr_colour,
                                  tv_density=self.cfg.tv_density, tv_colour=self.cfg.tv_colour)
-        self.opt_small = torch.optim.Adam([m.env, m.appearance, *m.ground], lr=self.cfg.lr_small)
+        self.opt_small = torch.optim.Adam([m.env, m.sky, m.appearance, *m.ground], lr=self.cfg.lr_small)
         self.opt_pose = torch.optim.Adam([m.pose_delta], lr=self.cfg.lr_pose)
 
     def _carve(self, previous: torch.Tensor | None = None) -> None:
@@ -492,6 +492,7 @@ def save_run(run: Path, tr: Trainer) -> None:
         "density": m.field.density.detach().cpu(),
         "colour": m.field.colour.detach().cpu(),
         "env": m.env.detach().cpu(),
+        "sky": m.sky.detach().cpu(),
         "ground": [g.detach().cpu() for g in m.ground],
         "appearance": m.appearance.detach().cpu(),
         "pose_delta": m.pose_delta.detach().cpu(),
@@ -542,6 +543,8 @@ def load_run(run: Path, device: str = "cpu") -> tuple[NerfModel, dict]:
         model.field.density.data = state["density"].to(dev, copy=True)
         model.field.colour.data = state["colour"].to(dev, copy=True)
         model.env.data = state["env"].to(dev)
+        if "sky" in state:  # a run saved before the sky profile has none (ModelConfig.sky_profile 0)
+            model.sky.data = state["sky"].to(dev, copy=True)
         for g, saved in zip(model.ground, state.get("ground", [])):  # a run saved before the far ground: zeros
             g.data = saved.to(dev, copy=True)
         model.appearance.data = state["appearance"].to(dev)
@@ -569,6 +572,7 @@ def resume(run: Path, ds: NerfDataset, log=None, device: str | None = None) -> T
         tr.model.field.density.data = model.field.density.data
         tr.model.field.colour.data = model.field.colour.data
         tr.model.env.data, tr.model.appearance.data = model.env.data, model.appearance.data
+        tr.model.sky.data = model.sky.data
         for g, src in zip(tr.model.ground, model.ground):
             g.data = src.data
         tr.model.pose_delta.data = model.pose_delta.data
@@ -603,6 +607,8 @@ def warm_start(run: Path, ds: NerfDataset, cfg: TrainConfig | None = None, log=N
         tr.model.field.density.data = model.field.density.data.clone()
         tr.model.field.colour.data = model.field.colour.data.clone()
         tr.model.env.data = model.env.data.clone()
+        if tr.model.sky.shape == model.sky.shape:
+            tr.model.sky.data = model.sky.data.clone()
         for g, src in zip(tr.model.ground, model.ground):
             g.data = src.data.clone()
         for j, i in enumerate(ds.train_idx):

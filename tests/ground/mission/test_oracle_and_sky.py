@@ -143,6 +143,15 @@ def test_the_boxs_share_of_the_grid_is_a_mission_setting_and_refuses_nonsense(tm
     m = mission_mod.Mission(tmp_path, MissionConfig(nerf_inner_share=0.7, nerf_res=96), say=lambda s: None)
     m._train("I", tmp_path / "data", steps=1)
     assert seen[0].inner_share == 0.7 and seen[0].model.field.res_schedule[-1] == 96
+    # the sky profile: with the open sky (which needs a region of interest), and not without it
+    box = {"roi_lo": (-5.0, -5.0, 0.0), "roi_hi": (5.0, 5.0, 6.0)}
+    for kw, want in ((dict(box, nerf_sky_profile=12), 12), (dict(box, nerf_sky_profile=0), 0),
+                     (dict(box, nerf_sky_profile=12, open_sky=False), 0), ({"nerf_sky_profile": 12}, 0)):
+        mission_mod.Mission(tmp_path / str(len(seen)), MissionConfig(**kw), say=lambda s: None)._train("I", tmp_path / "data", steps=1)
+        assert seen[-1].model.sky_profile == want, kw
+    for bad in (1, -2, 8.0, True):
+        with pytest.raises(ValueError, match="nerf_sky_profile must be 0"):
+            MissionConfig(nerf_sky_profile=bad)
 
 
 def test_the_mission_notes_where_the_evaluators_renders_differ_from_its_own():

@@ -114,3 +114,6 @@ def test_cli_refuses_a_missing_gpu_clearly(tiny_blender, tmp_path, capsys):
         main(["train", str(tiny_blender), "--out", str(tmp_path / "run"), "--steps", "1", "--rays-per-step", "0"])
     with pytest.raises(SystemExit, match="--inner-share takes a share of the grid strictly between 0 and 1"):
         main(["train", str(tiny_blender), "--out", str(tmp_path / "run"), "--steps", "1", "--inner-share", "1"])
+    with pytest.raises(SystemExit, match="--sky-profile takes 0"):
+        main(["train", str(tiny_blender), "--out", str(tmp_path / "run"), "--steps", "1", "--sky-profile", "1"])
+    assert not (tmp_path / "run").exists()

@@ -627,3 +627,74 @@ def test_the_scene_presets_step_keeps_its_length_whatever_the_boxs_share():
     obj = _ring_dataset(4.0, np.ones(3, np.float32))
     assert apply_preset(TrainConfig(inner_share=0.75), obj).model.sampler.step_ratio == 1.0
     assert apply_preset(TrainConfig(inner_share=0.75, preset="scene"), obj).model.sampler.step_ratio == 2.0
+
+
+def _sim_sky(d: torch.Tensor) -> torch.Tensor:
+    """The simulator's sky for unit directions: horizon to zenith in sqrt(up), as sim/world renders it."""
+    up = d[:, 2:3].clamp(min=0).sqrt()
+    return torch.tensor([0.78, 0.84, 0.92]) * (1 - up) + torch.tensor([0.33, 0.52, 0.82]) * up
+
+
+def _sky_rays(az_lo: float, az_hi: float, n: int, seed: int) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    az = torch.deg2rad(az_lo + (az_hi - az_lo) * torch.rand(n, generator=g))
+    el = torch.deg2rad(25.0 * torch.rand(n, generator=g))
+    return torch.stack([el.cos() * az.cos(), el.cos() * az.sin(), el.sin()], -1)
+
+
+def test_the_sky_profile_carries_a_sky_seen_one_way_round_the_horizon():
+    """Fitted to the sky a few views saw (azimuths 0-60 degrees, 0-25 degrees up), the
+    environment map alone says little about the sky behind them; with the sky profile, which
+    depends on elevation alone, the sky behind them is much nearer what was seen. At zero the profile changes nothing."""
+    from flynerf.ground.nerf.model import NerfModel, SceneNorm
+
+    norm = SceneNorm((0.0, 0.0, 0.0), 1.0, True, (1.0, 1.0, 0.5))
+    seen, behind = _sky_rays(0.0, 60.0, 4096, 0), _sky_rays(150.0, 270.0, 4096, 1)
+    o = torch.zeros(len(seen), 3)
+    err = {}
+    for bins in (0, 32):
+        m = NerfModel(ModelConfig(field=FieldConfig(res_schedule=(16,)), sky_profile=bins), norm, 1, None)
+        assert m.sky.shape == (3, bins)
+        if bins:  # at zero the profile leaves the map as it was
+            plain = NerfModel(ModelConfig(field=FieldConfig(res_schedule=(16,))), norm, 1, None)
+            with torch.no_grad():
+                plain.env.data = m.env.data = torch.randn_like(m.env)
+                assert torch.allclose(m.background(o, behind), plain.background(o, behind), atol=1e-7)
+                m.env.data.zero_()
+        opt = torch.optim.Adam([m.env, m.sky], lr=0.05)
+        for _ in range(400):
+            opt.zero_grad()
+            loss = ((m.background(o, seen) - _sim_sky(seen)) ** 2).mean()
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            err[bins] = float(((m.background(o, behind) - _sim_sky(behind)) ** 2).mean().sqrt())
+            assert float(loss.sqrt()) < 0.02, (bins, float(loss))  # both fit what was seen
+    assert err[32] < 0.7 * err[0], err
+    down = behind * torch.tensor([1.0, 1.0, -1.0])  # under the horizon the profile adds nothing
+    with torch.no_grad():
+        plain.env.data = m.env.data.clone()
+        assert torch.allclose(m.background(o, down), plain.background(o, down), atol=1e-7)
+        assert not torch.allclose(m.background(o, behind), plain.background(o, behind), atol=1e-3)
+    with pytest.raises(ValueError, match="sky_profile must be 0"):
+        NerfModel(ModelConfig(field=FieldConfig(res_schedule=(16,)), sky_profile=1), norm, 1, None)
+
+
+def test_the_sky_profile_is_trained_saved_and_warm_started(tiny_scene, tmp_path):
+    ds = load_dataset(tiny_scene, holdout_every=0)
+    cfg = TrainConfig(model=ModelConfig(field=FieldConfig(res_schedule=(24,)), sky_profile=16))
+    tr = Trainer(ds, cfg, log=lambda m: None)
+    tr.fit(steps=40, progress=False)
+    assert float(tr.model.sky.abs().max()) > 0  # the background rays train it
+    save_run(tmp_path / "run", tr)
+    model, _ = load_run(tmp_path / "run")
+    assert torch.equal(model.sky, tr.model.sky)
+    assert torch.equal(warm_start(tmp_path / "run", ds, log=lambda m: None).model.sky, tr.model.sky)
+    assert torch.equal(resume(tmp_path / "run", ds, log=lambda m: None).model.sky, tr.model.sky)
+    old = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
+    del old["sky"]  # a run saved before the profile: it loads with none
+    torch.save(old, tmp_path / "run" / "checkpoint.pt")
+    body = json.loads((tmp_path / "run" / "config.json").read_text())
+    del body["train"]["model"]["sky_profile"]
+    (tmp_path / "run" / "config.json").write_text(json.dumps(body))
+    assert load_run(tmp_path / "run")[0].sky.shape == (3, 0)
