@@ -101,6 +101,12 @@ class Scorer:
         share was recorded: the engine's default then, 0.5; None: mixed, or no card)."""
         return self.card.get("inner_share", 0.5) if self.card else None
 
+    @property
+    def sky_profile(self) -> int | None:
+        """The sky profile's cells its training NeRFs had (``ModelConfig.sky_profile``; cards
+        that do not say: 0, the evaluator's NeRFs have never had one; None: no card)."""
+        return int(self.card.get("sky_profile", 0)) if self.card else None
+
     def score(self, images, batch_size: int = 64) -> np.ndarray:
         """Probabilities (N,) that each image (N, H, W, 3; uint8 or float in [0, 1]) is high quality."""
         x = self.prep(images)

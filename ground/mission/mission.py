@@ -51,11 +51,11 @@ def _json(path: Path, body) -> None:
 
 
 def evaluator_notes(cfg: MissionConfig, open_sky: bool, has_roi: bool, sky: float | None, ground: float | None,
-                    share: float | None) -> list[str]:
-    """Where the renders the evaluator learned from (its card's open-sky margin, far ground and
-    box share; None: none, mixed or not known) differ from those of a mission with ``cfg`` whose
-    NeRFs have the open sky or not (``open_sky``): one line each, with the setting that would
-    render what it learned."""
+                    share: float | None, profile: int | None = None) -> list[str]:
+    """Where the renders the evaluator learned from (its card's open-sky margin, far ground,
+    box share and sky profile; None: none, mixed or not known) differ from those of a mission
+    with ``cfg`` whose NeRFs have the open sky or not (``open_sky``): one line each, with the
+    setting that would render what it learned."""
     out = []
     if (sky is not None) != open_sky:
         out.append(f"the evaluator learned from renders {'with' if sky is not None else 'without'} the open sky, "
@@ -69,6 +69,11 @@ def evaluator_notes(cfg: MissionConfig, open_sky: bool, has_roi: bool, sky: floa
     if share is not None and abs(share - cfg.nerf_inner_share) > 1e-9:
         out.append(f"the evaluator learned from NeRFs whose box of interest took {share:g} of the grid, this mission's "
                    f"takes {cfg.nerf_inner_share:g} (--set nerf_inner_share={share:g} renders what it learned)")
+    mine = cfg.nerf_sky_profile if open_sky else 0  # (the mission gives its NeRFs the profile with the open sky only)
+    if profile is not None and sky is not None and open_sky and profile != mine:
+        say_p = lambda n: f"a sky profile of {n} cells" if n else "no sky profile"  # noqa: E731
+        out.append(f"the evaluator learned from NeRFs with {say_p(profile)}, this mission's have {say_p(mine)} "
+                   f"(--set nerf_sky_profile={profile} renders what it learned)")
     return out
 
 
@@ -393,10 +398,12 @@ class Mission:
         sky = getattr(self.scorer, "open_sky_margin_deg", None)
         ground = getattr(self.scorer, "far_ground_m", None)
         share = getattr(self.scorer, "inner_share", None)
-        for line in evaluator_notes(self.cfg, self._open_sky(), self._roi() is not None, sky, ground, share):
+        profile = getattr(self.scorer, "sky_profile", None)
+        for line in evaluator_notes(self.cfg, self._open_sky(), self._roi() is not None, sky, ground, share, profile):
             self.say(f"  note: {line}")
         out = {"scored": len(quality), "low": int((quality < self.cfg.threshold).sum()),
                "evaluator_open_sky_margin_deg": sky, "evaluator_far_ground_m": ground, "evaluator_inner_share": share,
+               "evaluator_sky_profile": profile,
                "mean_probability": float(np.mean(probs)) if len(probs) else None, "coverage_weight": w}
         if coverage is not None and rows:
             out["mean_coverage"] = round(float(np.mean([r["coverage"] for r in rows])), 4)

@@ -268,6 +268,7 @@ def test_ship_records_the_sky_its_nerfs_were_trained_with(tmp_path):
     scorer = Scorer(tmp_path / "ship" / "evaluator.onnx")
     assert scorer.open_sky_margin_deg == 3.0 and scorer.far_ground_m == 40.0  # what the mission checks
     assert card["inner_share"] == 0.5 and scorer.inner_share == 0.5  # rows without a share: the engine's default
+    assert scorer.sky_profile == 0  # the evaluator's NeRFs have no sky profile
     assert "took 0.5 of its grid's vertices" in (tmp_path / "ship" / "MODEL_CARD.md").read_text()
     for r in rows:
         r["settings"]["inner_share"] = 0.85

@@ -170,3 +170,9 @@ def test_the_mission_notes_where_the_evaluators_renders_differ_from_its_own():
     sky, share = evaluator_notes(cfg, True, True, None, None, 0.5)  # the shipped card: fog, the engine's share
     assert "without the open sky" in sky and "--set open_sky=false" in sky and "took 0.5 of the grid" in share
     assert evaluator_notes(MissionConfig(nerf_inner_share=0.5), False, True, None, None, 0.5) == []
+    # the sky profile (cfg's 8 cells): an open-sky evaluator whose NeRFs had none is told apart
+    (line,) = evaluator_notes(cfg, True, True, 3.0, 40.0, 0.85, 0)
+    assert "with no sky profile" in line and "have a sky profile of 8 cells" in line and "--set nerf_sky_profile=0" in line
+    assert evaluator_notes(cfg, True, True, 3.0, 40.0, 0.85, 8) == []
+    assert evaluator_notes(MissionConfig(nerf_sky_profile=0), True, True, 3.0, 40.0, 0.85, 0) == []
+    assert len(evaluator_notes(cfg, True, True, None, None, 0.85, 0)) == 1  # a fog card: the open sky's note alone
