@@ -116,7 +116,7 @@ class ModelConfig:
     (a survey's downward views see the sky near the horizon only at the top of a few frames).
     The mission uses 8 (:attr:`flynerf.ground.mission.config.MissionConfig.nerf_sky_profile`,
     where it is measured): 32 cells were as good where the sky was seen widely and worse where
-    a survey saw a thin band of it (courtyard: 7 cells trained, the rest left at zero beside
+    a survey saw a thin band of it (courtyard: 5 cells trained, the rest left at zero beside
     them); the harmonics held down by an L2 penalty of 1e-3, so that the profile took the
     whole sky, cost courtyard's flight I 2.6 dB (the map also draws the band under the horizon)."""
     antialias: bool | None = None
