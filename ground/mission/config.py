@@ -194,8 +194,9 @@ class MissionConfig:
     with 8 cells (held-out 10% PSNR I / II / random / farthest; rise; leads over random /
     farthest; wall): courtyard s0 19.56 / 23.37 / 21.56 / 21.68 (+3.81; +1.81 / +1.69; 443 s),
     tower_yard s1 15.68 / 25.72 / 24.79 / 26.00 (+10.04; +0.93 / -0.28; 441 s), monument s2
-    17.15 / 19.92 / 20.00 / 19.86 (+2.77; -0.08 / +0.06; 454 s). (The evaluator's NeRFs had no
-    profile.)"""
+    17.15 / 19.92 / 20.00 / 19.86 (+2.77; -0.08 / +0.06; 454 s); another seed, tower_yard s2,
+    none -> 8 cells: 16.10 / 24.19 / 23.86 / 23.89 -> 16.10 / 25.23 / 25.49 / 25.75 (leads +0.34 /
+    +0.30 -> -0.26 / -0.52). (The evaluator's NeRFs had no profile.)"""
     seed: int = 0
     input_filter: bool = True
     """drop blurred / badly exposed frames before training; blurred means less sharp than both
