@@ -50,6 +50,11 @@ def _json(path: Path, body) -> None:
     atomic_write(path, json.dumps(body, indent=1), fsync=False)
 
 
+def sky_cells(cfg: MissionConfig, open_sky: bool) -> int:
+    """The sky profile's cells of the mission's NeRFs: ``nerf_sky_profile`` with the open sky, none without."""
+    return cfg.nerf_sky_profile if open_sky else 0
+
+
 def evaluator_notes(cfg: MissionConfig, open_sky: bool, has_roi: bool, sky: float | None, ground: float | None,
                     share: float | None, profile: int | None = None) -> list[str]:
     """Where the renders the evaluator learned from (its card's open-sky margin, far ground,
@@ -69,7 +74,7 @@ def evaluator_notes(cfg: MissionConfig, open_sky: bool, has_roi: bool, sky: floa
     if share is not None and abs(share - cfg.nerf_inner_share) > 1e-9:
         out.append(f"the evaluator learned from NeRFs whose box of interest took {share:g} of the grid, this mission's "
                    f"takes {cfg.nerf_inner_share:g} (--set nerf_inner_share={share:g} renders what it learned)")
-    mine = cfg.nerf_sky_profile if open_sky else 0  # (the mission gives its NeRFs the profile with the open sky only)
+    mine = sky_cells(cfg, open_sky)
     if profile is not None and sky is not None and open_sky and profile != mine:
         say_p = lambda n: f"a sky profile of {n} cells" if n else "no sky profile"  # noqa: E731
         out.append(f"the evaluator learned from NeRFs with {say_p(profile)}, this mission's have {say_p(mine)} "
@@ -260,8 +265,7 @@ class Mission:
         cfg = with_open_sky(TrainConfig(seed=self.cfg.seed, device=dev, inner_share=self.cfg.nerf_inner_share),
                             self._open_sky(), self.cfg.horizon_margin_deg, self.cfg.far_ground_m)
         cfg = with_grid_res(cfg, self.cfg.nerf_res)
-        if self._open_sky() and self.cfg.nerf_sky_profile:
-            cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, sky_profile=self.cfg.nerf_sky_profile))
+        cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, sky_profile=sky_cells(self.cfg, self._open_sky())))
         if (run / "config.json").is_file():  # a station killed mid-training: go on from its checkpoint
             tr = resume(run, ds, log=lambda m: None, device=dev)
             self.say(f"  resuming {name} at step {tr.step} ({tr.elapsed_s:.0f} s done)")

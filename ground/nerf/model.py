@@ -209,7 +209,8 @@ class NerfModel(torch.nn.Module):
         i0 = x.floor().clamp(0, k - 2).long()
         w = (x - i0)[:, None].to(self.sky.dtype)
         above = (z[:, None] > 0).to(self.sky.dtype)
-        return (self.sky[:, i0] * (1 - w.T) + self.sky[:, i0 + 1] * w.T).T * above
+        cells = self.sky.T  # (k, 3)
+        return (cells[i0] * (1 - w) + cells[i0 + 1] * w) * above
 
     def far_ground(self, o: torch.Tensor, d: torch.Tensor):
         """Which rays meet the ground plane beyond the sampler's ``far_ground_m`` (as the
