@@ -76,6 +76,9 @@ def cmd_dataset(argv) -> int:
     p.add_argument("--inner-share", type=float, default=None, metavar="S",
                    help="the share of the contracted grid every NeRF's box of interest takes, as the mission's "
                         "nerf_inner_share (its default: 0.85); default: the engine's (0.5)")
+    p.add_argument("--sky-profile", type=int, default=None, metavar="N",
+                   help="with --open-sky: every NeRF learns a sky colour by elevation in N cells, as the mission's "
+                        "nerf_sky_profile (its default: 8); default: none, the engine's")
     p.add_argument("--views-per-nerf", type=int, default=64)
     p.add_argument("--max-steps", type=int, default=1500)
     p.add_argument("--size", default="128x96")
@@ -97,7 +100,13 @@ def cmd_dataset(argv) -> int:
     if a.inner_share is not None and not 0.0 < a.inner_share < 1.0:
         raise SystemExit(f"flynerf evaluator dataset: --inner-share takes a share in (0, 1), got {a.inner_share}")
 
+    if a.sky_profile is not None and a.open_sky is None:
+        raise SystemExit("flynerf evaluator dataset: --sky-profile needs --open-sky (the profile is part of the open sky)")
+    if a.sky_profile is not None and (a.sky_profile < 0 or a.sky_profile == 1):
+        raise SystemExit(f"flynerf evaluator dataset: --sky-profile takes 0 (none) or a number of cells >= 2, got {a.sky_profile}")
+
     as_asked = {**({"inner_share": a.inner_share} if a.inner_share is not None else {}),
+                **({"sky_profile": a.sky_profile} if a.sky_profile is not None else {}),
                 **({"open_sky_margin_deg": a.open_sky, "far_ground_m": a.far_ground} if a.open_sky is not None else {})}
 
     def trained_as_asked(vs):  # the box share, open sky and far ground the flags ask for
@@ -297,9 +306,11 @@ def cmd_ship(argv) -> int:
     skies = {r["settings"].get("open_sky_margin_deg") for r in rows}
     grounds = {r["settings"].get("far_ground_m") for r in rows}
     shares = {r["settings"].get("inner_share") or 0.5 for r in rows}  # rows without one: the engine's default
+    profiles = {r["settings"].get("sky_profile") or 0 for r in rows}  # rows without one: none, the engine's default
     card = {"open_sky_margin_deg": skies.pop() if len(skies) == 1 else None,
             "far_ground_m": grounds.pop() if len(grounds) == 1 else None,
             "inner_share": shares.pop() if len(shares) == 1 else None,
+            "sky_profile": profiles.pop() if len(profiles) == 1 else None,
             "test_scenes": rep["test_scenes"], "train_scenes": sorted(set(per_scene) - set(rep["test_scenes"])),
             "renders": len(rows), "nerfs": nerfs, "low_fraction": round(sum(lows.values()) / max(1, len(rows)), 3),
             "n_train_balanced": rep["n_train"], "params": rep["params"], "model": body["model"],
@@ -323,6 +334,9 @@ def cmd_ship(argv) -> int:
                if card["open_sky_margin_deg"] is not None else []),
              (f"Every NeRF's box of interest took {card['inner_share']:g} of its grid's vertices along each axis."
               if card["inner_share"] is not None else "The NeRFs' boxes of interest took different shares of their grids."),
+             (f"Every NeRF's sky had a profile of {card['sky_profile']} cells by elevation." if card["sky_profile"]
+              else "No NeRF's sky had a profile by elevation." if card["sky_profile"] == 0
+              else "Some NeRFs' skies had a profile by elevation, some not."),
              *([f"The held-out scenes' renders are a dataset of their own (`{Path(rep['test_data']).name}/`, made by",
                 "`flynerf evaluator dataset --heldout`): the simulator's test scenes, the ones the mission is",
                 "demonstrated on; every training scene was trained on."] if rep.get("test_data") else []), "",

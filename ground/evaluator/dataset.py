@@ -23,7 +23,9 @@ Any variant may be trained with the open sky (``open_sky_margin_deg``; ``flynerf
 dataset --open-sky``) and, with it, the far ground (``far_ground_m``; ``--far-ground M``), as the
 mission trains by default: its renders show the environment map's clean sky and the far-ground
 texture where the others show the grid's fog. ``inner_share`` (``--inner-share S``) gives the box of
-interest the mission's share of the grid (``MissionConfig.nerf_inner_share``) instead of the engine's.
+interest the mission's share of the grid (``MissionConfig.nerf_inner_share``) instead of the engine's,
+and ``sky_profile`` (``--sky-profile N``, with the open sky) the mission's sky profile
+(``MissionConfig.nerf_sky_profile``): a learned sky colour by elevation above the horizon.
 
 Layout: ``OUT/renders/<nerf>_<k>.png``, ``OUT/rows/<nerf>.jsonl`` (one row per render: scene,
 scene seed, NeRF settings, pose, PSNR, SSIM, label, path) and ``OUT/manifest.csv`` rebuilt from
@@ -77,8 +79,16 @@ class NerfVariant:
     """the share of the contracted grid the box of interest takes (``TrainConfig.inner_share``);
     None: the engine's default (0.5). The mission trains at ``MissionConfig.nerf_inner_share``
     (0.85), whose renders resolve fine ground the default's blur"""
+    sky_profile: int = 0
+    """with ``open_sky_margin_deg``: the sky profile's cells (``ModelConfig.sky_profile``; 0 =
+    none, the engine's default). The mission's NeRFs have ``MissionConfig.nerf_sky_profile`` (8)"""
 
     def __post_init__(self):
+        if isinstance(self.sky_profile, bool) or not isinstance(self.sky_profile, int) or \
+                self.sky_profile < 0 or self.sky_profile == 1:
+            raise ValueError(f"sky_profile must be 0 (none) or a whole number of cells >= 2, got {self.sky_profile!r}")
+        if self.sky_profile and self.open_sky_margin_deg is None:
+            raise ValueError("sky_profile needs the open sky (open_sky_margin_deg): the profile is part of its environment map")
         if self.inner_share is not None and not 0.0 < self.inner_share < 1.0:
             raise ValueError(f"inner_share must lie in (0, 1), got {self.inner_share}")
         if self.far_ground_m is not None:
@@ -95,7 +105,8 @@ class NerfVariant:
                 + (f"-x{self.restyle}" if self.restyle else "")
                 + (f"-o{self.open_sky_margin_deg:g}" if self.open_sky_margin_deg is not None else "")
                 + (f"-f{self.far_ground_m:g}" if self.far_ground_m is not None else "")
-                + (f"-i{self.inner_share:g}" if self.inner_share is not None else ""))
+                + (f"-i{self.inner_share:g}" if self.inner_share is not None else "")
+                + (f"-k{self.sky_profile}" if self.sky_profile else ""))
 
 
 def plan_variants(scenes: list[str], n_nerfs: int, seed: int = 0, max_steps: int = 1500,
@@ -235,6 +246,8 @@ def _one(v: NerfVariant, out: Path, eval_views: int, size: tuple[int, int], rule
         cfg = TrainConfig(seed=v.seed) if v.inner_share is None else TrainConfig(seed=v.seed, inner_share=v.inner_share)
         if v.open_sky_margin_deg is not None:
             cfg = with_open_sky(cfg, True, v.open_sky_margin_deg, v.far_ground_m)
+        if v.sky_profile:
+            cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, sky_profile=v.sky_profile))
         tr = Trainer(ds, cfg, log=lambda m: None)
         tr.fit(steps=v.train_steps, progress=False)
     rows = []

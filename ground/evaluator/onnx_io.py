@@ -104,8 +104,11 @@ class Scorer:
     @property
     def sky_profile(self) -> int | None:
         """The sky profile's cells its training NeRFs had (``ModelConfig.sky_profile``; cards
-        that do not say: 0, the evaluator's NeRFs have never had one; None: no card)."""
-        return int(self.card.get("sky_profile", 0)) if self.card else None
+        that do not say: 0, from before the profile; None: mixed, or no card)."""
+        if not self.card:
+            return None
+        n = self.card.get("sky_profile", 0)
+        return None if n is None else int(n)
 
     def score(self, images, batch_size: int = 64) -> np.ndarray:
         """Probabilities (N,) that each image (N, H, W, 3; uint8 or float in [0, 1]) is high quality."""

@@ -201,6 +201,10 @@ def test_cli_dataset_refuses_a_bad_open_sky_margin(tmp_path):
         cmd_dataset(["--out", str(tmp_path / "d"), "--open-sky", "--far-ground", "-1"])
     with pytest.raises(SystemExit, match=r"--inner-share takes a share in \(0, 1\)"):
         cmd_dataset(["--out", str(tmp_path / "d"), "--inner-share", "1"])
+    with pytest.raises(SystemExit, match="--sky-profile needs --open-sky"):
+        cmd_dataset(["--out", str(tmp_path / "d"), "--sky-profile", "8"])
+    with pytest.raises(SystemExit, match="--sky-profile takes 0 .none. or a number of cells >= 2"):
+        cmd_dataset(["--out", str(tmp_path / "d"), "--open-sky", "--sky-profile", "1"])
     assert not (tmp_path / "d").exists()
 
 
@@ -268,13 +272,21 @@ def test_ship_records_the_sky_its_nerfs_were_trained_with(tmp_path):
     scorer = Scorer(tmp_path / "ship" / "evaluator.onnx")
     assert scorer.open_sky_margin_deg == 3.0 and scorer.far_ground_m == 40.0  # what the mission checks
     assert card["inner_share"] == 0.5 and scorer.inner_share == 0.5  # rows without a share: the engine's default
-    assert scorer.sky_profile == 0  # the evaluator's NeRFs have no sky profile
+    assert card["sky_profile"] == 0 and scorer.sky_profile == 0  # rows without a profile: none
+    assert "No NeRF's sky had a profile by elevation." in (tmp_path / "ship" / "MODEL_CARD.md").read_text()
     assert "took 0.5 of its grid's vertices" in (tmp_path / "ship" / "MODEL_CARD.md").read_text()
     for r in rows:
         r["settings"]["inner_share"] = 0.85
     (tmp_path / "d" / "rows" / "all.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     assert cmd_ship([str(tmp_path / "m"), "--data", str(tmp_path / "d"), "--dest", str(tmp_path / "ship")]) == 0
     assert Scorer(tmp_path / "ship" / "evaluator.onnx").inner_share == 0.85
+    for r in rows:
+        r["settings"]["sky_profile"] = 8
+    (tmp_path / "d" / "rows" / "all.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert cmd_ship([str(tmp_path / "m"), "--data", str(tmp_path / "d"), "--dest", str(tmp_path / "ship")]) == 0
+    assert Scorer(tmp_path / "ship" / "evaluator.onnx").sky_profile == 8
+    assert "a profile of 8 cells by elevation" in (tmp_path / "ship" / "MODEL_CARD.md").read_text()
+    rows[2]["settings"]["sky_profile"] = 0  # and one NeRF without: no one profile
     rows[0]["settings"]["open_sky_margin_deg"] = None  # one fog render: the card cannot name one sky
     rows[1]["settings"]["inner_share"] = None  # nor one share
     (tmp_path / "d" / "rows" / "all.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
@@ -282,3 +294,26 @@ def test_ship_records_the_sky_its_nerfs_were_trained_with(tmp_path):
     card = json.loads((tmp_path / "ship" / "model.json").read_text())
     assert card["open_sky_margin_deg"] is None and card["inner_share"] is None
     assert Scorer(tmp_path / "ship" / "evaluator.onnx").inner_share is None
+    assert card["sky_profile"] is None and Scorer(tmp_path / "ship" / "evaluator.onnx").sky_profile is None
+
+
+def test_a_variant_with_the_missions_sky_profile_says_so_and_renders_otherwise(tmp_path):
+    """--sky-profile N (with --open-sky) trains the variant's NeRF with the mission's sky
+    profile: the name and the row say so, and the renders are not those of the same variant
+    without it; a profile without the open sky, or of one cell, is refused."""
+    from PIL import Image
+
+    v = NerfVariant("village", 2, 6, 12, seed=1, coverage="survey", open_sky_margin_deg=3.0)
+    other = dataclasses.replace(v, sky_profile=8)
+    assert other.name == v.name + "-k8"
+    for variant, out in ((v, tmp_path / "plain"), (other, tmp_path / "other")):
+        generate(out, [variant], eval_views=2, size=(48, 36), progress=lambda m: None)
+    plain, rows = load_rows(tmp_path / "plain"), load_rows(tmp_path / "other")
+    assert rows[0]["settings"]["sky_profile"] == 8 and plain[0]["settings"]["sky_profile"] == 0
+    a, b = (np.asarray(Image.open(d / r[0]["path"]), np.float32) for d, r in ((tmp_path / "plain", plain), (tmp_path / "other", rows)))
+    assert np.abs(a - b).mean() > 1e-3
+    with pytest.raises(ValueError, match="sky_profile needs the open sky"):
+        NerfVariant("village", 2, 6, 12, sky_profile=8)
+    for bad in (1, -2, True, 2.5):
+        with pytest.raises(ValueError, match="sky_profile must be 0"):
+            NerfVariant("village", 2, 6, 12, open_sky_margin_deg=3.0, sky_profile=bad)
