@@ -214,10 +214,22 @@ class MissionConfig:
     occupancy_cell_m: float = 0.5
     occupancy_alpha: float = 0.5
     occupancy_margin_m: float = 1.0  #: obstacles are looked for in the region of interest grown by this
-    coverage_weight: float = 0.5
+    coverage_weight: float = 0.75
     """a candidate's quality is ``(1 - w) * evaluator probability + w * view coverage`` (the
     fraction of its render that two of flight I's views saw: :mod:`flynerf.ground.planner.coverage`);
-    0 = the paper's map, the evaluator alone. Half and half: on the three demo missions'
+    0 = the paper's map, the evaluator alone. 0.75 since session 32 (0.5 before): the default
+    demos' flights I replanned (the sky profile, the box share 0.85), held-out 10% PSNR of flight
+    II, lead over random / farthest, 0.5 -> 0.75: courtyard s0 23.37 +1.81/+1.69 -> 23.41
+    +1.85/+1.72 (the same plan but for one capture), tower_yard s1 25.72 +0.93/-0.28 -> 26.48
+    +1.54/+0.29, monument s2 19.92 -0.08/+0.06 -> 19.92 -0.10/+0.02; tower_yard s2 25.23
+    -0.26/-0.52 -> 26.09 +0.47/+0.17. On tower_yard the evaluator scores the 2 m layer high
+    (mean probability 0.91 on flight I's candidates there, which are its worst by the truth, 14.9
+    dB) and the layer at 6 m on the volume's edge 0.00 (16.7 dB): at half and half the plan sent
+    12 of its 16 captures to that ring, at 0.75 9 to the 2 m layer. The map's Spearman with the
+    true PSNR at the 60 ground-truth candidates, 0.5 -> 0.75: 0.30 / 0.39 / 0.74 -> 0.33 / 0.70 /
+    0.79 (the evaluator alone 0.23 / -0.08 / 0.52, coverage alone 0.33 / 0.86 / 0.78): coverage
+    alone would rank as well, but the plan would no longer be the evaluator's. One run each.
+    Half and half (before): on the three demo missions'
     flight-I candidates (Spearman with the true PSNR at 60 of them) the evaluator alone gave
     courtyard 0.75, tower_yard 0.10, monument 0.74; coverage alone 0.55 / 0.82 / 0.73; the
     blend 0.68 / 0.56 / 0.80. As a map the blend is the better one where the evaluator is weak;
