@@ -248,7 +248,11 @@ class MissionConfig:
     -0.07, the default blend 0.23 / 0.67 / 0.15, the blend at 15 degrees 0.48 / 0.67 / 0.36.
     The missions did not gain: at 20 degrees, the default demos' flights I replanned, held-out
     10% PSNR of II 20.66 / 23.32 / 17.23 against 20.90 / 23.58 / 17.27 (the same 'worst'
-    selection still sent 13 of courtyard's 16 captures to the 2 m layer, its coverage 0.01)"""
+    selection still sent 13 of courtyard's 16 captures to the 2 m layer, its coverage 0.01).
+    Again at 20 degrees with ``coverage_weight`` 0.75 (session 32, the default demos' flights I
+    replanned; held-out 10% PSNR of II, lead over random / farthest): courtyard s0 23.14
+    +1.58/+1.48, tower_yard s1 25.98 +1.14/-0.02, monument s2 19.87 -0.15/-0.04, against any
+    direction's 23.41 +1.85/+1.72, 26.51 +1.57/+0.32, 19.92 -0.10/+0.01"""
     threshold: float = 0.7
     max_jump: float = 0.4
     min_region: int = 2
