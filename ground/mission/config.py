@@ -252,7 +252,7 @@ class MissionConfig:
     Again at 20 degrees with ``coverage_weight`` 0.75 (session 32, the default demos' flights I
     replanned; held-out 10% PSNR of II, lead over random / farthest): courtyard s0 23.14
     +1.58/+1.48, tower_yard s1 25.98 +1.14/-0.02, monument s2 19.87 -0.15/-0.04, against any
-    direction's 23.41 +1.85/+1.72, 26.51 +1.57/+0.32, 19.92 -0.10/+0.01"""
+    direction's in the full demos 23.41 +1.85/+1.72, 26.51 +1.57/+0.32, 19.92 -0.10/+0.01"""
     threshold: float = 0.7
     max_jump: float = 0.4
     min_region: int = 2
