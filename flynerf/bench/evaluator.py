@@ -7,6 +7,9 @@ cache (``--nerfs-per-scene`` NeRFs of varied quality per scene, once: about two 
 a 2-core CPU), its NeRFs trained with the open sky (and the far ground) when the card says the model's were, and
 with the box of interest's share of the grid the card names.
 Scoring speed is onnxruntime batch scoring including preprocessing, best of three passes.
+``label_ceiling`` is what the held-out labels allow a scorer that never sees the ground truth:
+the accuracy and ROC AUC of one that knew each render's PSNR and SSIM up to Gaussian errors
+(see :func:`flynerf.ground.evaluator.labels.label_ceiling`).
 """
 
 from __future__ import annotations
@@ -22,11 +25,15 @@ import numpy as np
 
 __all__ = ["main"]
 
+#: (PSNR dB, SSIM) errors at which ``label_ceiling`` is reported
+CEILING_SIGMAS = ((0.5, 0.02), (1.0, 0.03), (2.0, 0.07))
+
 
 def main(argv: list[str]) -> int:
     from flynerf.ground.evaluator import Scorer, default_model_path
     from flynerf.ground.evaluator.cli import _load_images, metrics
     from flynerf.ground.evaluator.dataset import generate, load_rows, plan_heldout_variants, plan_variants
+    from flynerf.ground.evaluator.labels import label_ceiling
 
     p = argparse.ArgumentParser(prog="flynerf bench evaluator", description=__doc__.split("\n\n")[0])
     p.add_argument("--model", type=Path, default=None, help="ONNX model (default: the shipped one)")
@@ -78,6 +85,9 @@ def main(argv: list[str]) -> int:
            "test_scenes": test_scenes, "spearman_psnr": m["spearman_psnr"], "scored_per_s": round(len(rows) / best, 1),
            "params": params, "model_mb": round(path.stat().st_size / 1e6, 2), "confusion": m["confusion"],
            "low_fraction": round(float((y == 0).mean()), 3)}
+    # what these labels allow a scorer without the reference: one that knew PSNR and SSIM this well
+    out["label_ceiling"] = [label_ceiling([r["psnr"] for r in rows], [r["ssim"] for r in rows], sd, ss)
+                            for sd, ss in CEILING_SIGMAS]
     wrong = np.argsort(-np.abs(score - y))[:5]
     out["worst_errors"] = [{"path": rows[i]["path"], "label": int(y[i]), "score": round(float(score[i]), 3),
                             "psnr": rows[i]["psnr"], "ssim": rows[i]["ssim"]} for i in wrong if (score[i] >= 0.5) != y[i]]

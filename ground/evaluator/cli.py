@@ -22,14 +22,13 @@ def _load_images(root: Path, rows: list[dict]) -> np.ndarray:
 def metrics(p: np.ndarray, y: np.ndarray, psnrs: np.ndarray) -> dict:
     """Accuracy, ROC AUC (Mann-Whitney), confusion matrix, a 5-bin reliability table, and the
     Spearman correlation of the score with PSNR."""
-    from scipy.stats import rankdata, spearmanr
+    from scipy.stats import spearmanr
+
+    from .labels import roc_auc
 
     pred = (p >= 0.5).astype(int)
     pos, neg = y == 1, y == 0
-    auc = float("nan")
-    if pos.any() and neg.any():
-        r = rankdata(p)
-        auc = float((r[pos].sum() - pos.sum() * (pos.sum() + 1) / 2) / (pos.sum() * neg.sum()))
+    auc = roc_auc(p, y)
     bins = np.linspace(0, 1, 6)
     rel = []
     for lo, hi in zip(bins[:-1], bins[1:]):

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["LabelRule", "label"]
+import numpy as np
+
+__all__ = ["LabelRule", "label", "label_ceiling", "roc_auc"]
 
 
 @dataclass(frozen=True)
@@ -24,3 +26,48 @@ class LabelRule:
 
 def label(psnr_db: float, ssim: float, rule: LabelRule = LabelRule()) -> int:
     return rule(psnr_db, ssim)
+
+
+def roc_auc(score, y) -> float:
+    """ROC AUC of ``score`` for the labels ``y`` (1 high, 0 low), by the Mann-Whitney rank sum
+    (ties share their rank); NaN when ``y`` holds one class only."""
+    from scipy.stats import rankdata
+
+    score, y = np.asarray(score, float), np.asarray(y)
+    pos, neg = y == 1, y == 0
+    if not (pos.any() and neg.any()):
+        return float("nan")
+    r = rankdata(score)
+    return float((r[pos].sum() - pos.sum() * (pos.sum() + 1) / 2) / (pos.sum() * neg.sum()))
+
+
+def label_ceiling(psnr_db, ssim, sigma_db: float, sigma_ssim: float, rule: LabelRule = LabelRule(),
+                  draws: int = 50, seed: int = 0) -> dict:
+    """What a set of labelled renders allows a scorer that never sees the ground truth.
+
+    The accuracy and ROC AUC of a scorer that knew each render's PSNR and SSIM up to Gaussian
+    errors of ``sigma_db`` and ``sigma_ssim`` (independent, one draw per render) and applied the
+    label rule to those estimates; its score is the larger of the two margins over the rule's
+    thresholds, each in its own sigmas. The mean over ``draws`` seeded draws. Renders far from
+    both thresholds are labelled right whatever the errors, renders near them are a coin toss:
+    the figure says how well the quality of *these* renders must be known, without a
+    reference, for a target accuracy (on the mission's held-out renders, about half within a few
+    dB of 20). Labels are recomputed from ``psnr_db`` and ``ssim`` with ``rule``.
+    """
+    p, s = np.asarray(psnr_db, float).ravel(), np.asarray(ssim, float).ravel()
+    if len(p) == 0 or len(p) != len(s):
+        raise ValueError(f"label_ceiling needs as many PSNR as SSIM values, at least one (got {len(p)} and {len(s)})")
+    if not (sigma_db > 0 and sigma_ssim > 0):
+        raise ValueError(f"label_ceiling needs positive errors, got sigma_db={sigma_db}, sigma_ssim={sigma_ssim}")
+    if draws < 1:
+        raise ValueError(f"label_ceiling needs at least one draw, got {draws}")
+    y = np.array([rule(a, b) for a, b in zip(p, s)])
+    rng = np.random.default_rng(seed)
+    acc, auc = [], []
+    for _ in range(draws):
+        margin = np.maximum((p + rng.normal(0, sigma_db, len(p)) - rule.psnr_db) / sigma_db,
+                            (s + rng.normal(0, sigma_ssim, len(s)) - rule.ssim) / sigma_ssim)
+        acc.append(float(np.mean((margin >= 0) == (y == 1))))
+        auc.append(roc_auc(margin, y))
+    return {"sigma_db": sigma_db, "sigma_ssim": sigma_ssim, "accuracy": round(float(np.mean(acc)), 4),
+            "roc_auc": round(float(np.mean(auc)), 4) if not np.isnan(auc).any() else float("nan")}

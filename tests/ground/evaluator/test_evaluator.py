@@ -3,6 +3,7 @@ import pytest
 import torch
 
 from flynerf.ground.evaluator import EvaluatorCNN, EvaluatorConfig, LabelRule, Preprocess, Scorer, count_params, export_onnx, label
+from flynerf.ground.evaluator.labels import label_ceiling, roc_auc
 from flynerf.ground.evaluator.train import train_evaluator
 
 SMALL = EvaluatorConfig(input_hw=(32, 32), fc=(32, 16))
@@ -16,6 +17,37 @@ def test_label_rule_follows_the_paper():
     assert label(20.0, 0.5) == 1 and label(10.0, 0.7) == 1  # thresholds are strict
     assert LabelRule(psnr_db=25.0, ssim=0.8)(24.0, 0.75) == 0
 
+
+def test_roc_auc_by_ranks():
+    assert roc_auc([0.1, 0.2, 0.8, 0.9], [0, 0, 1, 1]) == 1.0
+    assert roc_auc([0.9, 0.8, 0.2, 0.1], [0, 0, 1, 1]) == 0.0
+    assert roc_auc([0.5, 0.5, 0.5, 0.5], [0, 1, 0, 1]) == 0.5  # ties share their rank
+    assert roc_auc([0.3, 0.1, 0.4, 0.2], [0, 0, 1, 1]) == 0.75
+    assert np.isnan(roc_auc([0.1, 0.2], [1, 1]))
+
+
+def test_label_ceiling_is_high_far_from_the_thresholds_and_a_coin_toss_on_them():
+    rng = np.random.default_rng(0)
+    far = label_ceiling(np.r_[rng.uniform(10, 14, 100), rng.uniform(26, 30, 100)],
+                        np.r_[rng.uniform(0.2, 0.4, 100), rng.uniform(0.8, 0.95, 100)], 1.0, 0.03)
+    assert far["accuracy"] > 0.99 and far["roc_auc"] > 0.99
+    # on the rule's corner: the labels are split, and an estimate 1 dB / 0.03 off cannot tell them
+    near = label_ceiling(rng.uniform(19.5, 20.5, 400), rng.uniform(0.685, 0.715, 400), 1.0, 0.03)
+    assert 0.3 < near["accuracy"] < 0.8 and near["roc_auc"] < 0.8
+    # the better the quality is known, the higher the ceiling; seeded
+    psnr, ssim = rng.uniform(14, 28, 300), rng.uniform(0.4, 0.9, 300)
+    tight, loose = label_ceiling(psnr, ssim, 0.25, 0.01), label_ceiling(psnr, ssim, 3.0, 0.1)
+    assert tight["accuracy"] > loose["accuracy"] and tight["roc_auc"] > loose["roc_auc"]
+    assert label_ceiling(psnr, ssim, 3.0, 0.1) == loose
+    # the rule's thresholds move it: at 25 dB every render of 26-30 dB is still right, those at 10-14 too
+    assert label_ceiling([12.0, 28.0], [0.3, 0.3], 0.1, 0.01, LabelRule(psnr_db=25.0))["accuracy"] == 1.0
+
+
+@pytest.mark.parametrize("args, why", [(([], [], 1.0, 0.03), "at least one"), (([20.0], [0.7, 0.6], 1.0, 0.03), "as many"),
+                                       (([20.0], [0.7], 0.0, 0.03), "positive"), (([20.0], [0.7], 1.0, -1.0), "positive")])
+def test_label_ceiling_refuses_bad_input(args, why):
+    with pytest.raises(ValueError, match=why):
+        label_ceiling(*args)
 
 def test_paper_size_and_default():
     assert abs(count_params(EvaluatorCNN(EvaluatorConfig.paper())) - 16.3e6) < 0.2e6

@@ -30,3 +30,28 @@ def test_shipped_model_scores_good_above_bad():
     dark = (good * 0.35).astype(np.uint8)  # the good render, badly exposed
     s = Scorer(path).score(np.stack([good, bad, dark]))
     assert s[0] > 0.7 > s[1] and s[0] > s[2], s
+
+
+def test_bench_evaluator_prints_the_issue_keys(tmp_path, capsys):
+    """``flynerf bench evaluator --data DIR --json`` on a held-out folder of the two renders above."""
+    import shutil
+
+    from flynerf.bench.evaluator import main
+
+    meta = json.loads((DATA / "heldout_nerf_renders.json").read_text())
+    (tmp_path / "renders").mkdir()
+    (tmp_path / "rows").mkdir()
+    for kind in ("good", "bad"):
+        m = meta[kind]
+        shutil.copy(DATA / f"heldout_nerf_{kind}.png", tmp_path / m["path"])
+        row = {"path": m["path"], "scene": m["nerf"].split("-")[0], "nerf": m["nerf"], "psnr": m["psnr"],
+               "ssim": m["ssim"], "label": m["label"]}
+        (tmp_path / "rows" / f"{m['nerf']}.jsonl").write_text(json.dumps(row) + "\n")
+    assert main(["--data", str(tmp_path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for k in ("accuracy", "roc_auc", "n_test", "n_test_scenes", "spearman_psnr", "scored_per_s", "params", "model_mb"):
+        assert k in out, k
+    assert out["n_test"] == 2 and out["accuracy"] == 1.0 and out["roc_auc"] == 1.0
+    # both renders lie far from the rule's thresholds: an estimate 1 dB / 0.03 off still labels them right
+    assert [c["sigma_db"] for c in out["label_ceiling"]] == [0.5, 1.0, 2.0]
+    assert out["label_ceiling"][1]["accuracy"] == 1.0
