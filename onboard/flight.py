@@ -257,6 +257,8 @@ class Flight:
                 since = None
             if time.monotonic() > deadline:
                 why = f"error {err:.2f} m"
+                if yaw_err >= self.cfg.yaw_tolerance_deg:
+                    why += f", heading {self.state.yaw_deg:.1f} deg, {yaw_err:.1f} off (tolerance {self.cfg.yaw_tolerance_deg:g})"
                 if not self._still():
                     v = self.state.velocity_mps
                     why += (", no velocity telemetry" if v is None else

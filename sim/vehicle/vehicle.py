@@ -246,10 +246,12 @@ class SimVehicle:
                 dv *= c.max_accel_mps2 * dt / n
             s.vel += dv
             s.pos += (s.vel + np.asarray(c.wind_mps) * (0 if s.landed else 1)) * dt
-            if s.target_yaw is not None:
-                e = (s.target_yaw - s.yaw + math.pi) % (2 * math.pi) - math.pi
-                step = math.radians(c.max_yaw_rate_dps) * dt
-                s.yaw += float(np.clip(e, -step, step))
+        if s.armed and s.target is not None and s.target_yaw is not None:
+            # the heading turns at its capped rate whether the vehicle moves or holds its
+            # position (a short hop ends before a half turn does)
+            e = (s.target_yaw - s.yaw + math.pi) % (2 * math.pi) - math.pi
+            step = math.radians(c.max_yaw_rate_dps) * dt
+            s.yaw += float(np.clip(e, -step, step))
         if s.pos[2] >= 0:  # the ground
             s.pos[2] = 0.0
             s.vel[2] = min(s.vel[2], 0.0)

@@ -95,3 +95,24 @@ def test_a_vehicle_that_never_holds_still_times_out_saying_so():
             await f.goto(np.array([1.0, 1.0, 3.0]), 0.0)
 
     run(body, VehicleConfig(wind_mps=(0.4, 0.0, 0.0)), fcfg_kw={"still_mps": 1e-6, "waypoint_timeout_s": 4.0})
+
+
+def test_a_short_hop_with_a_half_turn_is_reached():
+    # the hop ends long before the half turn does (90 deg/s): the vehicle keeps turning in its
+    # hover until it faces the waypoint's heading (it once froze there, and the flight timed out)
+    async def body(v, f):
+        await f.takeoff(2.0)
+        await f.goto(np.array([0.0, 4.0, 2.0]), 180.0)
+        await f.goto(np.array([0.75, 4.25, 2.25]), 0.0)
+        assert abs((np.degrees(v.true_pose_ned()[1]) + 180) % 360 - 180) <= 5
+
+    run(body, fcfg_kw={"still_mps": 0.1, "waypoint_timeout_s": 10.0})
+
+
+def test_a_heading_never_reached_times_out_saying_so():
+    async def body(v, f):
+        await f.takeoff(2.0)
+        with pytest.raises(FlightError, match=r"not reached within 3 s \(error 0.\d\d m, heading .* deg, 90.0 off \(tolerance 5\)\)"):
+            await f.goto(np.array([0.0, 0.0, 2.0]), 90.0)
+
+    run(body, VehicleConfig(max_yaw_rate_dps=0.0), fcfg_kw={"still_mps": 0.1, "waypoint_timeout_s": 3.0})
