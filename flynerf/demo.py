@@ -141,4 +141,6 @@ def main(argv: list[str]) -> int:
                   "n_survey_images", "n_extra_images", "wall_s"):
             if k in result:
                 print(f"  {k:24} {result[k]}")
+        for w in result.get("warnings", []):
+            print(f"  warning: {w}")
     return 0

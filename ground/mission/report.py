@@ -202,6 +202,25 @@ def headline(numbers: dict) -> dict:
     return out
 
 
+def flight_warnings(rec: dict) -> list[str]:
+    """What a reader of the numbers must know about the flights: a flight the drone ended early
+    (its message and the frames it brought), and a flight II with fewer captures than the plan,
+    which the baselines then outnumber (they are given the plan's count, chosen before it flew)."""
+    out = []
+    for stage, name in (("flight_I", "the survey (flight I)"), ("flight_II", "flight II")):
+        r = rec.get(stage) or {}
+        if r.get("drone_state") == "aborted":
+            out.append(f"{name} ended early on the drone after {r.get('frames')} frames: {r.get('drone_message')}")
+    planned = (rec.get("plan") or {}).get("captures")
+    got = (rec.get("flight_II") or {}).get("frames")
+    if planned is not None and got is not None and got < planned:
+        given = sorted({r["extra_images"] for k, r in rec.items() if k.startswith("baseline_") and "extra_images" in r})
+        out.append(f"flight II brought {got} of the plan's {planned} captures"
+                   + (f"; the baselines were given {'/'.join(map(str, given))} extra images, so flight II's leads over "
+                      "them are not like for like" if given else ""))
+    return out
+
+
 def write_report(m) -> dict:
     out = m.out
     rec = m.records
@@ -210,6 +229,11 @@ def write_report(m) -> dict:
                "n_survey_images": rec["flight_I"]["frames"], "n_extra_images": rec["flight_II"]["frames"],
                "stages": {k: v for k, v in rec.items()}}
     body = [f"<h1>FlyNeRF mission report</h1><p>{html.escape(str(out.resolve()))}</p>"]
+    warnings = flight_warnings(rec)
+    if warnings:
+        numbers["warnings"] = warnings
+        body.append("<div style='border:2px solid #c00;padding:6px'><b>Warnings</b><ul>"
+                    + "".join(f"<li>{html.escape(w)}</li>" for w in warnings) + "</ul></div>")
     has_eval = (out / "eval" / "metrics.json").is_file()
     if has_eval:
         ev = json.loads((out / "eval" / "metrics.json").read_text())
@@ -324,5 +348,5 @@ def write_report(m) -> dict:
     (out / "report.html").write_text(page)
     (out / "report.json").write_text(json.dumps(numbers, indent=1))
     keys = [k for k in numbers if k.startswith(("psnr_", "inputs_", "oracle_", "far_error_"))]
-    keys += ["n_survey_images", "n_extra_images", "scene", "seed"]
+    keys += ["n_survey_images", "n_extra_images", "scene", "seed"] + (["warnings"] if warnings else [])
     return {"report": str(out / "report.html"), **{k: numbers[k] for k in keys}}

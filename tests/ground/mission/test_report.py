@@ -4,7 +4,7 @@ on hand-made numbers and images."""
 import numpy as np
 import pytest
 
-from flynerf.ground.mission.report import by_altitude, headline, worst_far_error
+from flynerf.ground.mission.report import by_altitude, flight_warnings, headline, worst_far_error
 from flynerf.ground.mission.simtruth import far_error
 
 
@@ -82,3 +82,21 @@ def test_the_mission_refuses_a_far_distance_that_is_not_positive():
 
     with pytest.raises(ValueError, match="far_m must be a positive distance"):
         MissionConfig(far_m=0.0)
+
+
+def test_a_flight_ended_early_is_a_warning_and_so_are_baselines_that_outnumber_flight_II():
+    rec = {"flight_I": {"frames": 40, "drone_state": "waiting_plan"}, "plan": {"captures": 16},
+           "baseline_random": {"extra_images": 16}, "baseline_farthest": {"extra_images": 16}}
+    assert flight_warnings({**rec, "flight_II": {"frames": 16, "drone_state": "waiting_plan"}}) == []
+    w = flight_warnings({**rec, "flight_II": {"frames": 8, "drone_state": "aborted", "drone_message": "waypoint [0, 4, 2]: "
+                                              "not reached within 120 s (error 0.00 m)"}})
+    assert w == ["flight II ended early on the drone after 8 frames: waypoint [0, 4, 2]: not reached within 120 s "
+                 "(error 0.00 m)",
+                 "flight II brought 8 of the plan's 16 captures; the baselines were given 16 extra images, so flight "
+                 "II's leads over them are not like for like"]
+    # no baselines (a real mission): only what the flights did
+    assert flight_warnings({"flight_I": {"frames": 12, "drone_state": "aborted", "drone_message": "low battery"},
+                            "plan": {"captures": 16}, "flight_II": {"frames": 3}}) == [
+        "the survey (flight I) ended early on the drone after 12 frames: low battery",
+        "flight II brought 3 of the plan's 16 captures"]
+    assert flight_warnings({}) == []
