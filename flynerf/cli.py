@@ -16,6 +16,7 @@ COMMANDS = {
     "export": ("flynerf.ground.nerf.cli", "export a trained NeRF's point cloud and mesh (PLY)"),
     "evaluator": ("flynerf.ground.evaluator.cli", "the render-quality CNN: dataset, train, export, score"),
     "bench": ("flynerf.bench.cli", "benchmarks that print JSON lines (stream, ...)"),
+    "experiment": ("flynerf.experiments.cli", "a mission in simulation, judged against ground truth with baselines"),
     "demo": ("flynerf.demo", "the loopback demo: a simulated drone streams to a ground station"),
 }
 

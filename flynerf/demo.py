@@ -103,7 +103,7 @@ def main(argv: list[str]) -> int:
                         "--listen", f"tcp/127.0.0.1:{zport}", *z])
         sets = [x for s in a.set for x in ("--set", s)] + (["--rerun", a.rerun] if a.rerun else [])
         sets += ["--evaluator", str(a.evaluator.resolve())] if a.evaluator else []
-        ground = subprocess.Popen(py + ["ground", "mission", "--out", str(out / "mission"), "--sim-scene", a.scene,
+        ground = subprocess.Popen(py + ["experiment", "mission", "--out", str(out / "mission"), "--sim-scene", a.scene,
                                         "--quality", a.quality, "--seed", str(a.seed), "--plan-key", str(key),
                                         "--connect", f"tcp/127.0.0.1:{zport}", *z, "--json", *sets],
                                   stdout=subprocess.PIPE, stderr=open(logs / "ground.log", "ab"), env=env, text=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import signal
 import threading
@@ -10,6 +11,11 @@ import time
 from pathlib import Path
 
 from flynerf.shared.cliargs import floats
+
+from .evaluator import Scorer, default_model_path
+from .ingest import Ingest
+from .mission import Mission, MissionConfig, MissionError, place, preset
+from .settings import SettingsError, parse_sets
 
 __all__ = ["main"]
 
@@ -32,6 +38,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--exit-when-done", action="store_true", help="exit once every drone's mission has ended")
 
     m = sub.add_parser("mission", help="the two-flight mission: survey -> train -> plan -> flight II -> report")
+    add_mission_args(m)
+    return p
+
+
+def add_mission_args(m: argparse.ArgumentParser) -> None:
+    """The mission command's options (``flynerf experiment mission`` adds its own to them)."""
+    from flynerf.shared.zconfig import add_zenoh_args
+
     m.add_argument("--out", type=Path, required=True, help="mission folder (a rerun skips finished stages)")
     m.add_argument("--drone", default="drone1")
     m.add_argument("--station", default="ground1", help="this ground station's id (the drone checks it)")
@@ -42,79 +56,48 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--geofence", type=floats(6), default=None, help="x0,y0,z0,x1,y1,z1: where the drone may fly")
     m.add_argument("--roi", type=floats(6), default=None, help="x0,y0,z0,x1,y1,z1: the region to reconstruct")
     m.add_argument("--look-at", type=floats(3), default=None, help="x,y,z the candidate views face")
-    m.add_argument("--sim-scene", default=None, help="simulation: evaluate against this scene's ground truth")
     m.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a mission setting")
     m.add_argument("--json", action="store_true", help="print the report's key numbers as one JSON line")
     m.add_argument("--rerun", default=None, metavar="TARGET",
                    help="live view in Rerun: 'spawn', HOST:PORT of a viewer, or FILE.rrd (needs flynerf[rerun])")
     add_zenoh_args(m)
-    return p
 
 
-def _overrides(items: list[str]) -> dict:
-    import dataclasses
-
-    from .mission import MissionConfig
-
-    types = {f.name: f.type for f in dataclasses.fields(MissionConfig)}
-    out = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or key not in types:
-            raise SystemExit(f"flynerf ground mission: --set takes FIELD=VALUE with FIELD one of {', '.join(types)}")
-        default = getattr(MissionConfig(), key)
-        if "None" in str(types[key]) and value.lower() in ("none", "null"):  # an optional setting turned off
-            out[key] = None
-            continue
-        kind = type(default)
-        if default is None:  # an optional setting off by default: read it as its annotation says
-            kind = next((t for t in (int, float, str) if t.__name__ in str(types[key]).split(" | ")), None)
-            if kind is None:
-                raise SystemExit(f"flynerf ground mission: --set {key} is not a setting --set can give")
-        try:
-            out[key] = kind(value) if not isinstance(default, bool) else value.lower() in ("1", "true", "yes")
-        except (TypeError, ValueError):
-            raise SystemExit(f"flynerf ground mission: --set {key}: cannot read {value!r}") from None
-    return out
+def mission_config(a, sets: dict, base: dict | None = None, prog: str = "flynerf ground mission") -> MissionConfig:
+    """The mission's config from its command line: the preset, ``base`` (a simulated scene's
+    place), the command line's place and the ``--set`` values, in that order."""
+    kw = dict(drone_id=a.drone, station_id=a.station, seed=a.seed, **(base or {}), **place(a.geofence, a.roi, a.look_at))
+    try:
+        return preset(a.quality, **kw, **sets)
+    except ValueError as e:
+        raise SystemExit(f"{prog}: {e}") from None
 
 
-def mission(a) -> int:
-    import json
-
+def run_mission(a, cfg: MissionConfig, extensions=(), prog: str = "flynerf ground mission") -> int:
+    """Fly ``cfg`` with the drone over Zenoh (the command line's session), with ``extensions``."""
     from flynerf.shared.signing import load_key
     from flynerf.shared.zconfig import open_session, settings_from_args
 
-    from .evaluator import Scorer, default_model_path
-    from .ingest import Ingest
-    from .mission import Mission, MissionError, preset
-    from .mission.config import place
-    from .mission.simtruth import SimTruth
-
-    truth = SimTruth(a.sim_scene) if a.sim_scene else None
-    kw = dict(drone_id=a.drone, station_id=a.station, seed=a.seed, **place(truth, a.geofence, a.roi, a.look_at))
-    try:
-        cfg = preset(a.quality, **kw, **_overrides(a.set))
-    except ValueError as e:
-        raise SystemExit(f"flynerf ground mission: {e}") from None
     scorer = Scorer(a.evaluator or default_model_path())
     key = load_key(a.plan_key) if a.plan_key else None
     view = None
     if a.rerun:
-        from .liveview import LiveView, LiveViewError
+        from .liveview import LiveView, LiveViewError  # rerun-sdk is an optional extra
 
         try:
             view = LiveView(a.rerun, name=f"{a.drone}-{a.out.name}")
         except LiveViewError as e:
-            raise SystemExit(f"flynerf ground mission: {e}") from None
+            raise SystemExit(f"{prog}: {e}") from None
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     with open_session(settings_from_args(a)) as session:
         ing = Ingest(session, a.out / "data", (a.drone,), on_frame=view.frame if view else None).start()
-        m = Mission(a.out, cfg, ing, session, scorer, key, truth, say=lambda t: print(t, flush=True), view=view)
+        m = Mission(a.out, cfg, ing, session, scorer, key, say=lambda t: print(t, flush=True), stop=stop, view=view,
+                    extensions=tuple(extensions))
         try:
             result = m.run()
         except MissionError as e:
-            print(f"flynerf ground mission: {e}", flush=True)
+            print(f"{prog}: {e}", flush=True)
             return 1
         finally:
             ing.stop()
@@ -127,10 +110,16 @@ def mission(a) -> int:
     return 0
 
 
+def mission(a) -> int:
+    try:
+        (sets,) = parse_sets(a.set, MissionConfig)
+    except SettingsError as e:
+        raise SystemExit(f"flynerf ground mission: {e}") from None
+    return run_mission(a, mission_config(a, sets))
+
+
 def ingest(a) -> int:
     from flynerf.shared.zconfig import open_session, settings_from_args
-
-    from .ingest import Ingest
 
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

@@ -28,6 +28,9 @@ import json5
 
 from flynerf.shared.files import atomic_write
 
+from .mission import PRESETS, Mission, MissionConfig, MissionError, MissionStopped, place, preset
+from .settings import SettingsError, check_values
+
 __all__ = ["ConfigError", "DroneEntry", "StationConfig", "load_config", "Station"]
 
 log = logging.getLogger("flynerf.station")
@@ -49,7 +52,6 @@ class DroneEntry:
     roi: tuple[float, ...] | None = None
     look_at: tuple[float, ...] | None = None
     set: dict = field(default_factory=dict)  #: any MissionConfig field
-    sim_scene: str | None = None  #: simulation only: evaluate against this scene's ground truth
 
 
 @dataclass(frozen=True)
@@ -91,8 +93,6 @@ def _known(where: str, body: dict, cls) -> None:
 
 
 def _drone(i: int, body) -> DroneEntry:
-    from flynerf.ground.mission.config import PRESETS, MissionConfig
-
     where = f"drones[{i}]"
     if not isinstance(body, dict):
         raise ConfigError(f"{where} must be an object, got {body!r}")
@@ -104,25 +104,18 @@ def _drone(i: int, body) -> DroneEntry:
     sets = body.get("set", {})
     if not isinstance(sets, dict):
         raise ConfigError(f"{where}.set must be an object of mission settings")
-    fields = {f.name: getattr(MissionConfig(), f.name) for f in dataclasses.fields(MissionConfig)}
-    optional = {f.name for f in dataclasses.fields(MissionConfig) if "None" in str(f.type)}
-    for k, v in sets.items():
-        if k not in fields or k in ("drone_id", "station_id"):
-            raise ConfigError(f"{where}.set.{k}: not a mission setting")
-        d = fields[k]
-        if v is None and k in optional:
-            continue
-        if d is not None and not isinstance(d, tuple) and not (isinstance(v, type(d)) or (isinstance(d, float) and isinstance(v, int))):
-            raise ConfigError(f"{where}.set.{k} must be {type(d).__name__}, got {v!r}")
     try:
-        MissionConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in sets.items()})
+        sets = check_values(sets, MissionConfig, f"{where}.set", refuse=("drone_id", "station_id"), what="mission setting")
+        MissionConfig(**sets)
+    except SettingsError as e:
+        raise ConfigError(str(e)) from None
     except ValueError as e:
         raise ConfigError(f"{where}.set: {e}") from None
     return DroneEntry(id=body["id"], quality=body.get("quality", "default"), seed=int(body.get("seed", 0)),
                       survey_flight=str(body.get("survey_flight", "survey")), plan_id=str(body.get("plan_id", "plan1")),
                       plan_seq=int(body.get("plan_seq", 1)), geofence=_vec(f"{where}.geofence", body.get("geofence"), 6),
                       roi=_vec(f"{where}.roi", body.get("roi"), 6), look_at=_vec(f"{where}.look_at", body.get("look_at"), 3),
-                      set=dict(sets), sim_scene=body.get("sim_scene"))
+                      set=sets)
 
 
 def load_config(path: str | Path) -> StationConfig:
@@ -170,13 +163,10 @@ def load_config(path: str | Path) -> StationConfig:
     return cfg
 
 
-def _mission_config(station: StationConfig, d: DroneEntry, truth):
-    from flynerf.ground.mission.config import place, preset
-
+def _mission_config(station: StationConfig, d: DroneEntry) -> MissionConfig:
     kw = dict(drone_id=d.id, station_id=station.station_id, seed=d.seed, survey_flight=d.survey_flight,
-              plan_id=d.plan_id, plan_seq=d.plan_seq, **place(truth, d.geofence, d.roi, d.look_at))
-    kw.update({k: tuple(v) if isinstance(v, list) else v for k, v in d.set.items()})
-    return preset(d.quality, **kw)
+              plan_id=d.plan_id, plan_seq=d.plan_seq, **place(d.geofence, d.roi, d.look_at))
+    return preset(d.quality, **{**kw, **d.set})
 
 
 def _file_logger(name: str, path: Path) -> logging.Logger:
@@ -233,15 +223,10 @@ class Station:
         atomic_write(self.cfg.out / "station.json", json.dumps(self.status(), indent=1), fsync=False)
 
     def _run_drone(self, r: _DroneRun, session, scorer, key) -> None:
-        from flynerf.ground.mission import Mission, MissionError
-        from flynerf.ground.mission.mission import MissionStopped
-        from flynerf.ground.mission.simtruth import SimTruth
-
         d = r.entry
         try:
-            truth = SimTruth(d.sim_scene) if d.sim_scene else None
-            mcfg = _mission_config(self.cfg, d, truth)
-            r.mission = Mission(self.cfg.out / d.id, mcfg, r.ingest, session, scorer, key, truth,
+            mcfg = _mission_config(self.cfg, d)
+            r.mission = Mission(self.cfg.out / d.id, mcfg, r.ingest, session, scorer, key,
                                 say=lambda t: self._note(t, d.id), stop=self.stop, compute_lock=self.compute,
                                 view=self.view)
             r.state = "running"

@@ -27,6 +27,7 @@ from typing import Callable
 import numpy as np
 
 from flynerf.shared.messages import CapturePose, Intrinsics
+from flynerf.shared.states import DroneState
 
 from .camera.base import CapturedImage
 from .flight import Flight, FlightError
@@ -83,7 +84,7 @@ class Agent:
         self.streamer.capture(CapturedImage(t, self.intrinsics, rgb=rgb, depth_m=depth[0] if depth else None), cam2world=c2w,
                               pose_source=self.pose_source_name)
 
-    async def fly_and_capture(self, poses: list[CapturePose], alt_m: float, state: str = "survey",
+    async def fly_and_capture(self, poses: list[CapturePose], alt_m: float, state: DroneState = DroneState.SURVEY,
                               speed_mps: float | None = None) -> CaptureReport:
         """Take off, fly ``poses`` capturing at each, land. Errors abort (return home) and are
         reported, never raised past here: the frames already stored stay stored."""
@@ -100,15 +101,15 @@ class Agent:
                 rep.frames += 1
 
         try:
-            self._state("takeoff")
+            self._state(DroneState.TAKEOFF)
             await self.flight.takeoff(alt_m)
             self._state(state)
             rep.position_errors_m = await self.flight.fly_poses(poses, at, speed_mps)
-            self._state("landing")
+            self._state(DroneState.LANDING)
             await self.flight.land()
-            self._state("done")
+            self._state(DroneState.DONE)
         except (FlightError, PoseError) as e:
             rep.error = str(e)
             log.error("flight aborted: %s", e)
-            self._state("aborted", str(e))
+            self._state(DroneState.ABORTED, str(e))
         return rep

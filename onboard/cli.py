@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 from flynerf.shared.cliargs import floats, image_size
+from flynerf.shared.states import DroneState
 
 __all__ = ["main"]
 
@@ -112,7 +113,7 @@ def stream(a) -> int:
         deadline = time.monotonic() + a.wait_ground
         while not link.ground_listening() and time.monotonic() < deadline and not stop.is_set():
             time.sleep(0.02)
-        streamer.state = "streaming"
+        streamer.state = DroneState.STREAMING
         n = 0
         try:
             for img in iterate(source):
@@ -121,16 +122,16 @@ def stream(a) -> int:
                 streamer.capture(img)
                 n += 1
         except StoreFullError as e:
-            streamer.state, streamer.message = "store_full", str(e)
+            streamer.state, streamer.message = DroneState.STORE_FULL, str(e)
             print(f"flynerf onboard: capture stopped: {e}", file=sys.stderr)
-        if streamer.state == "streaming":
-            streamer.state = "done"
+        if streamer.state == DroneState.STREAMING:
+            streamer.state = DroneState.DONE
         streamer.publish_status()
         print(f"captured {n} frames, published {streamer.published}, stored {store.count(a.flight)}", flush=True)
         stop.wait(a.linger)
         streamer.close()
         link.close()
-    return 1 if streamer.state == "store_full" else 0
+    return 1 if streamer.state == DroneState.STORE_FULL else 0
 
 
 def _sim_camera(a):
@@ -240,14 +241,14 @@ async def _agent(a, stop_flag: threading.Event) -> int:
                 else:
                     src.stop()
         except FlightError as e:
-            streamer.state, streamer.message = "aborted", str(e)
+            streamer.state, streamer.message = DroneState.ABORTED, str(e)
             streamer.publish_status()
             print(f"flynerf onboard agent: {e}", file=sys.stderr)
         state = streamer.state
         await asyncio.sleep(0.5)  # let the last status and frames leave
         streamer.close()
         link.close()
-    return 1 if state == "aborted" else 0
+    return 1 if state == DroneState.ABORTED else 0
 
 
 def agent(a) -> int:

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 from flynerf.shared import geometry
 from flynerf.shared.messages import CapturePlan, CapturePose, Intrinsics, PlanReply, Telemetry
+from flynerf.shared.states import FLIGHT_ENDED, DroneState
 
 from . import sdnotify
 from .agent import Agent, CameraFn
@@ -78,7 +79,7 @@ class AgentService:
                 return PlanReply(self.cfg.drone_id, plan.plan_id, False, f"busy: {self.streamer.state}")
             if self._flying or (self._queue is not None and not self._queue.empty()):
                 return PlanReply(self.cfg.drone_id, plan.plan_id, False, f"busy: flying {self._flying or 'a queued plan'}")
-            if self.streamer.state not in ("waiting_plan", "aborted"):
+            if self.streamer.state not in FLIGHT_ENDED:
                 return PlanReply(self.cfg.drone_id, plan.plan_id, False, f"busy: {self.streamer.state}")
             reason = self.gate.check(plan, start_m=self.flight.state.position_m)
             if reason:
@@ -122,7 +123,7 @@ class AgentService:
         await asyncio.sleep(0.5)  # let in-air / armed telemetry arrive
         if not (self.flight.state.in_air or self.flight.state.armed):
             return False
-        self._state("recovering", "restarted in flight: holding, then landing")
+        self._state(DroneState.RECOVERING, "restarted in flight: holding, then landing")
         log.warning("restarted while in flight: commanding hold, then land")
         try:
             await self.flight._call("hold", self.flight.action.hold())
@@ -147,23 +148,23 @@ class AgentService:
         period = sdnotify.watchdog_period_s()
         dog = asyncio.create_task(self._watchdog(period)) if period else None
         try:
-            self._state("starting")
+            self._state(DroneState.STARTING)
             sdnotify.notify(READY="1")
             try:
                 await self.recover()
             except FlightError as e:
-                self._state("aborted", str(e))
+                self._state(DroneState.ABORTED, str(e))
                 return
             marker = self.streamer.store.root / f"{self.cfg.survey_flight_id}.done"
             if self.survey and not marker.exists():
-                rep = await self._fly(self.cfg.survey_flight_id, self.survey, "survey", self.cfg.survey_speed_mps,
+                rep = await self._fly(self.cfg.survey_flight_id, self.survey, DroneState.SURVEY, self.cfg.survey_speed_mps,
                                       self.cfg.survey_alt_m)
                 if rep.error:
                     return
                 marker.write_text(f"{rep.frames} frames\n")
             with self._busy:
                 self._loop = asyncio.get_running_loop()
-            self._state("waiting_plan")
+            self._state(DroneState.WAITING_PLAN)
             while not stop.is_set():
                 get = asyncio.create_task(self._queue.get())
                 halt = asyncio.create_task(stop.wait())
@@ -173,12 +174,12 @@ class AgentService:
                     break
                 halt.cancel()
                 plan = get.result()
-                rep = await self._fly(plan.plan_id, list(plan.poses), "capturing", plan.speed_mps, None)
+                rep = await self._fly(plan.plan_id, list(plan.poses), DroneState.CAPTURING, plan.speed_mps, None)
                 self.plans_flown += 1
                 with self._busy:
                     self._flying = ""
                 if not rep.error:
-                    self._state("waiting_plan")
+                    self._state(DroneState.WAITING_PLAN)
                 if self.cfg.exit_after_plans and self.plans_flown >= self.cfg.exit_after_plans:
                     break
         finally:

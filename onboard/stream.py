@@ -10,6 +10,7 @@ import numpy as np
 from flynerf.shared import geometry
 from flynerf.shared.codec import encode_depth_png, encode_jpeg
 from flynerf.shared.messages import Frame, Status, encode
+from flynerf.shared.states import DroneState
 
 from .camera.base import CapturedImage
 from .link import DroneLink
@@ -36,7 +37,7 @@ class FrameStreamer:
         self.flight_id = flight_id
         self.jpeg_quality = jpeg_quality
         self.skip_publish = frozenset(skip_publish)
-        self.state = "idle"
+        self.state = DroneState.IDLE
         self.message = ""
         self.published = 0
         self._stop = threading.Event()

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
-__all__ = ["atomic_write"]
+__all__ = ["atomic_write", "write_json"]
 
 
 def atomic_write(path: str | Path, data: bytes | str, fsync: bool = True) -> None:
@@ -18,3 +19,12 @@ def atomic_write(path: str | Path, data: bytes | str, fsync: bool = True) -> Non
             f.flush()
             os.fsync(f.fileno())
     os.replace(tmp, path)
+
+
+def write_json(path: str | Path, body) -> Path:
+    """``body`` as indented JSON at ``path`` (its folder made), atomically but without fsync:
+    the mission's artifacts, which a rerun can make again."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(path, json.dumps(body, indent=1), fsync=False)
+    return path

@@ -19,6 +19,7 @@ import msgpack
 import numpy as np
 
 from . import geometry
+from .states import DroneState
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -135,6 +136,14 @@ def _quat(d: dict, key: str) -> tuple[float, ...]:
         return tuple(float(x) for x in geometry.check_quaternion(q))
     except ValueError as e:
         raise MessageError(f"field {key!r}: {e}") from None
+
+
+def _state(d: dict) -> DroneState:
+    v = _str(d, "state", max_len=32)
+    try:
+        return DroneState(v)
+    except ValueError:
+        raise MessageError(f"state: {v!r} is not a drone state ({', '.join(s.value for s in DroneState)})") from None
 
 
 def check_id(value: str, what: str = "id") -> str:
@@ -420,14 +429,17 @@ class Status(_Message):
     TYPE: ClassVar[str] = "status"
     drone_id: str
     t_s: float
-    state: str
+    state: DroneState
     flight_id: str = ""
     last_seq: int = -1
     frames_stored: int = 0
     message: str = ""
 
+    def __post_init__(self):
+        object.__setattr__(self, "state", _state({"state": self.state}))
+
     def to_wire(self) -> dict:
-        return asdict(self)
+        return {**asdict(self), "state": self.state.value}
 
     @classmethod
     def from_wire(cls, d: dict) -> "Status":
@@ -437,7 +449,7 @@ class Status(_Message):
         return cls(
             drone_id=_str(d, "drone_id", ident=True),
             t_s=_num(d, "t_s", lo=0),
-            state=_str(d, "state", max_len=32),
+            state=_state(d),
             flight_id=flight,
             last_seq=_int(d, "last_seq", lo=-1, hi=2**53),
             frames_stored=_int(d, "frames_stored", lo=0, hi=2**53),

@@ -252,11 +252,11 @@ def cmd_export(argv) -> int:
 def cmd_score(argv) -> int:
     from PIL import Image
 
-    from .onnx_io import Scorer
+    from .onnx_io import Scorer, default_model_path
 
     p = argparse.ArgumentParser(prog="flynerf evaluator score", description="score images with an ONNX evaluator")
     p.add_argument("images", nargs="+", type=Path)
-    p.add_argument("--model", type=Path, required=True)
+    p.add_argument("--model", type=Path, default=None, help="ONNX model (default: the shipped one)")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
     imgs = []
@@ -267,7 +267,7 @@ def cmd_score(argv) -> int:
             raise SystemExit(f"flynerf evaluator score: cannot read {path}: {e}") from None
     if len({im.shape for im in imgs}) != 1:
         raise SystemExit("flynerf evaluator score: images must share one size")
-    probs = Scorer(a.model).score(np.stack(imgs))
+    probs = Scorer(a.model or default_model_path()).score(np.stack(imgs))
     out = [{"image": str(p_), "probability": round(float(s), 5)} for p_, s in zip(a.images, probs)]
     print(json.dumps(out) if a.json else "\n".join(f"{o['probability']:.3f}  {o['image']}" for o in out))
     return 0

@@ -1,6 +1,8 @@
-"""The two-flight mission: stages, configuration, evaluation in simulation, report."""
+"""The two-flight mission: stages, configuration, artifacts, report."""
 
-from .config import PRESETS, MissionConfig, preset
-from .mission import Mission, MissionError
+from .config import PRESETS, MissionConfig, place, preset
+from .mission import Mission, MissionError, MissionExtension, MissionStopped
+from .report import ReportSection
 
-__all__ = ["PRESETS", "MissionConfig", "preset", "Mission", "MissionError"]
+__all__ = ["PRESETS", "MissionConfig", "place", "preset", "Mission", "MissionError", "MissionExtension",
+           "MissionStopped", "ReportSection"]

@@ -8,9 +8,13 @@ reason about neighbourhoods.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
+
+from flynerf.shared.files import write_json
 
 from flynerf.shared.messages import CapturePose
 from flynerf.shared.survey import facing
@@ -31,16 +35,37 @@ class CandidateConfig:
     min_look_distance_m: float = 3.0  #: a camera this close to the look-at point sees nothing useful
 
 
-@dataclass
+@dataclass(frozen=True)
 class Candidates:
+    """The candidate poses on their lattice; on disk, ``candidates.json`` in a mission folder."""
+
     positions: np.ndarray  #: (N, 3) world
     index: np.ndarray  #: (N, 3) lattice index
     shape: tuple[int, int, int]  #: the lattice's shape
     poses: list[CapturePose]
     rejected: dict = field(default_factory=dict)  #: reason -> count
 
+    FILE = "candidates.json"
+
     def __len__(self) -> int:
         return len(self.poses)
+
+    def save(self, root: Path) -> Path:
+        return write_json(Path(root) / self.FILE, {"shape": list(self.shape), "rejected": self.rejected,
+                                                   "index": np.asarray(self.index).tolist(),
+                                                   "poses": [p.to_dict() for p in self.poses]})
+
+    @classmethod
+    def load(cls, root: Path) -> "Candidates":
+        body = json.loads((Path(root) / cls.FILE).read_text())
+        return cls.from_rows(body["poses"], body["index"], body["shape"], body["rejected"])
+
+    @classmethod
+    def from_rows(cls, poses: list[dict], index, shape, rejected: dict) -> "Candidates":
+        """From their JSON form (pose dicts, lattice indices): what a saved table reads back as."""
+        ps = [CapturePose.from_dict(p, i) for i, p in enumerate(poses)]
+        return cls(np.array([p.position_m for p in ps], float).reshape(-1, 3), np.array(index, int).reshape(-1, 3),
+                   tuple(shape), ps, dict(rejected))
 
     def grid(self, values, fill=np.nan) -> np.ndarray:
         """Scatter per-candidate ``values`` onto the lattice (``fill`` where no candidate)."""

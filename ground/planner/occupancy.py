@@ -10,6 +10,7 @@ the whole flight volume, and the geofence is checked beside it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -26,6 +27,18 @@ class OccupancyMap:
     cell_m: float
     occupied: np.ndarray  #: (nx, ny, nz) bool
     clearance_m: np.ndarray  #: (nx, ny, nz) distance to the nearest occupied cell centre
+
+    FILE = "occupancy.npz"
+
+    def save(self, root) -> Path:
+        path = Path(root) / self.FILE
+        np.savez_compressed(path, lo=self.lo, cell_m=self.cell_m, occupied=self.occupied)
+        return path
+
+    @classmethod
+    def load(cls, root) -> "OccupancyMap":
+        z = np.load(Path(root) / cls.FILE)
+        return cls.from_occupied(z["lo"], float(z["cell_m"]), z["occupied"])
 
     @classmethod
     def from_occupied(cls, lo, cell_m: float, occupied: np.ndarray) -> "OccupancyMap":

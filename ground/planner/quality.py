@@ -13,64 +13,90 @@ reads it back without rendering again.
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
+from flynerf.shared.files import write_json
 from flynerf.shared.geometry import cam2world_from_yaw_pitch
-from flynerf.shared.messages import CapturePose, Intrinsics
+from flynerf.shared.messages import Intrinsics
 
 from .candidates import Candidates
 from .coverage import ViewCoverage
 
-__all__ = ["score_candidates", "load_quality"]
+__all__ = ["QualityMap", "score_candidates"]
+
+
+@dataclass(frozen=True)
+class QualityMap:
+    """Every candidate's evaluator probability, view coverage (None: not computed) and quality,
+    and its render's path under the map's folder; on disk, ``quality.json`` there."""
+
+    candidates: Candidates
+    probability: np.ndarray  #: (N,) the evaluator's
+    quality: np.ndarray  #: (N,) what the filter and the plan read
+    renders: tuple[str, ...]  #: (N,) paths relative to the map's folder
+    coverage: np.ndarray | None = None  #: (N,) fraction of the render two training views saw
+    coverage_weight: float = 0.0
+
+    FILE = "quality.json"
+
+    def __len__(self) -> int:
+        return len(self.quality)
+
+    def save(self, root: Path) -> Path:
+        c = self.candidates
+        rows = []
+        for i, pose in enumerate(c.poses):
+            r = {"i": i, "index": [int(x) for x in c.index[i]], "pose": pose.to_dict(), "render": self.renders[i],
+                 "probability": float(self.probability[i])}
+            if self.coverage is not None:
+                r["coverage"] = float(self.coverage[i])
+            rows.append({**r, "quality": float(self.quality[i])})
+        return write_json(Path(root) / self.FILE, {"shape": list(c.shape), "rejected": c.rejected,
+                                                   "coverage_weight": self.coverage_weight, "candidates": rows})
+
+    @classmethod
+    def load(cls, root: Path) -> "QualityMap":
+        """(Maps written before quality blended in coverage: the quality is the probability.)"""
+        body = json.loads((Path(root) / cls.FILE).read_text())
+        rows = body["candidates"]
+        cands = Candidates.from_rows([r["pose"] for r in rows], [r["index"] for r in rows], body["shape"],
+                                     body.get("rejected", {}))
+        prob = np.array([r["probability"] for r in rows], float)
+        cov = np.array([r["coverage"] for r in rows], float) if rows and all("coverage" in r for r in rows) else None
+        return cls(cands, prob, np.array([r.get("quality", r["probability"]) for r in rows], float),
+                   tuple(r["render"] for r in rows), cov, float(body.get("coverage_weight", 0.0)))
 
 
 def score_candidates(model, scorer, cands: Candidates, intr: Intrinsics, out: Path, progress=None,
-                     coverage: ViewCoverage | None = None, coverage_weight: float = 0.0) -> np.ndarray:
-    """Render and score every candidate; returns the quality (N,) and writes ``out``."""
+                     coverage: ViewCoverage | None = None, coverage_weight: float = 0.0) -> QualityMap:
+    """Render and score every candidate (the renders go to ``out/renders``); returns the map."""
     if not 0.0 <= coverage_weight <= 1.0:
         raise ValueError(f"coverage_weight must lie in [0, 1], got {coverage_weight}")
     if coverage_weight > 0 and coverage is None:
         raise ValueError("coverage_weight > 0 needs the training views' coverage (a ViewCoverage)")
-    from PIL import Image
-
-    from flynerf.ground.nerf.render import render_view
+    from flynerf.ground.nerf.render import render_view  # the NeRF engine only when a map is made
 
     out = Path(out)
     (out / "renders").mkdir(parents=True, exist_ok=True)
-    rows, images, covered = [], [], []
+    names, images, covered = [], [], []
     for i, pose in enumerate(cands.poses):
         c2w = cam2world_from_yaw_pitch(pose.position_m, pose.yaw_deg, pose.pitch_deg)
         view = render_view(model, c2w, intr)
         if coverage is not None:
             covered.append(coverage.fraction(c2w, intr, view.depth))
         u8 = (np.clip(view.rgb, 0, 1) * 255 + 0.5).astype(np.uint8)
-        name = f"renders/cand_{i:04d}.png"
-        Image.fromarray(u8).save(out / name)
+        names.append(f"renders/cand_{i:04d}.png")
+        Image.fromarray(u8).save(out / names[-1])
         images.append(u8)
-        rows.append({"i": i, "index": [int(x) for x in cands.index[i]], "pose": pose.to_dict(), "render": name})
         if progress:
             progress(i + 1, len(cands))
     probs = scorer.score(np.stack(images)) if images else np.zeros(0)
-    quality = probs if coverage is None else (1 - coverage_weight) * probs + coverage_weight * np.array(covered)
-    for k, r in enumerate(rows):
-        r["probability"] = float(probs[k])
-        if coverage is not None:
-            r["coverage"] = float(covered[k])
-        r["quality"] = float(quality[k])
-    (out / "quality.json").write_text(json.dumps({"shape": list(cands.shape), "rejected": cands.rejected,
-                                                  "coverage_weight": coverage_weight, "candidates": rows}, indent=1))
-    return np.asarray(quality, float)
-
-
-def load_quality(path: Path) -> tuple[Candidates, np.ndarray]:
-    """The candidates and their quality (the evaluator's probability in maps written before
-    quality blended in coverage)."""
-    body = json.loads(Path(path).read_text())
-    rows = body["candidates"]
-    poses = [CapturePose.from_dict(r["pose"], k) for k, r in enumerate(rows)]
-    pos = np.array([p.position_m for p in poses], float).reshape(-1, 3)
-    idx = np.array([r["index"] for r in rows], int).reshape(-1, 3)
-    probs = np.array([r.get("quality", r["probability"]) for r in rows], float)
-    return Candidates(pos, idx, tuple(body["shape"]), poses, body.get("rejected", {})), probs
+    cov = np.array(covered) if coverage is not None else None
+    quality = probs if cov is None else (1 - coverage_weight) * probs + coverage_weight * cov  # (in probs' dtype)
+    qmap = QualityMap(cands, np.asarray(probs, float), np.asarray(quality, float), tuple(names), cov, coverage_weight)
+    qmap.save(out)
+    return qmap

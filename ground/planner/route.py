@@ -5,21 +5,6 @@
   a region the lowest-probability candidates are taken first, each at least ``min_spacing_m``
   from the others (halved until the share fits), so the views go where the evaluator is most
   worried without piling onto one spot.
-  ``within="spread"`` takes them instead by quality-weighted farthest point: the next is the
-  member with the largest ``(1 - probability) x distance to the nearest camera`` (the flights'
-  cameras so far and the poses already chosen), so a region spanning several altitudes is
-  seen from each rather than filled from its worst layer up.
-  ``within="cover"`` ignores the shares and covers the low regions' *deficit* as a whole:
-  each low candidate ``j`` owes ``1 - probability_j``; a capture at ``i`` pays off a fraction
-  ``exp(-(d_ij / min_spacing_m)^2)`` of what ``j`` still owes (its own debt entirely); the next
-  capture is the one that pays off the most (a greedy maximum coverage, within ``1 - 1/e`` of
-  the best set). It goes to the middle of a large, deep region before the rim of a small one,
-  and a region's second pose waits until its first has paid off its neighbourhood.
-  ``within="blend"`` ignores the shares too and picks over *every* candidate by weighted
-  farthest point from the cameras: a low-region member weighs ``floor + (1 - floor) x
-  (1 - probability)``, any other candidate ``floor``. ``floor=1`` is plain farthest-point
-  coverage (the mission's baseline); towards 0 it is 'spread' without shares. The plan keeps
-  the views that cover the whole volume while leaning them towards the evaluator's worries.
   ``within="hybrid"`` takes ``round(share x max_poses)`` poses as 'worst' does and the rest by
   plain farthest point over the ``allowed`` candidates, from the cameras and the poses already
   chosen: the worst of the low regions are seen to, and the rest of the budget goes where no
@@ -53,7 +38,7 @@ from .occupancy import OccupancyMap
 
 __all__ = ["Budget", "LegChecker", "Route", "WITHIN", "farthest_point", "select_poses", "plan_route"]
 
-WITHIN = ("worst", "spread", "cover", "blend", "hybrid")  #: the ways :func:`select_poses` picks
+WITHIN = ("worst", "hybrid")  #: the ways :func:`select_poses` picks
 
 
 @dataclass(frozen=True)
@@ -204,25 +189,6 @@ def _spread_worst(members, probs, positions, k: int, min_spacing_m: float) -> li
         spacing /= 2
 
 
-def _cover_deficit(members, probs, positions, k: int, radius_m: float) -> list[int]:
-    """``k`` of ``members`` by greedy coverage of their deficit ``1 - probability`` with a
-    Gaussian kernel of ``radius_m`` (see the module docstring)."""
-    m = np.asarray(members, int)
-    owed = 1.0 - np.clip(np.asarray(probs, float)[m], 0.0, 1.0)
-    p = np.asarray(positions, float)[m]
-    d = np.linalg.norm(p[:, None] - p[None], axis=2)
-    pay = np.exp(-(d / max(radius_m, 1e-6)) ** 2)
-    free = np.ones(len(m), bool)
-    chosen = []
-    for _ in range(min(k, len(m))):
-        gain = np.where(free, pay @ owed, -np.inf)
-        i = int(np.argmax(gain))
-        chosen.append(int(m[i]))
-        free[i] = False
-        owed = owed * (1.0 - pay[i])
-    return chosen
-
-
 def farthest_point(positions: np.ndarray, k: int, cameras=None, weights=None) -> list[int]:
     """``k`` indices into ``positions`` (N, 3) by (weighted) farthest point: each next one
     maximises ``weight x distance to the nearest of cameras (M, 3) and those already chosen``
@@ -243,20 +209,15 @@ def farthest_point(positions: np.ndarray, k: int, cameras=None, weights=None) ->
 
 
 def select_poses(probs: np.ndarray, region_of: np.ndarray, positions: np.ndarray, max_poses: int,
-                 min_spacing_m: float = 6.0, within: str = "worst", cameras=None,
-                 floor: float = 0.5, share: float = 0.75, allowed=None) -> list[int]:
+                 min_spacing_m: float = 6.0, within: str = "worst", cameras=None, share: float = 0.75,
+                 allowed=None) -> list[int]:
     """Candidate indices to capture. ``region_of``: region label per candidate (0 = not low);
-    ``within``: how a region's share is picked, ``"worst"`` (lowest probability first, spaced
-    ``min_spacing_m``) or ``"spread"`` (quality-weighted farthest point from ``cameras``, the
-    positions already captured from); or ``"cover"``, no shares: greedy coverage of every low
-    candidate's deficit, ``min_spacing_m`` being the kernel's radius; or ``"blend"``, no
-    shares: weighted farthest point over all candidates, ``floor`` the weight of one outside
-    the low regions; or ``"hybrid"``: ``share`` of the budget as 'worst', the rest by farthest
-    point over the candidates ``allowed`` (a mask; default all) (see the module docstring)."""
+    ``within``: ``"worst"`` (each region's share, lowest probability first, spaced
+    ``min_spacing_m``) or ``"hybrid"``: ``share`` of the budget as 'worst', the rest by farthest
+    point over the candidates ``allowed`` (a mask; default all) from ``cameras`` (the positions
+    already captured from) and the poses already chosen (see the module docstring)."""
     if within not in WITHIN:
         raise ValueError(f"within must be one of {', '.join(map(repr, WITHIN))}, got {within!r}")
-    if not 0.0 <= floor <= 1.0:
-        raise ValueError(f"floor must lie in [0, 1], got {floor}")
     if not 0.0 <= share <= 1.0:
         raise ValueError(f"share must lie in [0, 1], got {share}")
     cams = np.asarray(cameras if cameras is not None else [], float).reshape(-1, 3)
@@ -273,38 +234,25 @@ def select_poses(probs: np.ndarray, region_of: np.ndarray, positions: np.ndarray
         pool = np.flatnonzero(ok)
         taken = np.concatenate([pos[out].reshape(-1, 3), cams])
         return out + [int(pool[j]) for j in farthest_point(pos[pool], max_poses - len(out), taken)]
-    if within == "cover":
-        return _cover_deficit(np.where(np.isin(region_of, regions))[0], probs, positions, max_poses, min_spacing_m)
-    if within == "blend":
-        deficit = np.where(np.asarray(region_of) > 0, 1.0 - np.clip(np.asarray(probs, float), 0.0, 1.0), 0.0)
-        w = floor + (1.0 - floor) * deficit + 1e-9  # (floor 0: a sure-good candidate still ranks by distance)
-        return farthest_point(positions, max_poses, cams, w)
     members = {r: np.where(region_of == r)[0] for r in regions}
     # worst first: lowest mean probability
     regions.sort(key=lambda r: float(np.mean(probs[members[r]])))
     total = sum(len(m) for m in members.values())
-    share = {r: 0 for r in regions}
+    shares = {r: 0 for r in regions}
     for r in regions[:max_poses]:
-        share[r] = 1
-    left = max_poses - sum(share.values())
+        shares[r] = 1
+    left = max_poses - sum(shares.values())
     while left > 0:
         # give the next pose to the region with the most members per pose so far
-        r = max(regions, key=lambda r: (len(members[r]) / (share[r] + 1)) if share[r] < len(members[r]) else -1)
-        if share[r] >= len(members[r]):
+        r = max(regions, key=lambda r: (len(members[r]) / (shares[r] + 1)) if shares[r] < len(members[r]) else -1)
+        if shares[r] >= len(members[r]):
             break
-        share[r] += 1
+        shares[r] += 1
         left -= 1
     out = []
     for r in regions:
-        m = members[r]
-        if not share[r]:
-            continue
-        if within == "worst":
-            out += _spread_worst(m, probs, positions, share[r], min_spacing_m)
-        else:
-            taken = np.concatenate([positions[out].reshape(-1, 3), cams])
-            w = 1.0 - np.clip(probs[m], 0.0, 1.0) + 1e-6  # a sure-good member still ranks by distance
-            out += [int(m[j]) for j in farthest_point(positions[m], share[r], taken, w)]
+        if shares[r]:
+            out += _spread_worst(members[r], probs, positions, shares[r], min_spacing_m)
     assert len(out) <= max_poses and total >= len(out)
     return out
 

@@ -59,7 +59,7 @@ def _mission_with(tmp_path, flights):
         (d / "transforms.json").write_text(json.dumps({"fl_x": 50.0, "fl_y": 50.0, "cx": 40.0, "cy": 30.0, "w": 80,
                                                        "h": 60, "frames": frames}))
     m = Mission(tmp_path, MissionConfig())
-    body = json.loads((m._training_set("II", ["survey", "plan1"]) / "transforms.json").read_text())
+    body = json.loads((m.training_set("II", ["survey", "plan1"]) / "transforms.json").read_text())
     return m, [f["file_path"] for f in body["frames"]]
 
 

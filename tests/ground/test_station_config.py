@@ -24,7 +24,7 @@ def test_shipped_example_loads_once_its_key_exists(tmp_path):
     p.write_text(text.replace('"/etc/flynerf/plan.key"', '"plan.key"'))
     cfg = load_config(p)
     assert [d.id for d in cfg.drones] == ["drone1", "drone2"] and cfg.plan_key == tmp_path / "plan.key"
-    m = _mission_config(cfg, cfg.drones[0], None)
+    m = _mission_config(cfg, cfg.drones[0])
     assert m.drone_id == "drone1" and m.station_id == "ground1" and m.max_extra == 16 and m.geofence_hi == (16, 16, 14)
     with pytest.raises(ConfigError, match="plan_key .* does not exist"):
         load_config(write(tmp_path, {**GOOD, "plan_key": "missing.key"}))

@@ -71,7 +71,7 @@ def test_demo_mission_end_to_end_then_rerun_skips(procs, tmp_path):
                   "/world/plan/route", "/world/reconstruction/I", "/world/reconstruction/II"):
             assert e in r.stdout, (e, r.stdout[-2000:], r.stderr[-1000:])
     # a rerun on the same folder skips every stage (no drone is needed for that)
-    r = subprocess.run([sys.executable, "-m", "flynerf", "ground", "mission", "--out", str(m), "--sim-scene",
+    r = subprocess.run([sys.executable, "-m", "flynerf", "experiment", "mission", "--out", str(m), "--sim-scene",
                         "courtyard", "--quality", "quick", "--set", "oracle_baseline=true", "--json",
                         "--no-multicast-scouting"],
                        capture_output=True, text=True, timeout=120)

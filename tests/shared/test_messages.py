@@ -162,3 +162,15 @@ def test_codecs():
     assert np.abs(back - depth).max() <= 0.0005 + 1e-6  # mm quantisation
     with pytest.raises(ValueError):
         decode_jpeg(b"\xff\xd8garbage")
+
+
+def test_a_status_carries_a_drone_state_and_refuses_an_unknown_one():
+    from flynerf.shared.messages import Status
+    from flynerf.shared.states import DroneState
+
+    s = decode(encode(Status("d1", 1.0, "waiting_plan")))
+    assert s.state is DroneState.WAITING_PLAN and s.state == "waiting_plan"
+    wire = msgpack.unpackb(encode(Status("d1", 1.0, "idle")))
+    raw = msgpack.packb({**wire, "state": "dancing"})
+    with pytest.raises(MessageError, match="state: 'dancing' is not a drone state"):
+        decode(raw)

@@ -118,7 +118,7 @@ def test_quality_map_blends_coverage_into_the_evaluators_probability(tmp_path):
     from flynerf.ground.evaluator.onnx_io import default_model_path
     from flynerf.ground.nerf.model import ModelConfig, NerfModel, SceneNorm
     from flynerf.ground.planner import CandidateConfig, candidate_grid
-    from flynerf.ground.planner.quality import load_quality, score_candidates
+    from flynerf.ground.planner.quality import QualityMap, score_candidates
 
     model = NerfModel(ModelConfig(appearance=False), SceneNorm((0.0, 0.0, 0.0), 4.0, True), 1, None, res=16)
     cands = candidate_grid(CandidateConfig((-6, -6, 2), (6, 6, 8), 6.0, (0, 0, 0)), None)
@@ -133,14 +133,18 @@ def test_quality_map_blends_coverage_into_the_evaluators_probability(tmp_path):
     q = score_candidates(model, scorer, cands, k, tmp_path / "q", coverage=cov, coverage_weight=0.25)
     rows = json.loads((tmp_path / "q" / "quality.json").read_text())["candidates"]
     assert len(rows) == len(cands) == len(q)
-    for r, qi in zip(rows, q):
+    for r, qi in zip(rows, q.quality):
         assert 0 <= r["coverage"] <= 1
         assert r["quality"] == pytest.approx(0.75 * r["probability"] + 0.25 * r["coverage"], abs=1e-6)
         assert qi == pytest.approx(r["quality"], abs=1e-6)
-    _, loaded = load_quality(tmp_path / "q" / "quality.json")
-    np.testing.assert_allclose(loaded, q, atol=1e-6)
+    loaded = QualityMap.load(tmp_path / "q")
+    np.testing.assert_allclose(loaded.quality, q.quality, atol=1e-6)
+    np.testing.assert_allclose(loaded.coverage, q.coverage, atol=1e-6)
+    assert loaded.renders == q.renders and all((tmp_path / "q" / r).is_file() for r in q.renders)
+    np.testing.assert_allclose(loaded.candidates.positions, cands.positions)
     alone = score_candidates(model, scorer, cands, k, tmp_path / "p")  # the paper's map
-    np.testing.assert_allclose(alone, [r["probability"] for r in rows], atol=1e-5)
+    assert alone.coverage is None and QualityMap.load(tmp_path / "p").coverage is None
+    np.testing.assert_allclose(alone.quality, [r["probability"] for r in rows], atol=1e-5)
 
 
 def test_mission_refuses_a_coverage_weight_outside_0_1():

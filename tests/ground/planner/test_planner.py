@@ -149,65 +149,6 @@ def test_selection_takes_the_worst_first_and_spreads_them():
     assert len(select_poses(probs, np.ones(10, int), pos, 10, min_spacing_m=50.0)) == 10  # spacing relaxes
 
 
-def test_spread_selection_covers_a_region_across_its_altitudes():
-    # one low region on two layers: the bottom one rated worse; 'worst' fills the bottom layer,
-    # 'spread' (weighted farthest point from the survey's cameras) sees the region from both
-    pos = np.array([[x, y, z] for z in (2.0, 14.0) for x in range(0, 20, 4) for y in range(0, 20, 4)], float)
-    probs = np.where(pos[:, 2] < 5, 0.1, 0.5)
-    region = np.ones(len(pos), int)
-    cams = np.array([[8.0, 8.0, 8.0]])
-    worst = select_poses(probs, region, pos, 10, min_spacing_m=4.0)
-    assert all(pos[i, 2] == 2.0 for i in worst)
-    spread = select_poses(probs, region, pos, 10, within="spread", cameras=cams)
-    assert len(set(spread)) == 10 and {pos[i, 2] for i in spread} == {2.0, 14.0}
-    assert pos[spread[0], 2] == 2.0  # the first: the worse layer, as far from the cameras as it gets
-    assert np.linalg.norm(pos[spread[0], :2] - 8.0) == pytest.approx(np.sqrt(2) * 8)
-    assert sorted(select_poses(probs, region, pos, 100, within="spread")) == list(range(len(pos)))  # all, at most
-    with pytest.raises(ValueError, match="within"):
-        select_poses(probs, region, pos, 4, within="best")
-
-
-def test_cover_selection_goes_where_the_deficit_is():
-    # a large deep region (a 5 x 5 patch at 0.2) and a small shallow one (two candidates at 0.6)
-    big = [[x, y, 4.0] for x in range(0, 20, 4) for y in range(0, 20, 4)]
-    small = [[60.0, 0, 4], [64.0, 0, 4]]
-    pos = np.array(big + small, float)
-    probs = np.array([0.2] * 25 + [0.6, 0.6])
-    region = np.array([1] * 25 + [2, 2])
-    sel = select_poses(probs, region, pos, 3, min_spacing_m=6.0, within="cover")
-    assert len(sel) == 3 and len(set(sel)) == 3
-    assert sel[0] == 12  # the middle of the big region pays off most of it
-    assert all(i < 25 for i in sel)  # its rim still owes more than the small region
-    assert all(np.linalg.norm(pos[a] - pos[b]) > 4 for a in sel for b in sel if a != b)  # not grid neighbours
-    many = select_poses(probs, region, pos, 12, min_spacing_m=6.0, within="cover")
-    assert {25, 26} & set(many)  # with more poses the small region gets its turn
-    assert sorted(select_poses(probs, region, pos, 100, within="cover")) == list(range(27))  # all, at most
-    # a sure-good candidate outside the regions is never chosen
-    assert select_poses(probs, np.zeros(27, int), pos, 3, within="cover") == []
-
-
-def test_blend_selection_leans_farthest_point_towards_the_low_regions():
-    # a line of candidates 0..19 m, cameras at x = 0; one low region at x = 8..11 (rated 0.1)
-    pos = np.array([[x, 0.0, 4.0] for x in range(20)], float)
-    probs = np.full(20, 0.9)
-    probs[8:12] = 0.1
-    region = np.zeros(20, int)
-    region[8:12] = 1
-    cams = np.array([[0.0, 0, 4]])
-    # floor 1: the plain farthest-point baseline, the map ignored
-    assert select_poses(probs, region, pos, 5, within="blend", cameras=cams, floor=1.0) == farthest_point(pos, 5, cams)
-    # a low floor: the low region's far end first (weight 0.91 x 11 m beats 0.1 x 19 m)
-    sel = select_poses(probs, region, pos, 3, within="blend", cameras=cams, floor=0.1)
-    assert sel[0] == 11
-    # floor 0.6: the far, well-rated end wins the first (0.6 x 19 > 0.96 x 11), the region the next
-    sel = select_poses(probs, region, pos, 2, within="blend", cameras=cams, floor=0.6)
-    assert sel[0] == 19 and sel[1] in range(8, 12)
-    assert sorted(select_poses(probs, region, pos, 100, within="blend", cameras=cams)) == list(range(20))
-    assert select_poses(probs, np.zeros(20, int), pos, 3, within="blend", cameras=cams) == []  # no low region
-    with pytest.raises(ValueError, match="floor"):
-        select_poses(probs, region, pos, 3, within="blend", floor=1.5)
-
-
 def test_hybrid_selection_fills_the_worst_then_goes_where_no_camera_was():
     # a line of candidates 0..19 m, cameras at x = 0; one low region at x = 8..11, 11 the worst
     pos = np.array([[x, 0.0, 4.0] for x in range(20)], float)

@@ -4,8 +4,9 @@ on hand-made numbers and images."""
 import numpy as np
 import pytest
 
-from flynerf.ground.mission.report import by_altitude, flight_warnings, headline, worst_far_error
-from flynerf.ground.mission.simtruth import far_error
+from flynerf.experiments.figures import by_altitude, headline, worst_far_error
+from flynerf.experiments.heldout import far_error
+from flynerf.ground.mission.report import flight_warnings
 
 
 def test_bands_split_the_altitude_range_and_average_each_model():
@@ -77,11 +78,11 @@ def test_the_worst_views_far_error_is_weighted_by_their_squared_error():
         worst_far_error(rows, 0.0)
 
 
-def test_the_mission_refuses_a_far_distance_that_is_not_positive():
-    from flynerf.ground.mission.config import MissionConfig
+def test_the_experiment_refuses_a_far_distance_that_is_not_positive():
+    from flynerf.experiments.simmission import ExperimentConfig
 
     with pytest.raises(ValueError, match="far_m must be a positive distance"):
-        MissionConfig(far_m=0.0)
+        ExperimentConfig(far_m=0.0)
 
 
 def test_a_flight_ended_early_is_a_warning_and_so_are_baselines_that_outnumber_flight_II():

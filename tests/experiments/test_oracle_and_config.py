@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from flynerf.ground.mission.simtruth import matched_at_db, truth_quality
+from flynerf.experiments.arms import matched_at_db, truth_quality
+from flynerf.ground.settings import SettingsError, parse_sets
 
 
 def test_truth_quality_meets_the_threshold_at_the_label_rules_psnr_and_rises_with_it():
@@ -38,16 +39,22 @@ def test_matched_at_db_puts_as_many_renders_low_as_the_map_has():
 
 
 def test_oracle_threshold_is_matched_by_default_or_a_finite_psnr_given_by_set():
-    from flynerf.ground.cli import _overrides
+    from flynerf.experiments.simmission import ExperimentConfig
     from flynerf.ground.mission.config import MissionConfig
 
-    assert MissionConfig().oracle_at_db is None
-    assert _overrides(["oracle_at_db=20"]) == {"oracle_at_db": 20.0}
-    assert _overrides(["oracle_at_db=none"]) == {"oracle_at_db": None}
+    assert ExperimentConfig().oracle_at_db is None
+    both = (MissionConfig, ExperimentConfig)
+    assert parse_sets(["oracle_at_db=20"], *both) == [{}, {"oracle_at_db": 20.0}]
+    assert parse_sets(["oracle_at_db=none", "max_extra=4"], *both) == [{"max_extra": 4}, {"oracle_at_db": None}]
+    assert parse_sets(["oracle_baseline=true", "open_sky=off"], *both) == [{"open_sky": False}, {"oracle_baseline": True}]
     with pytest.raises(ValueError, match="oracle_at_db must be a finite PSNR"):
-        MissionConfig(oracle_at_db=float("inf"))
-    with pytest.raises(SystemExit, match="--set roi_lo is not a setting --set can give"):
-        _overrides(["roi_lo=1"])
+        ExperimentConfig(oracle_at_db=float("inf"))
+    with pytest.raises(SettingsError, match="--set roi_lo is not a setting --set can give"):
+        parse_sets(["roi_lo=1"], MissionConfig)
+    with pytest.raises(SettingsError, match="FIELD one of .*got 'nonsense=1'"):
+        parse_sets(["nonsense=1"], *both)
+    with pytest.raises(SettingsError, match="--set oracle_baseline: cannot read 'maybe' as bool"):
+        parse_sets(["oracle_baseline=maybe"], *both)
 
 
 def test_mission_and_trainer_refuse_a_horizon_margin_outside_0_90():
@@ -72,18 +79,16 @@ def test_demo_refuses_a_missing_evaluator_before_starting_anything(tmp_path):
     assert not (tmp_path / "d").exists()
 
 
-def test_mission_refuses_an_unknown_selection_or_a_blend_floor_outside_0_1():
+def test_mission_refuses_an_unknown_selection_or_order():
     from flynerf.ground.mission.config import MissionConfig
 
-    with pytest.raises(ValueError, match="selection must be one of 'worst', 'spread', 'cover', 'blend', 'hybrid', got 'best'"):
-        MissionConfig(selection="best")
-    with pytest.raises(ValueError, match=r"blend_floor must lie in \[0, 1\]"):
-        MissionConfig(selection="blend", blend_floor=-0.1)
-    assert MissionConfig(selection="blend", blend_floor=1.0).blend_floor == 1.0
+    with pytest.raises(ValueError, match="selection must be one of 'worst', 'hybrid', got 'blend'"):
+        MissionConfig(selection="blend")
+    with pytest.raises(ValueError, match="order must be '2opt' or 'subsequent'"):
+        MissionConfig(order="random")
 
 
 def test_mission_training_budgets_are_whole_steps_or_none_and_positive_seconds():
-    from flynerf.ground.cli import _overrides
     from flynerf.ground.mission.config import MissionConfig, preset
 
     for bad in (0, -5, 1.5, True, "100"):
@@ -92,9 +97,9 @@ def test_mission_training_budgets_are_whole_steps_or_none_and_positive_seconds()
     with pytest.raises(ValueError, match="train_s_II must be a positive number of seconds"):
         MissionConfig(train_s_II=0.0)
     assert MissionConfig(steps_I=None, steps_II=None).steps_I is None  # by time alone
-    assert _overrides(["steps_I=none", "steps_II=200"]) == {"steps_I": None, "steps_II": 200}
-    with pytest.raises(SystemExit, match="--set steps_II: cannot read '2.5'"):
-        _overrides(["steps_II=2.5"])
+    assert parse_sets(["steps_I=none", "steps_II=200"], MissionConfig) == [{"steps_I": None, "steps_II": 200}]
+    with pytest.raises(SettingsError, match="--set steps_II: cannot read '2.5'"):
+        parse_sets(["steps_II=2.5"], MissionConfig)
     # every preset budgets in steps, with a time limit over them
     for name in ("quick", "default", "full"):
         c = preset(name)
@@ -102,14 +107,13 @@ def test_mission_training_budgets_are_whole_steps_or_none_and_positive_seconds()
 
 
 def test_the_grid_resolution_scales_the_whole_schedule_and_refuses_nonsense():
-    from flynerf.ground.cli import _overrides
     from flynerf.ground.mission.config import MissionConfig
     from flynerf.ground.nerf.field import FieldConfig
     from flynerf.ground.nerf.trainer import TrainConfig, with_grid_res
 
     assert with_grid_res(TrainConfig(), 160).model.field.res_schedule == FieldConfig().res_schedule == (48, 96, 160)
     assert with_grid_res(TrainConfig(), 224).model.field.res_schedule == (67, 134, 224)
-    assert _overrides(["nerf_res=224"]) == {"nerf_res": 224}
+    assert parse_sets(["nerf_res=224"], MissionConfig) == [{"nerf_res": 224}]
     for bad in (8, 1000, 160.5, True):
         with pytest.raises(ValueError, match="nerf_res must be a whole number of grid vertices per axis"):
             MissionConfig(nerf_res=bad)
@@ -117,38 +121,23 @@ def test_the_grid_resolution_scales_the_whole_schedule_and_refuses_nonsense():
         with_grid_res(TrainConfig(), 4)
 
 
-def test_the_boxs_share_of_the_grid_is_a_mission_setting_and_refuses_nonsense(tmp_path, monkeypatch):
-    """``nerf_inner_share`` reaches the trainer of every arm (a stand-in Trainer records the
-    config it is given) and is refused outside (0, 1)."""
-    from flynerf.ground.cli import _overrides
-    from flynerf.ground.mission import mission as mission_mod
+def test_the_boxs_share_of_the_grid_is_a_mission_setting_and_refuses_nonsense():
+    """``nerf_inner_share``, ``nerf_res`` and the sky profile reach the recipe every arm trains
+    with (:func:`train_config`), and are refused where they make no sense."""
     from flynerf.ground.mission.config import MissionConfig
-    from flynerf.ground.nerf import trainer as trainer_mod
+    from flynerf.ground.mission.nerf import train_config
 
-    assert _overrides(["nerf_inner_share=0.75"]) == {"nerf_inner_share": 0.75}
+    assert parse_sets(["nerf_inner_share=0.75"], MissionConfig) == [{"nerf_inner_share": 0.75}]
     for bad in (0.0, 1.0, -0.5, 1.5):
         with pytest.raises(ValueError, match="nerf_inner_share must lie strictly between 0 and 1"):
             MissionConfig(nerf_inner_share=bad)
-    seen = []
-
-    class Recorder:
-        def __init__(self, ds, cfg, log=None):
-            seen.append(cfg)
-
-        def fit(self, **kw):
-            return {"steps": 0}
-
-    monkeypatch.setattr(trainer_mod, "Trainer", Recorder)
-    monkeypatch.setattr("flynerf.ground.nerf.data.load_dataset", lambda *a, **k: type("D", (), {"train_idx": [0]})())
-    m = mission_mod.Mission(tmp_path, MissionConfig(nerf_inner_share=0.7, nerf_res=96), say=lambda s: None)
-    m._train("I", tmp_path / "data", steps=1)
-    assert seen[0].inner_share == 0.7 and seen[0].model.field.res_schedule[-1] == 96
-    # the sky profile: with the open sky (which needs a region of interest), and not without it
-    box = {"roi_lo": (-5.0, -5.0, 0.0), "roi_hi": (5.0, 5.0, 6.0)}
-    for kw, want in ((dict(box, nerf_sky_profile=12), 12), (dict(box, nerf_sky_profile=0), 0),
-                     (dict(box, nerf_sky_profile=12, open_sky=False), 0), ({"nerf_sky_profile": 12}, 0)):
-        mission_mod.Mission(tmp_path / str(len(seen)), MissionConfig(**kw), say=lambda s: None)._train("I", tmp_path / "data", steps=1)
-        assert seen[-1].model.sky_profile == want, kw
+    tc = train_config(MissionConfig(nerf_inner_share=0.7, nerf_res=96, seed=3), open_sky=True)
+    assert tc.inner_share == 0.7 and tc.model.field.res_schedule[-1] == 96 and tc.seed == 3
+    assert tc.model.sampler.open_sky and tc.model.sampler.far_ground_m == 40.0
+    # the sky profile: with the open sky, and not without it
+    for kw, sky, want in (({"nerf_sky_profile": 12}, True, 12), ({"nerf_sky_profile": 0}, True, 0),
+                          ({"nerf_sky_profile": 12}, False, 0)):
+        assert train_config(MissionConfig(**kw), sky).model.sky_profile == want, kw
     for bad in (1, -2, 8.0, True):
         with pytest.raises(ValueError, match="nerf_sky_profile must be 0"):
             MissionConfig(nerf_sky_profile=bad)
@@ -158,7 +147,7 @@ def test_the_mission_notes_where_the_evaluators_renders_differ_from_its_own():
     """The evaluator's card names the sky, far ground and box share of the NeRFs it learned
     from; the mission says which of them its own NeRFs do not share, and nothing when all match."""
     from flynerf.ground.mission.config import MissionConfig
-    from flynerf.ground.mission.mission import evaluator_notes
+    from flynerf.ground.mission.nerf import evaluator_notes
 
     cfg = MissionConfig()  # open sky, far ground 40 m, share 0.85
     assert evaluator_notes(cfg, True, True, 3.0, 40.0, 0.85) == []
