@@ -3,6 +3,7 @@ folders, under the names ``setup.py`` maps them to (a folder without ``__init__.
 the whole NeRF engine out of a non-editable install)."""
 
 import ast
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -45,8 +46,12 @@ def test_every_folder_with_modules_is_a_package():
 
 @pytest.mark.timeout(240)
 def test_the_wheel_holds_every_source_file(tmp_path):
+    # built from a copy: setuptools' build/ folder in the tree would keep modules since deleted
+    src = tmp_path / "src"
+    shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(".git", "build", "*.egg-info", "__pycache__", ".venv",
+                                                             "demo-out", ".pytest_cache"))
     r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation",
-                        "-w", str(tmp_path), str(REPO)], capture_output=True, text=True, timeout=220)
+                        "-w", str(tmp_path), str(src)], capture_output=True, text=True, timeout=220)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     wheel = next(tmp_path.glob("flynerf-*.whl"))
     names = set(zipfile.ZipFile(wheel).namelist())

@@ -13,7 +13,7 @@ from flynerf.ground.metrics import psnr, ssim
 from flynerf.ground.mission import Mission
 from flynerf.ground.planner import LowRegions, Plan, farthest_point, low_regions, select
 from flynerf.shared.files import write_json
-from flynerf.sim.truth import SimTruth
+from flynerf.sim.groundtruth import SimTruth
 
 __all__ = ["truth_quality", "matched_at_db", "oracle_map", "arm_selection", "train_baseline"]
 

@@ -9,7 +9,7 @@ import dataclasses
 from flynerf.ground.cli import add_mission_args, mission_config, run_mission
 from flynerf.ground.mission import MissionConfig
 from flynerf.ground.settings import SettingsError, parse_sets
-from flynerf.sim.truth import SimTruth
+from flynerf.sim.groundtruth import SimTruth
 
 from .simmission import EXPERIMENT_PRESETS, ExperimentConfig, SimEvaluation, scene_place
 

@@ -14,7 +14,7 @@ from flynerf.ground.nerf.render import render_view
 from flynerf.shared.files import write_json
 from flynerf.shared.geometry import cam2world_from_yaw_pitch
 from flynerf.shared.survey import load_poses
-from flynerf.sim.truth import SimTruth
+from flynerf.sim.groundtruth import SimTruth
 
 from .arms import arm_selection
 

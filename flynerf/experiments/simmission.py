@@ -20,7 +20,7 @@ from PIL import Image
 from flynerf.ground.mission import Mission
 from flynerf.ground.mission.report import ReportSection, img
 from flynerf.shared.survey import load_poses
-from flynerf.sim.truth import SimTruth
+from flynerf.sim.groundtruth import SimTruth
 
 from .arms import oracle_map, train_baseline
 from .figures import ARMS, by_altitude, cdf_figure, headline, summary_numbers, worst_far_error

@@ -197,7 +197,7 @@ def _poses(v: NerfVariant, scene, eval_views: int):
                 eval_sphere_poses(scene, eval_views, seed=v.seed + 7), None)
     if v.coverage != "survey":
         raise ValueError(f"unknown coverage {v.coverage!r}: sphere or survey")
-    from flynerf.sim.truth import SimTruth
+    from flynerf.sim.groundtruth import SimTruth
 
     train = survey_poses(scene, v.n_views, above_m=2.0 + v.survey_alt_offset_m)  # the mission's flies 2 m above
     captured = np.array([p.position_m for p in train])
