@@ -5,6 +5,8 @@ model, the same step budget: :meth:`Mission.train_arm`)."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 from PIL import Image
 from scipy.stats import spearmanr
@@ -100,8 +102,6 @@ def arm_selection(m: Mission, kind: str) -> list[int]:
     if kind == "farthest":
         return [int(pool[k]) for k in farthest_point(cands.positions[pool], n, survey)]
     if kind == "oracle":
-        import json
-
         q = np.array([r["quality"] for r in json.loads((m.out / "quality" / "oracle.json").read_text())["candidates"]])
         region = np.where(reach, low_regions(cands, q, c).region, 0)
         return select(q, region, cands.positions, n, survey, c, allowed=reach)
