@@ -21,6 +21,9 @@ import sys
 import time
 from pathlib import Path
 
+# Each command imports what it runs inside itself (torch, onnxruntime, Zenoh, MAVSDK, the simulator):
+# ``--help`` and every other command load none of it.
+
 __all__ = ["main"]
 
 SURVEY_POSES = {"quick": 28, "default": 40, "full": 60}

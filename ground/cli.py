@@ -17,6 +17,9 @@ from .ingest import Ingest
 from .mission import Mission, MissionConfig, MissionError, place, preset
 from .settings import SettingsError, parse_sets
 
+# Each command imports what it runs inside itself (torch, onnxruntime, Zenoh, MAVSDK, the simulator):
+# ``--help`` and every other command load none of it.
+
 __all__ = ["main"]
 
 

@@ -27,9 +27,13 @@ from pathlib import Path
 import json5
 
 from flynerf.shared.files import atomic_write
+from flynerf.shared.signing import load_key
+from flynerf.shared.zconfig import ZenohSettings, open_session
 
+from .evaluator import Scorer, default_model_path
+from .ingest import Ingest
 from .mission import PRESETS, Mission, MissionConfig, MissionError, MissionStopped, place, preset
-from .settings import SettingsError, check_values
+from .settings import SettingsError, check_values, replaced
 
 __all__ = ["ConfigError", "DroneEntry", "StationConfig", "load_config", "Station"]
 
@@ -106,9 +110,10 @@ def _drone(i: int, body) -> DroneEntry:
         raise ConfigError(f"{where}.set must be an object of mission settings")
     try:
         sets = check_values(sets, MissionConfig, f"{where}.set", refuse=("drone_id", "station_id"), what="mission setting")
-        MissionConfig(**sets)
     except SettingsError as e:
         raise ConfigError(str(e)) from None
+    try:
+        replaced(MissionConfig(), sets)
     except ValueError as e:
         raise ConfigError(f"{where}.set: {e}") from None
     return DroneEntry(id=body["id"], quality=body.get("quality", "default"), seed=int(body.get("seed", 0)),
@@ -247,12 +252,6 @@ class Station:
     def run(self, exit_when_done: bool = False) -> int:
         """Serve until stopped (or, with ``exit_when_done``, until every mission has ended);
         0 when every mission that ended, ended done."""
-        from flynerf.shared.signing import load_key
-        from flynerf.shared.zconfig import ZenohSettings, open_session
-
-        from .evaluator import Scorer, default_model_path
-        from .ingest import Ingest
-
         c = self.cfg
         z = c.zenoh
         zs = ZenohSettings(mode=z.get("mode", "peer"), listen=list(z.get("listen", [])), connect=list(z.get("connect", [])),
@@ -263,7 +262,7 @@ class Station:
         if key is None:
             self._note("warning: no plan_key: plans go out unsigned and a drone that checks signatures refuses them")
         if c.rerun:
-            from .liveview import LiveView
+            from .liveview import LiveView  # rerun-sdk: an optional extra
 
             self.view = LiveView(c.rerun, name=c.station_id)
         with open_session(zs) as session:

@@ -13,6 +13,9 @@ from pathlib import Path
 from flynerf.shared.cliargs import floats, image_size
 from flynerf.shared.states import DroneState
 
+# Each command imports what it runs inside itself (torch, onnxruntime, Zenoh, MAVSDK, the simulator):
+# ``--help`` and every other command load none of it.
+
 __all__ = ["main"]
 
 

@@ -25,6 +25,8 @@ from flynerf.shared.geodesy import origin_from_fix
 from flynerf.shared.geometry import ned_from_world, world_from_ned
 from flynerf.shared.messages import CapturePose
 
+# MAVSDK (its native server) is imported when a flight connects: the rest of onboard imports without it.
+
 __all__ = ["FlightConfig", "FlightError", "Flight", "VehicleState"]
 
 log = logging.getLogger(__name__)

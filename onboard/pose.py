@@ -25,6 +25,8 @@ import numpy as np
 
 from flynerf.shared import geometry
 
+# MAVSDK and the Vicon SDK (optional) are imported by the pose sources that use them.
+
 __all__ = ["PoseError", "PoseBuffer", "CameraMount", "body2world_from_ned_quat", "TelemetryPoseSource",
            "MocapPoseSource", "ViconPoseSource", "ned_attitude_from_body2world"]
 

@@ -6,6 +6,9 @@ import io
 
 import numpy as np
 
+# simplejpeg and Pillow (the onboard and ground extras) are imported by the codecs that use them:
+# shared/ itself needs only numpy and msgpack.
+
 __all__ = ["encode_jpeg", "decode_jpeg", "jpeg_size", "encode_depth_png", "decode_depth_png"]
 
 

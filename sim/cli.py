@@ -9,6 +9,9 @@ from pathlib import Path
 
 from flynerf.shared.cliargs import floats, int_range
 
+# Each command imports what it runs inside itself (torch, onnxruntime, Zenoh, MAVSDK, the simulator):
+# ``--help`` and every other command load none of it.
+
 __all__ = ["main"]
 
 

@@ -25,6 +25,9 @@ from flynerf.shared.cliargs import image_size
 
 import numpy as np
 
+# Each command imports what it runs inside itself (torch, onnxruntime, Zenoh, MAVSDK, the simulator):
+# ``--help`` and every other command load none of it.
+
 __all__ = ["main"]
 
 

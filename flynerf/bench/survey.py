@@ -20,6 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
+# Each command imports what it runs inside itself (torch, onnxruntime, Zenoh, MAVSDK, the simulator):
+# ``--help`` and every other command load none of it.
+
 __all__ = ["main"]
 
 

@@ -13,7 +13,7 @@ from scipy.stats import spearmanr
 
 from flynerf.ground.metrics import psnr, ssim
 from flynerf.ground.mission import Mission
-from flynerf.ground.planner import LowRegions, Plan, farthest_point, low_regions, select
+from flynerf.ground.planner import Plan, farthest_point, low_regions, select
 from flynerf.shared.files import write_json
 from flynerf.sim.groundtruth import SimTruth
 

@@ -10,6 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
+# Each command imports what it runs inside itself (torch, onnxruntime, Zenoh, MAVSDK, the simulator):
+# ``--help`` and every other command load none of it.
+
 __all__ = ["main"]
 
 
@@ -45,7 +48,7 @@ def metrics(p: np.ndarray, y: np.ndarray, psnrs: np.ndarray) -> dict:
 def cmd_dataset(argv) -> int:
     from flynerf.sim.world import SPLITS
 
-    from .dataset import (add_truth_rows, generate, plan_coverage_variants, plan_heldout_variants, plan_restyled_variants,
+    from .dataset import (NerfVariant, add_truth_rows, generate, plan_coverage_variants, plan_heldout_variants, plan_restyled_variants,
                           plan_variants)
 
     p = argparse.ArgumentParser(prog="flynerf evaluator dataset", description="renders of varied NeRFs, labelled")
@@ -88,25 +91,14 @@ def cmd_dataset(argv) -> int:
     a = p.parse_args(argv)
     w, h = (int(x) for x in a.size.split("x"))
     say = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
-    if a.open_sky is not None and not 0.0 <= a.open_sky < 90.0:
-        raise SystemExit(f"flynerf evaluator dataset: --open-sky takes a margin in [0, 90) degrees, got {a.open_sky}")
-
-    if a.far_ground is not None and a.open_sky is None:
-        raise SystemExit("flynerf evaluator dataset: --far-ground needs --open-sky (the far ground is part of the open sky)")
-    if a.far_ground is not None and not a.far_ground > 0:
-        raise SystemExit(f"flynerf evaluator dataset: --far-ground takes metres > 0, got {a.far_ground}")
-
-    if a.inner_share is not None and not 0.0 < a.inner_share < 1.0:
-        raise SystemExit(f"flynerf evaluator dataset: --inner-share takes a share in (0, 1), got {a.inner_share}")
-
-    if a.sky_profile is not None and a.open_sky is None:
-        raise SystemExit("flynerf evaluator dataset: --sky-profile needs --open-sky (the profile is part of the open sky)")
-    if a.sky_profile is not None and (a.sky_profile < 0 or a.sky_profile == 1):
-        raise SystemExit(f"flynerf evaluator dataset: --sky-profile takes 0 (none) or a number of cells >= 2, got {a.sky_profile}")
-
     as_asked = {**({"inner_share": a.inner_share} if a.inner_share is not None else {}),
                 **({"sky_profile": a.sky_profile} if a.sky_profile is not None else {}),
-                **({"open_sky_margin_deg": a.open_sky, "far_ground_m": a.far_ground} if a.open_sky is not None else {})}
+                **({"far_ground_m": a.far_ground} if a.far_ground is not None else {}),
+                **({"open_sky_margin_deg": a.open_sky} if a.open_sky is not None else {})}
+    try:  # the recipe's own checks, once, before any NeRF is trained
+        NerfVariant("recipe", 0, 1, 1, **as_asked)
+    except ValueError as e:
+        raise SystemExit(f"flynerf evaluator dataset: --open-sky / --far-ground / --inner-share / --sky-profile: {e}") from None
 
     def trained_as_asked(vs):  # the box share, open sky and far ground the flags ask for
         return [dataclasses.replace(v, **as_asked) for v in vs]
@@ -277,7 +269,7 @@ def cmd_ship(argv) -> int:
     """Export a trained model into the package with its model card (what a fresh install scores with)."""
     from collections import Counter
 
-    from .dataset import load_rows
+    from .dataset import default_recipe, load_rows, row_recipe
 
     p = argparse.ArgumentParser(prog="flynerf evaluator ship", description=cmd_ship.__doc__)
     p.add_argument("model", type=Path, help="folder written by 'flynerf evaluator train'")
@@ -302,11 +294,13 @@ def cmd_ship(argv) -> int:
     per_scene = Counter(r["scene"] for r in rows)
     lows = Counter(r["scene"] for r in rows if r["label"] == 0)
     nerfs = len({r["nerf"] for r in rows})
+    recipes = {json.dumps(row_recipe(r), sort_keys=True) for r in rows}
     skies = {r["settings"].get("open_sky_margin_deg") for r in rows}
     grounds = {r["settings"].get("far_ground_m") for r in rows}
     shares = {r["settings"].get("inner_share") or 0.5 for r in rows}  # rows without one: the engine's default
     profiles = {r["settings"].get("sky_profile") or 0 for r in rows}  # rows without one: none, the engine's default
-    card = {"open_sky_margin_deg": skies.pop() if len(skies) == 1 else None,
+    card = {"nerf": json.loads(recipes.pop()) if len(recipes) == 1 else None,
+            "open_sky_margin_deg": skies.pop() if len(skies) == 1 else None,
             "far_ground_m": grounds.pop() if len(grounds) == 1 else None,
             "inner_share": shares.pop() if len(shares) == 1 else None,
             "sky_profile": profiles.pop() if len(profiles) == 1 else None,
@@ -336,6 +330,10 @@ def cmd_ship(argv) -> int:
              (f"Every NeRF's sky had a profile of {card['sky_profile']} cells by elevation." if card["sky_profile"]
               else "No NeRF's sky had a profile by elevation." if card["sky_profile"] == 0
               else "Some NeRFs' skies had a profile by elevation, some not."),
+             *(["", "Every NeRF's recipe (`TrainConfig`, the seed aside; `model.json`'s `nerf`), where it differs from "
+                "the engine's default:", "",
+                *[f"- `{k}`: {json.dumps(v)}" for k, v in card["nerf"].items() if v != default_recipe().get(k)]]
+               if card["nerf"] is not None else ["", "The NeRFs' recipes differ (`model.json`'s `nerf` is null)."]),
              *([f"The held-out scenes' renders are a dataset of their own (`{Path(rep['test_data']).name}/`, made by",
                 "`flynerf evaluator dataset --heldout`): the simulator's test scenes, the ones the mission is",
                 "demonstrated on; every training scene was trained on."] if rep.get("test_data") else []), "",

@@ -23,9 +23,10 @@ Any variant may be trained with the open sky (``open_sky_margin_deg``; ``flynerf
 dataset --open-sky``) and, with it, the far ground (``far_ground_m``; ``--far-ground M``), as the
 mission trains by default: its renders show the environment map's clean sky and the far-ground
 texture where the others show the grid's fog. ``inner_share`` (``--inner-share S``) gives the box of
-interest the mission's share of the grid (``MissionConfig.nerf_inner_share``) instead of the engine's,
-and ``sky_profile`` (``--sky-profile N``, with the open sky) the mission's sky profile
-(``MissionConfig.nerf_sky_profile``): a learned sky colour by elevation above the horizon.
+interest the mission's share of the grid instead of the engine's, and ``sky_profile`` (``--sky-profile N``,
+with the open sky) the mission's sky profile: a learned sky colour by elevation above the horizon. A
+variant's :meth:`NerfVariant.recipe` is the engine's config these give; each row records it, and a
+shipped model's card the one its NeRFs shared (``MissionConfig.nerf`` is the mission's).
 
 Layout: ``OUT/renders/<nerf>_<k>.png``, ``OUT/rows/<nerf>.jsonl`` (one row per render: scene,
 scene seed, NeRF settings, pose, PSNR, SSIM, label, path) and ``OUT/manifest.csv`` rebuilt from
@@ -46,11 +47,15 @@ from pathlib import Path
 
 import numpy as np
 
+from flynerf.ground.settings import replaced
 from flynerf.shared.files import atomic_write
 
 from .labels import LabelRule
 
-__all__ = ["NerfVariant", "plan_variants", "plan_coverage_variants", "plan_restyled_variants", "plan_heldout_variants",
+# torch, the NeRF engine and the simulator are imported where a NeRF is trained or a scene drawn:
+# planning and reading variants and rows needs neither.
+
+__all__ = ["NerfVariant", "row_recipe", "default_recipe", "plan_variants", "plan_coverage_variants", "plan_restyled_variants", "plan_heldout_variants",
            "generate", "add_truth_rows", "load_rows", "balanced"]
 
 
@@ -70,32 +75,36 @@ class NerfVariant:
     open_sky_margin_deg: float | None = None
     """None: the trainer's preset (off for the simulator's datasets, which declare their box);
     a number: the NeRF is trained with the open sky and this horizon margin, as the mission
-    trains by default (``MissionConfig.open_sky``, ``horizon_margin_deg``)"""
+    trains by default (``MissionConfig.nerf``: 3 degrees)"""
     far_ground_m: float | None = None
     """with ``open_sky_margin_deg``: the ground farther out than this from the box's centre is
-    the model's far-ground texture, as in the mission (``MissionConfig.far_ground_m``); None:
+    the model's far-ground texture, as in the mission (40 m); None:
     the trainer's default (nowhere)"""
     inner_share: float | None = None
     """the share of the contracted grid the box of interest takes (``TrainConfig.inner_share``);
-    None: the engine's default (0.5). The mission trains at ``MissionConfig.nerf_inner_share``
-    (0.85), whose renders resolve fine ground the default's blur"""
+    None: the engine's default (0.5). The mission trains at 0.85, whose renders resolve fine
+    ground the default's blur"""
     sky_profile: int = 0
     """with ``open_sky_margin_deg``: the sky profile's cells (``ModelConfig.sky_profile``; 0 =
-    none, the engine's default). The mission's NeRFs have ``MissionConfig.nerf_sky_profile`` (8)"""
+    none, the engine's default). The mission's NeRFs have 8"""
 
     def __post_init__(self):
-        if isinstance(self.sky_profile, bool) or not isinstance(self.sky_profile, int) or \
-                self.sky_profile < 0 or self.sky_profile == 1:
-            raise ValueError(f"sky_profile must be 0 (none) or a whole number of cells >= 2, got {self.sky_profile!r}")
-        if self.sky_profile and self.open_sky_margin_deg is None:
-            raise ValueError("sky_profile needs the open sky (open_sky_margin_deg): the profile is part of its environment map")
-        if self.inner_share is not None and not 0.0 < self.inner_share < 1.0:
-            raise ValueError(f"inner_share must lie in (0, 1), got {self.inner_share}")
+        for name, on in (("sky_profile", self.sky_profile), ("far_ground_m", self.far_ground_m is not None)):
+            if on and self.open_sky_margin_deg is None:
+                raise ValueError(f"{name} needs the open sky (open_sky_margin_deg): it is part of it")
+        self.recipe()  # the engine's configs check the values
+
+    def recipe(self):
+        """The :class:`~flynerf.ground.nerf.trainer.TrainConfig` this variant's NeRF trains with."""
+        from flynerf.ground.nerf.trainer import TrainConfig  # torch, deferred as this module's other imports of it
+
+        sky = {"open_sky": self.open_sky_margin_deg is not None}  # off: what the preset gives a dataset with a box
+        if self.open_sky_margin_deg is not None:
+            sky["horizon_margin_deg"] = self.open_sky_margin_deg
         if self.far_ground_m is not None:
-            if self.open_sky_margin_deg is None:
-                raise ValueError("far_ground_m needs the open sky (open_sky_margin_deg): the far ground is part of it")
-            if not self.far_ground_m > 0:
-                raise ValueError(f"far_ground_m must be > 0 metres, got {self.far_ground_m}")
+            sky["far_ground_m"] = self.far_ground_m
+        return replaced(TrainConfig(seed=self.seed), {"model": {"sky_profile": self.sky_profile, "sampler": sky},
+                                                       **({} if self.inner_share is None else {"inner_share": self.inner_share})})
 
     @property
     def name(self) -> str:
@@ -107,6 +116,25 @@ class NerfVariant:
                 + (f"-f{self.far_ground_m:g}" if self.far_ground_m is not None else "")
                 + (f"-i{self.inner_share:g}" if self.inner_share is not None else "")
                 + (f"-k{self.sky_profile}" if self.sky_profile else ""))
+
+
+def row_recipe(row: dict) -> dict:
+    """The NeRF recipe a dataset row's render came from (:func:`~flynerf.ground.nerf.trainer.recipe`;
+    rows from before rows recorded it: their variant's)."""
+    if "recipe" in row:
+        return row["recipe"]
+    from flynerf.ground.nerf.trainer import recipe
+
+    known = {f.name for f in dataclasses.fields(NerfVariant)}
+    return recipe(NerfVariant(**{k: v for k, v in row["settings"].items() if k in known}).recipe())
+
+
+def default_recipe() -> dict:
+    """The recipe of a variant that sets nothing: the engine's defaults, the open sky off as the
+    preset leaves it for the simulator's datasets (they declare their box)."""
+    from flynerf.ground.nerf.trainer import recipe
+
+    return recipe(NerfVariant("any", 0, 1, 1).recipe())
 
 
 def plan_variants(scenes: list[str], n_nerfs: int, seed: int = 0, max_steps: int = 1500,
@@ -215,11 +243,11 @@ def _one(v: NerfVariant, out: Path, eval_views: int, size: tuple[int, int], rule
     from flynerf.ground.metrics import psnr, ssim
     from flynerf.ground.nerf.data import load_dataset
     from flynerf.ground.nerf.render import render_view
-    from flynerf.ground.nerf.trainer import TrainConfig, Trainer, with_open_sky
+    from flynerf.ground.nerf.trainer import Trainer, recipe
     from flynerf.shared import geometry
     from flynerf.shared.messages import CapturePose, Intrinsics
     from flynerf.sim.camera import CameraRealism
-    from flynerf.sim.dataset import eval_sphere_poses, render_dataset
+    from flynerf.sim.dataset import render_dataset
     from flynerf.sim.world import render
 
     scene = _scene_of(dataclasses.asdict(v))
@@ -243,12 +271,7 @@ def _one(v: NerfVariant, out: Path, eval_views: int, size: tuple[int, int], rule
                 fr["transform_matrix"][2][3] += float(rng.normal(0, v.pose_noise_m))
             (Path(tmp) / "transforms.json").write_text(json.dumps(body))
         ds = load_dataset(tmp, holdout_every=0)
-        cfg = TrainConfig(seed=v.seed) if v.inner_share is None else TrainConfig(seed=v.seed, inner_share=v.inner_share)
-        if v.open_sky_margin_deg is not None:
-            cfg = with_open_sky(cfg, True, v.open_sky_margin_deg, v.far_ground_m)
-        if v.sky_profile:
-            cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, sky_profile=v.sky_profile))
-        tr = Trainer(ds, cfg, log=lambda m: None)
+        tr = Trainer(ds, v.recipe(), log=lambda m: None)
         tr.fit(steps=v.train_steps, progress=False)
     rows = []
     for k, pose in enumerate(eval_poses):
@@ -258,7 +281,7 @@ def _one(v: NerfVariant, out: Path, eval_views: int, size: tuple[int, int], rule
         p, s = psnr(pred, gt), ssim(pred, gt)
         rel = f"renders/{v.name}_{k:03d}.png"
         Image.fromarray((pred * 255 + 0.5).astype(np.uint8)).save(out / rel)
-        rows.append({"path": rel, "scene": v.scene, "nerf": v.name, "settings": dataclasses.asdict(v),
+        rows.append({"path": rel, "scene": v.scene, "nerf": v.name, "settings": dataclasses.asdict(v), "recipe": recipe(v.recipe()),
                      "pose": CapturePose.to_dict(pose), "psnr": round(p, 4), "ssim": round(s, 5),
                      "label": rule(p, s)})
     return rows

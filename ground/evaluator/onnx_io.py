@@ -86,29 +86,10 @@ class Scorer:
         self.card = json.loads(card.read_text()) if card.is_file() else {}
 
     @property
-    def open_sky_margin_deg(self) -> float | None:
-        """The horizon margin of the open sky its training NeRFs had (None: fog, or not known)."""
-        return self.card.get("open_sky_margin_deg")
-
-    @property
-    def far_ground_m(self) -> float | None:
-        """The far ground's distance its training NeRFs had (None: none, or not known)."""
-        return self.card.get("far_ground_m")
-
-    @property
-    def inner_share(self) -> float | None:
-        """The share of the grid its training NeRFs' box of interest took (cards from before the
-        share was recorded: the engine's default then, 0.5; None: mixed, or no card)."""
-        return self.card.get("inner_share", 0.5) if self.card else None
-
-    @property
-    def sky_profile(self) -> int | None:
-        """The sky profile's cells its training NeRFs had (``ModelConfig.sky_profile``; cards
-        that do not say: 0, from before the profile; None: mixed, or no card)."""
-        if not self.card:
-            return None
-        n = self.card.get("sky_profile", 0)
-        return None if n is None else int(n)
+    def recipe(self) -> dict | None:
+        """The recipe of the NeRFs whose renders it learned from, as dotted paths of a
+        ``TrainConfig`` (its card's ``nerf``; None: mixed, or no card says)."""
+        return self.card.get("nerf")
 
     def score(self, images, batch_size: int = 64) -> np.ndarray:
         """Probabilities (N,) that each image (N, H, W, 3; uint8 or float in [0, 1]) is high quality."""

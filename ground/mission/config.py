@@ -6,12 +6,21 @@ in ``docs/experiments/`` (one file per question).
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
+from flynerf.ground.nerf.model import ModelConfig
+from flynerf.ground.nerf.sampler import SamplerConfig
+from flynerf.ground.nerf.trainer import TrainConfig
 from flynerf.ground.planner.route import WITHIN
+from flynerf.ground.settings import replaced
 
-__all__ = ["MissionConfig", "PRESETS", "preset", "place"]
+__all__ = ["MissionConfig", "MISSION_NERF", "PRESETS", "preset", "place"]
+
+#: the mission's NeRF recipe: the engine's, with the region of interest given 0.85 of the grid
+#: (inner-share.md), the open sky with a 3-degree horizon margin and the far ground from 40 m
+#: (open-sky.md) and a sky profile of 8 cells (sky-profile.md)
+MISSION_NERF = TrainConfig(inner_share=0.85, model=ModelConfig(
+    sky_profile=8, sampler=SamplerConfig(open_sky=True, horizon_margin_deg=3.0, far_ground_m=40.0)))
 
 
 def _whole(name: str, v, lo: int, hi: int | None = None, what: str = "") -> None:
@@ -39,8 +48,9 @@ class MissionConfig:
     roi_hi: tuple[float, float, float] | None = None
     look_at: tuple[float, float, float] | None = None  #: candidates face it (default: the ROI centre)
     # NeRF (docs/experiments/training-budget.md, grid-resolution.md, inner-share.md, open-sky.md, sky-profile.md)
-    device: str = "cpu"
-    """where the station trains and renders: cpu, cuda or cuda:N"""
+    nerf: TrainConfig = MISSION_NERF
+    """the recipe every NeRF of the mission trains with (``--set nerf.model.sky_profile=8``); its
+    seed is the mission's, and its open sky and sky profile need a region of interest"""
     steps_I: int | None = 1000
     """flight I's training budget in steps (None: by time alone); steps, so that a seed's mission
     comes out the same on a quiet machine and a busy one"""
@@ -49,23 +59,7 @@ class MissionConfig:
     steps_II: int | None = 350
     """the first arm's budget in steps (every later arm trains as many); what 60 s used to buy"""
     train_s_II: float = 90.0  #: the first arm's time limit, s
-    nerf_res: int = 160
-    """the grid's vertices per axis at the end of its schedule; finer fitted the 40-view surveys no better"""
-    nerf_inner_share: float = 0.85
-    """the share of the grid's vertices, per axis, given to the region of interest; at 0.85 the 10%
-    PSNR rose 2.5 dB on all three demo scenes (0.5 is mip-NeRF 360's)"""
-    open_sky: bool = True
-    """with a region of interest: the sky above it and the horizon from the environment map, not
-    the grid; every arm 2-6 dB better than with the fog"""
-    horizon_margin_deg: float = 3.0
-    """with the open sky: how far under the horizon the environment map draws too, degrees"""
-    far_ground_m: float = 40.0
-    """with the open sky: the ground beyond this distance from the scene's centre is the far-ground
-    texture, m (inf: nowhere); the report's far distance"""
-    nerf_sky_profile: int = 8
-    """with the open sky: cells of the sky colour by elevation (0: none); what one capture saw of
-    the sky then holds all round"""
-    seed: int = 0
+    seed: int = 0  #: seeds the mission's NeRFs (their ``nerf.seed``) and what else it draws
     input_filter: bool = True
     """drop blurred / badly exposed frames before training (:mod:`flynerf.ground.inputfilter`)"""
     # candidates, quality map and filter (docs/experiments/coverage-weight.md, selection.md)
@@ -100,23 +94,15 @@ class MissionConfig:
     flight_timeout_s: float = 900.0
 
     def __post_init__(self):
+        if self.nerf.seed != TrainConfig().seed:
+            raise ValueError("nerf.seed: the mission's NeRFs take the mission's seed (--seed, or seed)")
         for name in ("steps_I", "steps_II"):
             v = getattr(self, name)
             if v is not None:
                 _whole(name, v, 1, what=" of steps >= 1, or None to train by time alone")
-        _whole("nerf_res", self.nerf_res, 16, 512, " of grid vertices per axis in [16, 512]")
-        p = self.nerf_sky_profile
-        if isinstance(p, bool) or not isinstance(p, int) or p < 0 or p == 1:
-            raise ValueError(f"nerf_sky_profile must be 0 (none) or a whole number of cells >= 2, got {p!r}")
-        if not 0.0 < self.nerf_inner_share < 1.0:
-            raise ValueError(f"nerf_inner_share must lie strictly between 0 and 1 (a share of the grid), "
-                             f"got {self.nerf_inner_share!r}")
         for name in ("train_s_I", "train_s_II"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be a positive number of seconds, got {getattr(self, name)!r}")
-        _within("horizon_margin_deg", self.horizon_margin_deg, 0.0, 90.0, " degrees", open_hi=True)
-        if not self.far_ground_m > 0:
-            raise ValueError(f"far_ground_m must be > 0 metres (inf: off), got {self.far_ground_m}")
         _within("coverage_weight", self.coverage_weight, 0.0, 1.0, " (0 = the evaluator alone)")
         if self.selection not in WITHIN:
             raise ValueError(f"selection must be one of {', '.join(map(repr, WITHIN))}, got {self.selection!r}")
@@ -138,9 +124,10 @@ PRESETS = {
 
 
 def preset(name: str, **overrides) -> MissionConfig:
+    """The ``name`` preset with ``overrides`` (a dict for a nested config changes its fields)."""
     if name not in PRESETS:
         raise ValueError(f"unknown quality preset {name!r}: choose from {', '.join(PRESETS)}")
-    return dataclasses.replace(MissionConfig(), **{**PRESETS[name], **overrides})
+    return replaced(MissionConfig(), {**PRESETS[name], **overrides})
 
 
 def place(geofence=None, roi=None, look_at=None) -> dict:

@@ -13,14 +13,12 @@ stages while the drone flies the plan and after flight II, and a section to the 
 
 from __future__ import annotations
 
-import logging
 import threading
 import time
 from pathlib import Path
 from typing import Callable, Protocol
 
 import numpy as np
-from plyfile import PlyData
 
 from flynerf.ground.nerf.data import load_dataset
 from flynerf.ground.nerf.export import mesh, point_cloud, write_mesh, write_point_cloud
@@ -30,18 +28,16 @@ from flynerf.ground.planner import (CandidateConfig, Candidates, LowRegions, Occ
                                     score_candidates, write_qgc_plan)
 from flynerf.ground.planner.coverage import CoverageConfig, ViewCoverage
 from flynerf.ground.plansend import make_plan, send_plan
-from flynerf.shared.states import FLIGHT_ENDED, DroneState
 
 from . import datasets
 from .config import MissionConfig
-from .nerf import evaluator_notes, train_config, train_run
+from .nerf import evaluator_notes, recipe, train_config, train_run
 from .report import ReportSection, write_report
+from .drone import DroneLink
 from .stages import MissionError, MissionStopped, StageRunner
+from .view import show_stage
 
 __all__ = ["Mission", "MissionError", "MissionStopped", "MissionExtension"]
-
-log = logging.getLogger(__name__)
-
 
 class MissionExtension(Protocol):
     """Stages a mission runs beside its own (the held-out evaluation and baselines in simulation)."""
@@ -75,7 +71,9 @@ class Mission:
         self.say = say
         self.view = view
         self.extensions = tuple(extensions)
-        self.stage = StageRunner(self.out, say, stop, compute_lock, on_done=self._show)
+        self.stage = StageRunner(self.out, say, stop, compute_lock,
+                                 on_done=lambda name: show_stage(view, self.out, name, cfg.threshold))
+        self.drone = DroneLink(ingest, cfg.drone_id, self.stage.stop, say)
         self.arms: list[str] = []  #: stages that train from flight I's model, in the order they ran
         self._intrinsics = None
 
@@ -95,8 +93,8 @@ class Mission:
 
     def run(self) -> dict:
         c = self.cfg
-        resolve_device(c.device)  # a station told to train on a GPU it lacks says so before the flight
-        self.stage("flight_I", lambda: self._wait_flight(c.survey_flight), drone=True)
+        resolve_device(c.nerf.device)  # a station told to train on a GPU it lacks says so before the flight
+        self.stage("flight_I", lambda: self.drone.wait_flight(c.survey_flight, c.flight_timeout_s), drone=True)
         self.stage("train_I", lambda: self._train("I", self.training_set("I", [c.survey_flight]), c.train_s_I, c.steps_I),
                    checkpoints=True)
         self.stage("candidates", self._candidates)
@@ -106,7 +104,7 @@ class Mission:
         self.stage("send", self._send, drone=True)
         for ext in self.extensions:
             ext.while_flying(self)
-        self.stage("flight_II", lambda: self._wait_flight(c.plan_id), drone=True)
+        self.stage("flight_II", lambda: self.drone.wait_flight(c.plan_id, c.flight_timeout_s), drone=True)
         self.train_arm("train_II", "II", lambda: (self.training_set("II", [c.survey_flight, c.plan_id]), {}))
         for ext in self.extensions:
             ext.after_training(self)
@@ -124,7 +122,7 @@ class Mission:
 
     def open_sky(self) -> bool:
         """Whether the NeRFs draw the sky from the environment map (needs a region of interest)."""
-        return bool(self.cfg.open_sky and self.roi() is not None)
+        return bool(self.cfg.nerf.model.sampler.open_sky and self.roi() is not None)
 
     def training_set(self, name: str, flights: list[str], extra: Path | None = None) -> Path:
         """``train/<name>/`` over ingested flights (and an extra folder of frames)."""
@@ -162,7 +160,7 @@ class Mission:
         return self.stage(stage, fn, checkpoints=True)
 
     def model(self, name: str):
-        return load_run(self.out / "runs" / name, self.cfg.device)[0]
+        return load_run(self.out / "runs" / name, self.cfg.nerf.device)[0]
 
     def intrinsics(self):
         """The camera of flight I (every render of the mission uses it)."""
@@ -181,60 +179,6 @@ class Mission:
 
     def quality(self) -> QualityMap:
         return QualityMap.load(self.out / "quality")
-
-    # -- the drone
-
-    def _need_link(self, what: str):
-        if self.ingest is None:
-            raise MissionError(f"{what} needs the drone link (ground session), and none was given")
-
-    def _wait_flight(self, flight_id: str) -> dict:
-        self._need_link(f"waiting for flight {flight_id}")
-        cfg, ing = self.cfg, self.ingest
-        deadline = time.monotonic() + cfg.flight_timeout_s
-        last_note = 0.0
-        while time.monotonic() < deadline:
-            if self.stop.is_set():
-                raise MissionStopped(f"stopped while waiting for flight {flight_id}")
-            st = ing.statuses.get(cfg.drone_id)
-            if st is not None and st.flight_id == flight_id and st.state in FLIGHT_ENDED:
-                n = ing.frames(cfg.drone_id, flight_id)
-                if n == st.last_seq + 1 and not ing.missing().get((cfg.drone_id, flight_id)):
-                    ing.flush()
-                    if st.state == DroneState.ABORTED:
-                        self.say(f"flight {flight_id} aborted on the drone: {st.message}")
-                    if n == 0:
-                        raise MissionError(f"flight {flight_id} brought no frames ({st.state}: {st.message})")
-                    return {"frames": n, "drone_state": st.state.value, "drone_message": st.message}
-            if time.monotonic() - last_note > 5:
-                n = ing.frames(cfg.drone_id, flight_id)
-                self.say(f"  waiting for flight {flight_id}: drone {st.state if st else 'not heard yet'}, "
-                         f"{n} frames in")
-                last_note = time.monotonic()
-            time.sleep(0.2)
-        raise MissionError(f"flight {flight_id} did not finish within {cfg.flight_timeout_s:.0f} s")
-
-    def _telemetry(self, wait_s: float, ok: Callable = lambda t: True):
-        deadline = time.monotonic() + wait_s
-        while True:
-            t = self.ingest.telemetry.get(self.cfg.drone_id) if self.ingest is not None else None
-            if t is not None and ok(t):
-                return t
-            if time.monotonic() > deadline:
-                return None
-            time.sleep(0.1)
-
-    def _start_position(self) -> np.ndarray:
-        """Where the drone is (its telemetry); on the ground, the point above it at the
-        minimum altitude, since it takes off straight up."""
-        self._need_link("planning from the drone's position")
-        t = self._telemetry(15)
-        if t is None:
-            raise MissionError(f"no telemetry from {self.cfg.drone_id} within 15 s: cannot plan from its position")
-        p = np.array(t.position_m, float)
-        if not t.in_air:
-            p[2] = max(p[2], self.cfg.min_alt_m)
-        return p
 
     # -- the stages
 
@@ -268,11 +212,11 @@ class Mission:
         q = score_candidates(model, self.scorer, Candidates.load(self.out), self.intrinsics(), self.out / "quality",
                              progress=lambda i, n: self.say(f"  rendered {i}/{n} candidates") if i % 50 == 0 else None,
                              coverage=coverage, coverage_weight=w)
-        card = {k: getattr(self.scorer, k, None) for k in ("open_sky_margin_deg", "far_ground_m", "inner_share", "sky_profile")}
-        for line in evaluator_notes(self.cfg, self.open_sky(), self.roi() is not None, *card.values()):
+        notes = evaluator_notes(recipe(train_config(self.cfg, self.open_sky())), getattr(self.scorer, "recipe", None),
+                                self.roi() is not None)
+        for line in notes:
             self.say(f"  note: {line}")
-        out = {"scored": len(q), "low": int((q.quality < self.cfg.threshold).sum()),
-               **{f"evaluator_{k}": v for k, v in card.items()},
+        out = {"scored": len(q), "low": int((q.quality < self.cfg.threshold).sum()), "evaluator_notes": notes,
                "mean_probability": float(np.mean(q.probability)) if len(q) else None, "coverage_weight": w}
         if q.coverage is not None and len(q):
             out["mean_coverage"] = round(float(np.mean(q.coverage)), 4)
@@ -288,12 +232,12 @@ class Mission:
     def _plan(self) -> dict:
         c = self.cfg
         try:
-            p = plan(self.quality(), LowRegions.load(self.out), OccupancyMap.load(self.out), self._start_position(),
+            p = plan(self.quality(), LowRegions.load(self.out), OccupancyMap.load(self.out), self.drone.start_position(c.min_alt_m),
                      self.captured_positions([c.survey_flight]), c)
         except PlanError as e:
             raise MissionError(str(e)) from None
         p.save(self.out)
-        t = self._telemetry(5.0, lambda t: t.origin_lla is not None)
+        t = self.drone.telemetry(5.0, lambda t: t.origin_lla is not None)
         origin = tuple(t.origin_lla) if t is not None else None
         if origin is not None:
             write_qgc_plan(self.out / "plan.plan", list(p.poses), origin, c.speed_mps, geofence=[c.geofence_lo, c.geofence_hi])
@@ -304,7 +248,7 @@ class Mission:
                 "origin_lla": list(origin) if origin is not None else None, **{k: s[k] for k in list(s)[4:]}}
 
     def _send(self) -> dict:
-        self._need_link("sending the plan")
+        self.drone.need("sending the plan")
         c = self.cfg
         plan_ = make_plan(c.drone_id, c.plan_id, c.plan_seq, c.station_id, list(Plan.load(self.out).poses), c.speed_mps,
                           key=self.plan_key)
@@ -327,23 +271,3 @@ class Mission:
         except ValueError as e:
             res["mesh_error"] = str(e)
         return res
-
-    def _show(self, name: str) -> None:
-        """Put what stage ``name`` made on disk into the live view, if there is one."""
-        if self.view is None:
-            return
-        try:
-            if name == "filter":
-                q, low = self.quality(), LowRegions.load(self.out)
-                self.view.quality(q.candidates.positions, q.quality, self.cfg.threshold, low.low, low.outlier)
-            elif name == "plan":
-                p = Plan.load(self.out)
-                self.view.plan(p.start.tolist(), list(p.poses))
-            elif name == "exports":
-                for model in ("I", "II"):
-                    v = PlyData.read(str(self.out / f"pointcloud_{model}.ply"))["vertex"]
-                    self.view.point_cloud(model, np.stack([v["x"], v["y"], v["z"]], 1),
-                                          np.stack([v["red"], v["green"], v["blue"]], 1).astype(np.uint8))
-            self.view.note(f"stage {name} done")
-        except (OSError, KeyError, ValueError) as e:  # the view must never stop the mission
-            log.warning("live view: %s: %s", name, e)

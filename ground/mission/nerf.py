@@ -3,31 +3,29 @@ where that recipe differs from the one the evaluator learned from."""
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
 
 from flynerf.ground.nerf.data import load_dataset
-from flynerf.ground.nerf.trainer import TrainConfig, Trainer, resume, warm_start, with_grid_res, with_open_sky
+from flynerf.ground.nerf.trainer import RECIPE_SKIP, TrainConfig, Trainer, recipe, resume, warm_start
+from flynerf.ground.settings import config_diff, replaced
 
 from .config import MissionConfig
 
-__all__ = ["sky_cells", "train_config", "train_run", "evaluator_notes"]
-
-
-def sky_cells(cfg: MissionConfig, open_sky: bool) -> int:
-    """The sky profile's cells of the mission's NeRFs: ``nerf_sky_profile`` with the open sky, none without."""
-    return cfg.nerf_sky_profile if open_sky else 0
+__all__ = ["train_config", "recipe", "train_run", "evaluator_notes"]
+#: what the open sky holds: nothing where it is off
+_SKY = ("model.sampler.horizon_margin_deg", "model.sampler.sky_from_horizon", "model.sampler.far_ground_m",
+        "model.sampler.ground_z_m", "model.sky_profile")
 
 
 def train_config(cfg: MissionConfig, open_sky: bool) -> TrainConfig:
-    """The NeRF recipe every arm of a mission trains with (``open_sky``: it has a region of interest)."""
-    tc = with_open_sky(TrainConfig(seed=cfg.seed, device=cfg.device, inner_share=cfg.nerf_inner_share),
-                       open_sky, cfg.horizon_margin_deg, cfg.far_ground_m)
-    tc = with_grid_res(tc, cfg.nerf_res)
-    return dataclasses.replace(tc, model=dataclasses.replace(tc.model, sky_profile=sky_cells(cfg, open_sky)))
+    """The NeRF recipe every arm of a mission trains with: ``cfg.nerf`` with the mission's seed,
+    its open sky and sky profile off unless ``open_sky`` (the mission has a region of interest)."""
+    tc = replaced(cfg.nerf, {"seed": cfg.seed})
+    if not open_sky:
+        tc = replaced(tc, {"model": {"sky_profile": 0, "sampler": {"open_sky": False}}})
+    return tc
 
 
 def train_run(run: Path, data: Path, tc: TrainConfig, seconds: float | None = None, steps: int | None = None,
@@ -50,28 +48,17 @@ def train_run(run: Path, data: Path, tc: TrainConfig, seconds: float | None = No
     return info, len(ds.train_idx)
 
 
-def evaluator_notes(cfg: MissionConfig, open_sky: bool, has_roi: bool, sky: float | None, ground: float | None,
-                    share: float | None, profile: int | None = None) -> list[str]:
-    """Where the renders the evaluator learned from (its card's open-sky margin, far ground,
-    box share and sky profile; None: none, mixed or not known) differ from those of a mission
-    with ``cfg`` whose NeRFs have the open sky or not (``open_sky``): one line each, with the
-    setting that would render what it learned."""
+def evaluator_notes(mine: dict, theirs: dict | None, has_roi: bool) -> list[str]:
+    """Where the recipe of the NeRFs the evaluator learned from (``theirs``, its card's; None: not
+    known or mixed) differs from this mission's (``mine``): one line each, with the setting that
+    would render what it learned. What the open sky holds is compared only where both have it."""
+    if theirs is None:
+        return []
+    skip = RECIPE_SKIP + (_SKY if not (mine.get("model.sampler.open_sky") and theirs.get("model.sampler.open_sky")) else ())
     out = []
-    if (sky is not None) != open_sky:
-        out.append(f"the evaluator learned from renders {'with' if sky is not None else 'without'} the open sky, "
-                   f"this mission's NeRF has it {'on' if open_sky else 'off'}"
-                   + (" (--set open_sky=true renders what it learned)" if sky is not None and has_roi else
-                      " (--set open_sky=false renders what it learned)" if sky is None else ""))
-    mine = cfg.far_ground_m if np.isfinite(cfg.far_ground_m) else None
-    if sky is not None and open_sky and ground != mine:
-        say_m = lambda m: "off" if m is None else f"at {m:g} m"  # noqa: E731
-        out.append(f"the evaluator learned from renders with the far ground {say_m(ground)}, this mission's is {say_m(mine)}")
-    if share is not None and abs(share - cfg.nerf_inner_share) > 1e-9:
-        out.append(f"the evaluator learned from NeRFs whose box of interest took {share:g} of the grid, this mission's "
-                   f"takes {cfg.nerf_inner_share:g} (--set nerf_inner_share={share:g} renders what it learned)")
-    mine = sky_cells(cfg, open_sky)
-    if profile is not None and sky is not None and open_sky and profile != mine:
-        say_p = lambda n: f"a sky profile of {n} cells" if n else "no sky profile"  # noqa: E731
-        out.append(f"the evaluator learned from NeRFs with {say_p(profile)}, this mission's have {say_p(mine)} "
-                   f"(--set nerf_sky_profile={profile} renders what it learned)")
+    for path, a, b in config_diff(theirs, mine, skip):
+        hint = f"--set nerf.{path}={'none' if a is None else ','.join(map(str, a)) if isinstance(a, list) else a}"
+        if path == "model.sampler.open_sky" and not has_roi:
+            hint += ", with a region of interest"
+        out.append(f"the evaluator learned from NeRFs with nerf.{path}={a}, this mission's have {b} ({hint} renders what it learned)")
     return out

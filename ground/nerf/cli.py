@@ -9,6 +9,9 @@ from pathlib import Path
 
 from flynerf.shared.cliargs import image_size
 
+# Each command imports what it runs inside itself (torch, onnxruntime, Zenoh, MAVSDK, the simulator):
+# ``--help`` and every other command load none of it.
+
 __all__ = ["main"]
 
 
@@ -35,31 +38,36 @@ def load_data(a):
 
 
 def train_config(a):
+    """The TrainConfig of the command line: ``--recipe``, the flags, then ``--set nerf.PATH=VALUE``."""
+    from flynerf.ground.settings import SettingsError, parse_sets, replaced
+
+    from .trainer import TrainConfig
+
+    flip = {"auto": None, "on": True, "off": False}
+    try:
+        cfg = TrainConfig()
+        if a.recipe == "mission":
+            from flynerf.ground.mission.config import MISSION_NERF
+
+            cfg = MISSION_NERF
+        cfg = replaced(cfg, {"device": a.device, "seed": a.seed, "mixed_precision": flip[a.mixed_precision],
+                             "rays_per_step": a.rays_per_step,
+                             **({} if a.distortion is None else {"distortion": a.distortion}),
+                             "model": {"pose_refine": a.pose_refine, "antialias": flip[a.antialias],
+                                       **({} if a.sh_degree is None else {"field": {"sh_degree": a.sh_degree}})}})
+        (sets,) = parse_sets(a.set, _recipe_root())
+        return replaced(cfg, sets.get("nerf", {}), at="nerf.")
+    except (SettingsError, ValueError) as e:
+        raise SystemExit(f"flynerf: {e}") from None
+
+
+def _recipe_root():
+    """--set's root for the NeRF commands: its paths read ``nerf.PATH``, as the mission's do."""
     import dataclasses
 
-    from .trainer import TrainConfig, with_open_sky
+    from .trainer import TrainConfig
 
-    if a.rays_per_step is not None and a.rays_per_step < 1:
-        raise SystemExit(f"--rays-per-step must be at least 1, got {a.rays_per_step}")
-    amp = {"auto": None, "on": True, "off": False}[a.mixed_precision]
-    cfg = TrainConfig(device=a.device, seed=a.seed, mixed_precision=amp, rays_per_step=a.rays_per_step)
-    if a.distortion is not None:
-        if a.distortion < 0:
-            raise SystemExit(f"--distortion must be >= 0, got {a.distortion}")
-        cfg = dataclasses.replace(cfg, distortion=a.distortion)
-    model = dataclasses.replace(cfg.model, pose_refine=a.pose_refine,
-                                antialias={"auto": None, "on": True, "off": False}[a.antialias])
-    if a.sh_degree is not None:
-        model = dataclasses.replace(model, field=dataclasses.replace(model.field, sh_degree=a.sh_degree))
-    if a.far_ground is not None and not a.far_ground > 0:
-        raise SystemExit(f"--far-ground takes a distance > 0 (world units), got {a.far_ground}")
-    if not 0.0 < a.inner_share < 1.0:
-        raise SystemExit(f"--inner-share takes a share of the grid strictly between 0 and 1, got {a.inner_share}")
-    if a.sky_profile < 0 or a.sky_profile == 1:
-        raise SystemExit(f"--sky-profile takes 0 (none) or a number of cells >= 2, got {a.sky_profile}")
-    model = dataclasses.replace(model, sky_profile=a.sky_profile)
-    return with_open_sky(dataclasses.replace(cfg, model=model, inner_share=a.inner_share),
-                         {"auto": None, "on": True, "off": False}[a.open_sky], far_ground_m=a.far_ground)
+    return dataclasses.make_dataclass("Recipe", [("nerf", TrainConfig, dataclasses.field(default=TrainConfig()))], frozen=True)
 
 
 def add_train_args(p: argparse.ArgumentParser) -> None:
@@ -78,19 +86,12 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
                         "(auto: on for objects, off for scenes)")
     p.add_argument("--distortion", type=float, default=None,
                    help="weight of the distortion loss (mip-NeRF 360's; default: TrainConfig's)")
-    p.add_argument("--open-sky", nargs="?", const="on", choices=("auto", "on", "off"), default="auto",
-                   help="unbounded z-up scene: only sky outside the box of interest above its top or the horizon "
-                        "(the environment map shows it); for drone captures with scene bounds. auto: on for "
-                        "captures without a box whose cameras stand upright in a z-up frame")
-    p.add_argument("--far-ground", type=float, default=None, metavar="M",
-                   help="with the open sky: the ground plane z = 0 farther than M (world units) from the box's centre "
-                        "is a learned far-ground texture, not grid (default: off)")
-    p.add_argument("--inner-share", type=float, default=0.5, metavar="S",
-                   help="unbounded scene: the share of the grid, along each axis, given to the box of interest "
-                        "(the contracted world beyond it gets the rest; default 0.5)")
-    p.add_argument("--sky-profile", type=int, default=0, metavar="N",
-                   help="with the open sky: N cells of a learned sky colour by elevation alone, above the horizon, "
-                        "added to the environment map (carries a sky seen one way to every azimuth; default 0: none)")
+    p.add_argument("--recipe", choices=("engine", "mission"), default="engine",
+                   help="start from the engine's defaults or from the mission's NeRF recipe (a drone survey in a "
+                        "z-up frame with scene bounds: the open sky, far ground, box share and sky profile)")
+    p.add_argument("--set", action="append", default=[], metavar="nerf.PATH=VALUE",
+                   help="any training setting, e.g. nerf.model.sampler.open_sky=true, nerf.inner_share=0.85, "
+                        "nerf.model.sky_profile=8, nerf.model.sampler.far_ground_m=40")
 
 
 def _setup(device: str) -> None:

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+from PIL import Image
 
 from flynerf.shared import geometry
 from flynerf.shared.messages import Intrinsics
@@ -138,8 +139,6 @@ def _resolve_image(root: Path, file_path: str) -> Path:
 
 
 def _load_image(path: Path, size: tuple[int, int] | None, background: np.ndarray | None) -> np.ndarray:
-    from PIL import Image
-
     with Image.open(path) as im:
         has_alpha = im.mode in ("RGBA", "LA") or (im.mode == "P" and "transparency" in im.info)
         im = im.convert("RGBA" if has_alpha else "RGB")
@@ -154,8 +153,6 @@ def _load_image(path: Path, size: tuple[int, int] | None, background: np.ndarray
 
 def _load_mask(path: Path, image_wh: tuple[int, int], size: tuple[int, int], where: str) -> np.ndarray:
     """A nerfstudio mask (single channel, the image's size; 0 = ignore) as bool (H, W) at ``size``."""
-    from PIL import Image
-
     try:
         with Image.open(path) as im:
             if im.size != image_wh:
@@ -241,8 +238,6 @@ def load_dataset(path: str | Path, downscale: float = 1.0, max_size: int | None 
         top = body
     else:
         raise DatasetError(f"{root} holds no transforms.json nor transforms_train.json")
-    from PIL import Image
-
     checked: list[_Frame] = []  # every frame checked (and its image's size read) before any image is loaded
     for i, (s, f, body) in enumerate(items):
         where = f"{root} frame {i}"

@@ -17,9 +17,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from plyfile import PlyData, PlyElement
+from skimage.measure import marching_cubes
 
 from .data import NerfDataset
 from .model import NerfModel
+from .rays import image_rays
 from .render import render_view
 from .sh import C0
 
@@ -33,8 +36,6 @@ def point_cloud(model: NerfModel, ds: NerfDataset, max_points: int = 200_000, mi
     pts, cols = [], []
     for i in idx:
         v = render_view(model, ds.cam2world[i], ds.intrinsics[i])
-        from .rays import image_rays
-
         o, d = image_rays(ds.cam2world[i], ds.intrinsics[i])
         ok = v.acc.reshape(-1) > min_acc
         p = o[ok] + d[ok] * v.depth.reshape(-1, 1)[ok]
@@ -54,8 +55,6 @@ def point_cloud(model: NerfModel, ds: NerfDataset, max_points: int = 200_000, mi
 @torch.no_grad()
 def mesh(model: NerfModel, level_alpha: float = 0.5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(vertices (V, 3) world, faces (F, 3), colours (V, 3) uint8) by marching cubes."""
-    from skimage.measure import marching_cubes
-
     f = model.field
     sigma = f.vertex_density().cpu().numpy()
     r = f.res
@@ -79,8 +78,6 @@ def mesh(model: NerfModel, level_alpha: float = 0.5) -> tuple[np.ndarray, np.nda
 
 
 def write_point_cloud(path: Path, points: np.ndarray, colours: np.ndarray) -> None:
-    from plyfile import PlyData, PlyElement
-
     v = np.empty(len(points), dtype=[("x", "f4"), ("y", "f4"), ("z", "f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1")])
     v["x"], v["y"], v["z"] = points.T
     v["red"], v["green"], v["blue"] = colours.T
@@ -89,8 +86,6 @@ def write_point_cloud(path: Path, points: np.ndarray, colours: np.ndarray) -> No
 
 
 def write_mesh(path: Path, verts: np.ndarray, faces: np.ndarray, colours: np.ndarray) -> None:
-    from plyfile import PlyData, PlyElement
-
     v = np.empty(len(verts), dtype=[("x", "f4"), ("y", "f4"), ("z", "f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1")])
     v["x"], v["y"], v["z"] = verts.T
     v["red"], v["green"], v["blue"] = colours.T

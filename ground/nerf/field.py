@@ -25,6 +25,8 @@ import torch.nn.functional as F
 from .grid import corner_indices
 from .sh import n_coeffs, sh_basis
 
+# The numba kernels (:mod:`._kernels`, compiled on first use) are imported where the CPU backend runs.
+
 __all__ = ["FieldConfig", "GridField", "GradSink", "contract", "resolve_backend"]
 
 
@@ -97,6 +99,18 @@ class FieldConfig:
     """added to the raw density before softplus: small initial density everywhere"""
     backend: str = "auto"
     """'numba' (fused CPU kernels), 'torch' (embedding_bag; any device), or 'auto' (numba on CPU)"""
+
+    def __post_init__(self):
+        r = self.res_schedule
+        if not r or any(isinstance(v, bool) or not isinstance(v, int) or not 4 <= v <= 512 for v in r) \
+                or list(r) != sorted(r):
+            raise ValueError(f"res_schedule must be whole numbers of vertices per axis in [4, 512], coarse to fine, got {r!r}")
+        if any(not 0.0 < f < 1.0 for f in self.upsample_at) or list(self.upsample_at) != sorted(self.upsample_at):
+            raise ValueError(f"upsample_at must be increasing fractions of the budget in (0, 1), got {self.upsample_at!r}")
+        if isinstance(self.sh_degree, bool) or self.sh_degree not in (0, 1, 2, 3):
+            raise ValueError(f"sh_degree must be 0, 1, 2 or 3, got {self.sh_degree!r}")
+        if self.backend not in ("auto", "numba", "torch"):
+            raise ValueError(f"backend must be 'auto', 'numba' or 'torch', got {self.backend!r}")
 
 
 def contract(x: torch.Tensor, inner: float = 1.0) -> torch.Tensor:

@@ -29,9 +29,12 @@ import numpy as np
 import torch
 
 from .field import FieldConfig, GridField, contract
-from .sampler import OccupancyGrid, SamplerConfig, far_ground as far_ground_rays, sample_rays, step_size
+from .sampler import OccupancyGrid, SamplerConfig, ray_box, sample_rays, step_size
+from .sampler import far_ground as far_ground_rays
 from .sh import sh_basis
 from .volume import composite, composite_transmittance, distortion
+
+# The numba kernels (:mod:`._kernels`, compiled on first use) are imported where the CPU backend runs.
 
 __all__ = ["SceneNorm", "ModelConfig", "NerfModel", "RenderResult"]
 
@@ -114,11 +117,11 @@ class ModelConfig:
     the profile carries what a few views saw of it to every azimuth, where the degree-3
     harmonics of the map, fitted to the directions the views looked in, say anything at all
     (a survey's downward views see the sky near the horizon only at the top of a few frames).
-    The mission uses 8 (:attr:`flynerf.ground.mission.config.MissionConfig.nerf_sky_profile`,
-    where it is measured): 32 cells were as good where the sky was seen widely and worse where
-    a survey saw a thin band of it (courtyard: 5 cells trained, the rest left at zero beside
-    them); the harmonics held down by an L2 penalty of 1e-3, so that the profile took the
-    whole sky, cost courtyard's flight I 2.6 dB (the map also draws the band under the horizon)."""
+    The mission uses 8 (``MissionConfig.nerf``; docs/experiments/sky-profile.md): 32 cells were
+    as good where the sky was seen widely and worse where a survey saw a thin band of it
+    (courtyard: 5 cells trained, the rest left at zero beside them); the harmonics held down by
+    an L2 penalty of 1e-3, so that the profile took the whole sky, cost courtyard's flight I
+    2.6 dB (the map also draws the band under the horizon)."""
     antialias: bool | None = None
     """adaptive anti-aliasing (None = by the training preset: on for objects, off for scenes):
     at high-contrast pixels (:func:`.rays.contrast_edges` of the training image, or of the first
@@ -137,6 +140,13 @@ class ModelConfig:
     antialias_contrast: float = 0.2
     """colour span in a 3x3 neighbourhood above which a pixel is anti-aliased (totem: 20 % of
     the training pixels)"""
+
+    def __post_init__(self):
+        p = self.sky_profile
+        if isinstance(p, bool) or not isinstance(p, int) or p < 0 or p == 1:
+            raise ValueError(f"sky_profile must be 0 (none) or a whole number of cells >= 2, got {p!r}")
+        if self.antialias_rays not in (2, 3, 4, 8):
+            raise ValueError(f"antialias_rays must be 2, 3, 4 or 8, got {self.antialias_rays!r}")
 
 
 @dataclass
@@ -264,8 +274,6 @@ class NerfModel(torch.nn.Module):
         """Inference on the numba backend: one fused pass per ray with early termination
         (the same samples and formulas as :meth:`forward` without per-image terms)."""
         from . import _kernels
-        from .sampler import ray_box
-
         o = self.norm.to_norm(o_world).contiguous()
         d = d_world.contiguous()
         f, occ, sc = self.field, self.occupancy, self.cfg.sampler
@@ -320,8 +328,6 @@ class NerfModel(torch.nn.Module):
         w = composite(sigma, delta, rid, n)
         dist = None
         if torch.is_grad_enabled():
-            from .sampler import ray_box
-
             t0, t1 = ray_box(o, d, self.norm.extent)
             dist = distortion(w, t, delta, rid, n, (t < t1[rid]) & (t1 > t0.clamp(min=self.cfg.sampler.near))[rid])
         dev = o.device
@@ -365,8 +371,6 @@ class _FusedRender(torch.autograd.Function):
     @staticmethod
     def forward(ctx, o, d, u, density, colour, model):
         from . import _kernels
-        from .sampler import ray_box
-
         f, occ, sc, norm = model.field, model.occupancy, model.cfg.sampler, model.norm
         o, d = o.contiguous(), d.contiguous()
         t0, t1 = ray_box(o, d, norm.extent)

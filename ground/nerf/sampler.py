@@ -19,6 +19,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+# The numba kernels (:mod:`._kernels`, compiled on first use) are imported where the CPU backend runs.
+
 __all__ = ["SamplerConfig", "Samples", "OccupancyGrid", "sample_rays", "ray_box", "far_ground", "step_size"]
 
 
@@ -65,7 +67,7 @@ class SamplerConfig:
     horizon_margin_deg: float = 0.0
     """with ``open_sky`` and ``sky_from_horizon``: the environment map also draws rays that
     leave the box descending by less than this many degrees. For a drone's views (the mission
-    sets 3: ``MissionConfig.horizon_margin_deg``) they reach the ground far away (from 2 m up,
+    sets 3: ``MissionConfig.nerf``) they reach the ground far away (from 2 m up,
     38 m; from 10 m, 190 m), where a view's position hardly changes what it shows; painted on
     the contracted grid instead, the band under the horizon came out grey fog wherever no
     training view had stood (the simulator's scenes, whose ground ends 60 m
@@ -101,12 +103,14 @@ class SamplerConfig:
     13.92 (its sky, which flight I barely sees, had learnt its colour from the band under the
     horizon). Wrong for anything that stands out there (it is drawn flat on the ground) and
     for a ground that is not level. inf (off) by default; the mission sets it
-    (``MissionConfig.far_ground_m``)."""
+    (``MissionConfig.nerf``)."""
     ground_z_m: float = 0.0
     """the ground plane's height for ``far_ground_m`` (world units; a drone's local ENU frame
     starts on the ground)"""
 
     def __post_init__(self):
+        if not 0.0 <= self.horizon_margin_deg < 90.0:
+            raise ValueError(f"horizon_margin_deg must lie in [0, 90) degrees, got {self.horizon_margin_deg}")
         if not self.far_ground_m > 0:
             raise ValueError(f"far_ground_m must be > 0 (inf: off), got {self.far_ground_m}")
         if not math.isfinite(self.ground_z_m):

@@ -15,6 +15,8 @@ import os
 import shutil
 from pathlib import Path
 
+# The simulator (the ``[sim]`` extra) is imported only when a dataset names a simulated scene.
+
 __all__ = ["resolve_dataset", "cache_dir"]
 
 

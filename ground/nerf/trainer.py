@@ -13,12 +13,13 @@ import math
 import os
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from flynerf.ground.settings import flatten
 from flynerf.shared import geometry
 
 from .carve import carve_vertices, carved_cells
@@ -29,7 +30,7 @@ from .optim import GridAdam
 from .rays import contrast_edges, image_rays, subpixel_rays
 from .sampler import SamplerConfig
 
-__all__ = ["TrainConfig", "Trainer", "apply_preset", "resolve_device", "rays_per_step_for", "with_open_sky", "upright_z_up", "scene_norm_for", "save_run", "load_run", "resume", "warm_start"]
+__all__ = ["TrainConfig", "Trainer", "apply_preset", "resolve_device", "rays_per_step_for", "recipe", "RECIPE_SKIP", "upright_z_up", "scene_norm_for", "save_run", "load_run", "resume", "warm_start"]
 
 
 @dataclass(frozen=True)
@@ -86,6 +87,26 @@ class TrainConfig:
     """'auto': the object preset for datasets that declare a background, else 'scene';
     'object' / 'scene' force one; 'none' uses these fields as they are"""
 
+    def __post_init__(self):
+        if not 0.0 < self.inner_share < 1.0:
+            raise ValueError(f"inner_share must lie strictly between 0 and 1 (a share of the grid), got {self.inner_share!r}")
+        if self.rays_per_step is not None and self.rays_per_step < 1:
+            raise ValueError(f"rays_per_step must be at least 1, got {self.rays_per_step}")
+        if self.distortion is not None and not self.distortion >= 0:
+            raise ValueError(f"distortion must be >= 0 (0: off), got {self.distortion}")
+        if self.preset not in ("auto", "object", "scene", "none"):
+            raise ValueError(f"preset must be auto, object, scene or none, got {self.preset!r}")
+
+
+#: what says where and how fast a NeRF trains, not what it is
+RECIPE_SKIP = ("seed", "device", "rays_per_step", "mixed_precision", "model.field.backend")
+
+
+def recipe(cfg: TrainConfig) -> dict:
+    """A NeRF recipe as dotted paths (``model.sky_profile``: :func:`flynerf.ground.settings.flatten`),
+    less :data:`RECIPE_SKIP`: what an evaluator's card records and a mission compares with."""
+    return {k: v for k, v in flatten(cfg).items() if k not in RECIPE_SKIP}
+
 
 def apply_preset(cfg: TrainConfig, ds: NerfDataset) -> TrainConfig:
     """Settings by kind of capture, chosen on measurements (2-core CPU, 180 s):
@@ -133,8 +154,6 @@ def apply_preset(cfg: TrainConfig, ds: NerfDataset) -> TrainConfig:
         return cfg
     if kind == "auto":
         kind = "object" if ds.background is not None else "scene"
-    if kind not in ("object", "scene"):
-        raise ValueError(f"preset must be auto, object, scene or none, got {cfg.preset!r}")
     step, tv_d, tv_c, dist = (1.0, 0.0, 0.0, 0.01) if kind == "object" else (2.0, 0.02, 0.005, 0.0)
     if kind == "scene" and ds.background is None:  # contracted: the step stays 2 voxels of a half-grid box
         step *= cfg.inner_share / 0.5
@@ -194,33 +213,6 @@ def rays_per_step_for(device: torch.device, free_bytes: int | None = None) -> in
     return 1 << (int(n).bit_length() - 1)
 
 
-def with_open_sky(cfg: TrainConfig, on: bool | None = True, horizon_margin_deg: float | None = None,
-                  far_ground_m: float | None = None) -> TrainConfig:
-    """``cfg`` with the sampler's ``open_sky`` set (see :class:`.sampler.SamplerConfig`): for
-    drone captures in a z-up frame whose region of interest reaches above everything in it;
-    None leaves it to :func:`apply_preset`. ``horizon_margin_deg``, if given, sets how far
-    under the horizon the environment map draws too; ``far_ground_m``, if given, how far out
-    the ground (z = 0) counts as far and is the model's far-ground texture (inf: nowhere)."""
-    if horizon_margin_deg is not None and not 0.0 <= horizon_margin_deg < 90.0:
-        raise ValueError(f"horizon_margin_deg must lie in [0, 90), got {horizon_margin_deg}")
-    sampler = dataclasses.replace(cfg.model.sampler, open_sky=on)
-    if horizon_margin_deg is not None:
-        sampler = dataclasses.replace(sampler, horizon_margin_deg=float(horizon_margin_deg))
-    if far_ground_m is not None:
-        sampler = dataclasses.replace(sampler, far_ground_m=float(far_ground_m))
-    return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, sampler=sampler))
-
-
-def with_grid_res(cfg: TrainConfig, res: int) -> TrainConfig:
-    """``cfg`` whose grid ends at ``res`` vertices per axis, its coarser levels scaled to the
-    same shares of it as the default schedule's (48 / 96 / 160)."""
-    default = FieldConfig().res_schedule
-    if not 16 <= int(res) <= 512:
-        raise ValueError(f"grid resolution must lie in [16, 512] vertices per axis, got {res}")
-    sched = tuple(max(8, int(round(r * int(res) / default[-1]))) for r in default[:-1]) + (int(res),)
-    return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, field=dataclasses.replace(cfg.model.field, res_schedule=sched)))
-
-
 def scene_norm_for(ds: NerfDataset, inner_share: float = 0.5) -> SceneNorm:
     """Where the scene is: the declared box, else the point the cameras look at.
 
@@ -262,8 +254,6 @@ class Trainer:
         self.ds = ds
         cfg = apply_preset(cfg, ds)
         self.device = resolve_device(cfg.device)
-        if cfg.rays_per_step is not None and cfg.rays_per_step < 1:
-            raise ValueError(f"rays_per_step must be at least 1, got {cfg.rays_per_step}")
         if cfg.rays_per_step is None:
             cfg = dataclasses.replace(cfg, rays_per_step=rays_per_step_for(self.device))
         self.cfg = cfg

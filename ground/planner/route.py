@@ -31,6 +31,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import ndimage, sparse
+from scipy.sparse.csgraph import dijkstra
 
 from flynerf.shared.messages import CapturePose
 
@@ -95,8 +97,6 @@ class LegChecker:
         (0 = not free), each free cell's node number (-1 = none), the graph of unit moves
         between them (metres), each node's cell, and the shortest-path trees found so far."""
         if getattr(self, "_free", None) is None:
-            from scipy import ndimage, sparse
-
             occ = self.occupancy
             shape = occ.occupied.shape
             centres = [occ.lo[i] + np.arange(shape[i]) * occ.cell_m for i in range(3)]
@@ -131,8 +131,6 @@ class LegChecker:
     def _search(self, a, b) -> list[np.ndarray] | None:
         if self.occupancy is None or not (self.inside(a) and self.inside(b)):
             return None
-        from scipy.sparse.csgraph import dijkstra
-
         labels, node, graph, node_cell, trees = self._free_space()
         ca, cb = self._cell(a), self._cell(b)
         if ca is None or cb is None or labels[ca] == 0 or labels[ca] != labels[cb]:

@@ -46,29 +46,36 @@ def test_oracle_threshold_is_matched_by_default_or_a_finite_psnr_given_by_set():
     both = (MissionConfig, ExperimentConfig)
     assert parse_sets(["oracle_at_db=20"], *both) == [{}, {"oracle_at_db": 20.0}]
     assert parse_sets(["oracle_at_db=none", "max_extra=4"], *both) == [{"max_extra": 4}, {"oracle_at_db": None}]
-    assert parse_sets(["oracle_baseline=true", "open_sky=off"], *both) == [{"open_sky": False}, {"oracle_baseline": True}]
+    assert parse_sets(["oracle_baseline=true", "nerf.model.sampler.open_sky=off"], *both) == [
+        {"nerf": {"model": {"sampler": {"open_sky": False}}}}, {"oracle_baseline": True}]
     with pytest.raises(ValueError, match="oracle_at_db must be a finite PSNR"):
         ExperimentConfig(oracle_at_db=float("inf"))
-    with pytest.raises(SettingsError, match="--set roi_lo is not a setting --set can give"):
+    with pytest.raises(SettingsError, match="--set roi_lo takes 3 comma-separated numbers, got '1'"):
         parse_sets(["roi_lo=1"], MissionConfig)
-    with pytest.raises(SettingsError, match="FIELD one of .*got 'nonsense=1'"):
+    assert parse_sets(["roi_lo=-1,-2,0"], MissionConfig) == [{"roi_lo": (-1.0, -2.0, 0.0)}]
+    with pytest.raises(SettingsError, match="--set nonsense: no such setting; the settings are drone_id, .*nerf.*"):
         parse_sets(["nonsense=1"], *both)
+    with pytest.raises(SettingsError, match="--set open_sky: no such setting; did you mean nerf.model.sampler.open_sky"):
+        parse_sets(["open_sky=off"], *both)
     with pytest.raises(SettingsError, match="--set oracle_baseline: cannot read 'maybe' as bool"):
         parse_sets(["oracle_baseline=maybe"], *both)
 
 
-def test_mission_and_trainer_refuse_a_horizon_margin_outside_0_90():
-    from flynerf.ground.mission.config import MissionConfig
-    from flynerf.ground.nerf.trainer import TrainConfig, with_open_sky
+def test_a_horizon_margin_outside_0_90_is_refused_where_the_field_is_defined():
+    from flynerf.ground.mission.config import preset
+    from flynerf.ground.nerf.sampler import SamplerConfig
+    from flynerf.ground.nerf.trainer import TrainConfig
+    from flynerf.ground.settings import replaced
 
+    with pytest.raises(ValueError, match=r"nerf.model.sampler.horizon_margin_deg must lie in \[0, 90\)"):
+        preset("default", nerf={"model": {"sampler": {"horizon_margin_deg": -1.0}}})
     with pytest.raises(ValueError, match=r"horizon_margin_deg must lie in \[0, 90\)"):
-        MissionConfig(horizon_margin_deg=-1.0)
-    with pytest.raises(ValueError, match=r"horizon_margin_deg must lie in \[0, 90\)"):
-        with_open_sky(TrainConfig(), True, 95.0)
-    cfg = with_open_sky(TrainConfig(), True, 3.0)
+        SamplerConfig(open_sky=True, horizon_margin_deg=95.0)
+    cfg = replaced(TrainConfig(), {"model": {"sampler": {"open_sky": True, "horizon_margin_deg": 3.0}}})
     assert cfg.model.sampler.open_sky and cfg.model.sampler.horizon_margin_deg == 3.0
     assert np.isclose(cfg.model.sampler.sky()[1], -np.sin(np.radians(3.0)))
-    assert with_open_sky(TrainConfig(), False, 3.0).model.sampler.sky()[1] == np.inf  # no open sky, no margin
+    off = replaced(cfg, {"model": {"sampler": {"open_sky": False}}})
+    assert off.model.sampler.sky()[1] == np.inf  # no open sky, no margin
 
 
 def test_demo_refuses_a_missing_evaluator_before_starting_anything(tmp_path):
@@ -106,62 +113,57 @@ def test_mission_training_budgets_are_whole_steps_or_none_and_positive_seconds()
         assert c.steps_I > c.steps_II > 0 and c.train_s_I > c.train_s_II > 0
 
 
-def test_the_grid_resolution_scales_the_whole_schedule_and_refuses_nonsense():
-    from flynerf.ground.mission.config import MissionConfig
-    from flynerf.ground.nerf.field import FieldConfig
-    from flynerf.ground.nerf.trainer import TrainConfig, with_grid_res
-
-    assert with_grid_res(TrainConfig(), 160).model.field.res_schedule == FieldConfig().res_schedule == (48, 96, 160)
-    assert with_grid_res(TrainConfig(), 224).model.field.res_schedule == (67, 134, 224)
-    assert parse_sets(["nerf_res=224"], MissionConfig) == [{"nerf_res": 224}]
-    for bad in (8, 1000, 160.5, True):
-        with pytest.raises(ValueError, match="nerf_res must be a whole number of grid vertices per axis"):
-            MissionConfig(nerf_res=bad)
-    with pytest.raises(ValueError, match="grid resolution must lie in"):
-        with_grid_res(TrainConfig(), 4)
-
-
-def test_the_boxs_share_of_the_grid_is_a_mission_setting_and_refuses_nonsense():
-    """``nerf_inner_share``, ``nerf_res`` and the sky profile reach the recipe every arm trains
-    with (:func:`train_config`), and are refused where they make no sense."""
-    from flynerf.ground.mission.config import MissionConfig
+def test_the_mission_holds_its_nerf_recipe_as_a_train_config_set_by_dotted_paths():
+    """``MissionConfig.nerf`` is the recipe every arm trains with (:func:`train_config`: the
+    mission's seed, the open sky and sky profile only with a region of interest); a dotted
+    ``--set`` reaches any field of it, and each rule is checked where its field is defined."""
+    from flynerf.ground.mission.config import MISSION_NERF, MissionConfig, preset
     from flynerf.ground.mission.nerf import train_config
+    from flynerf.ground.nerf.trainer import TrainConfig
 
-    assert parse_sets(["nerf_inner_share=0.75"], MissionConfig) == [{"nerf_inner_share": 0.75}]
-    for bad in (0.0, 1.0, -0.5, 1.5):
-        with pytest.raises(ValueError, match="nerf_inner_share must lie strictly between 0 and 1"):
-            MissionConfig(nerf_inner_share=bad)
-    tc = train_config(MissionConfig(nerf_inner_share=0.7, nerf_res=96, seed=3), open_sky=True)
-    assert tc.inner_share == 0.7 and tc.model.field.res_schedule[-1] == 96 and tc.seed == 3
-    assert tc.model.sampler.open_sky and tc.model.sampler.far_ground_m == 40.0
-    # the sky profile: with the open sky, and not without it
-    for kw, sky, want in (({"nerf_sky_profile": 12}, True, 12), ({"nerf_sky_profile": 0}, True, 0),
-                          ({"nerf_sky_profile": 12}, False, 0)):
-        assert train_config(MissionConfig(**kw), sky).model.sky_profile == want, kw
-    for bad in (1, -2, 8.0, True):
-        with pytest.raises(ValueError, match="nerf_sky_profile must be 0"):
-            MissionConfig(nerf_sky_profile=bad)
+    assert MissionConfig().nerf == MISSION_NERF and MISSION_NERF.inner_share == 0.85
+    assert MISSION_NERF.model.sky_profile == 8 and MISSION_NERF.model.sampler.far_ground_m == 40.0
+    assert MISSION_NERF.model.field == TrainConfig().model.field  # the engine's grid: 48 / 96 / 160
+    (sets,) = parse_sets(["nerf.inner_share=0.7", "nerf.model.field.res_schedule=32,64,96", "seed=3"], MissionConfig)
+    assert sets == {"nerf": {"inner_share": 0.7, "model": {"field": {"res_schedule": (32, 64, 96)}}}, "seed": 3}
+    cfg = preset("quick", **sets)
+    assert cfg.steps_I == 400 and cfg.nerf.model.sky_profile == 8  # the preset and the rest of the recipe stay
+    tc = train_config(cfg, open_sky=True)
+    assert tc.inner_share == 0.7 and tc.model.field.res_schedule == (32, 64, 96) and tc.seed == 3
+    assert tc.model.sampler.open_sky and tc.model.sampler.far_ground_m == 40.0 and tc.model.sky_profile == 8
+    no_roi = train_config(cfg, open_sky=False)
+    assert no_roi.model.sampler.open_sky is False and no_roi.model.sky_profile == 0
+    for path, bad, msg in (("nerf.inner_share", 1.0, "nerf.inner_share must lie strictly between 0 and 1"),
+                           ("nerf.model.sky_profile", 1, "nerf.model.sky_profile must be 0 .none. or a whole number"),
+                           ("nerf.model.field.res_schedule", (96, 48), "nerf.model.field.res_schedule must be whole numbers")):
+        (sets,) = parse_sets([f"{path}={','.join(map(str, bad)) if isinstance(bad, tuple) else bad}"], MissionConfig)
+        with pytest.raises(ValueError, match=msg):
+            preset("default", **sets)
+    with pytest.raises(ValueError, match="nerf.seed: the mission's NeRFs take the mission's seed"):
+        preset("default", nerf={"seed": 4})
 
 
-def test_the_mission_notes_where_the_evaluators_renders_differ_from_its_own():
-    """The evaluator's card names the sky, far ground and box share of the NeRFs it learned
-    from; the mission says which of them its own NeRFs do not share, and nothing when all match."""
+def test_the_mission_notes_where_the_evaluators_recipe_differs_from_its_own():
+    """The evaluator's card holds the recipe of the NeRFs it learned from; the mission's notes
+    are the diff of the two configs, each with the --set that would render what it learned."""
+    from flynerf.ground.evaluator import Scorer, default_model_path
     from flynerf.ground.mission.config import MissionConfig
-    from flynerf.ground.mission.nerf import evaluator_notes
+    from flynerf.ground.mission.nerf import evaluator_notes, recipe, train_config
+    from flynerf.ground.settings import replaced
 
-    cfg = MissionConfig()  # open sky, far ground 40 m, share 0.85
-    assert evaluator_notes(cfg, True, True, 3.0, 40.0, 0.85) == []
-    assert evaluator_notes(cfg, True, True, 3.0, 40.0, None) == []  # a mixed card: nothing to compare
-    (line,) = evaluator_notes(cfg, True, True, 3.0, 40.0, 0.5)
-    assert "took 0.5 of the grid" in line and "takes 0.85" in line and "--set nerf_inner_share=0.5" in line
-    (line,) = evaluator_notes(cfg, True, True, 3.0, None, 0.85)
-    assert "far ground off" in line and "at 40 m" in line
-    sky, share = evaluator_notes(cfg, True, True, None, None, 0.5)  # the shipped card: fog, the engine's share
-    assert "without the open sky" in sky and "--set open_sky=false" in sky and "took 0.5 of the grid" in share
-    assert evaluator_notes(MissionConfig(nerf_inner_share=0.5), False, True, None, None, 0.5) == []
-    # the sky profile (cfg's 8 cells): an open-sky evaluator whose NeRFs had none is told apart
-    (line,) = evaluator_notes(cfg, True, True, 3.0, 40.0, 0.85, 0)
-    assert "with no sky profile" in line and "have a sky profile of 8 cells" in line and "--set nerf_sky_profile=0" in line
-    assert evaluator_notes(cfg, True, True, 3.0, 40.0, 0.85, 8) == []
-    assert evaluator_notes(MissionConfig(nerf_sky_profile=0), True, True, 3.0, 40.0, 0.85, 0) == []
-    assert len(evaluator_notes(cfg, True, True, None, None, 0.85, 0)) == 1  # a fog card: the open sky's note alone
+    mine = recipe(train_config(MissionConfig(), True))
+    assert evaluator_notes(mine, dict(mine), True) == []
+    assert evaluator_notes(mine, None, True) == []  # a mixed card or none: nothing to compare
+    theirs = {**mine, "inner_share": 0.5}
+    (line,) = evaluator_notes(mine, theirs, True)
+    assert "nerf.inner_share=0.5" in line and "have 0.85" in line and "--set nerf.inner_share=0.5 renders" in line
+    (line,) = evaluator_notes(mine, {**mine, "model.sky_profile": 0}, True)
+    assert "--set nerf.model.sky_profile=0" in line
+    # the shipped card: the engine's recipe (fog, share 0.5); what the open sky holds is not compared
+    shipped = Scorer(default_model_path()).recipe
+    sky, share = evaluator_notes(mine, shipped, True)
+    assert "nerf.model.sampler.open_sky=False" in sky and "have True" in sky and "nerf.inner_share=0.5" in share
+    fog = recipe(train_config(replaced(MissionConfig(), {"nerf": {"inner_share": 0.5}}), False))
+    assert evaluator_notes(fog, shipped, False) == []  # no region of interest: fog as the evaluator's NeRFs had
+    (line,) = evaluator_notes(fog, {**fog, "model.sampler.open_sky": True}, False)
+    assert "--set nerf.model.sampler.open_sky=True, with a region of interest" in line

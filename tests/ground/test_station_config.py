@@ -48,6 +48,12 @@ def test_relative_paths_are_from_the_config_folder(tmp_path):
     ({**GOOD, "drones": [{"id": "a", "set": {"steps_I": 0}}]}, r"set: steps_I must be a whole number of steps >= 1"),
     ({**GOOD, "drones": [{"id": "a", "set": {"steps_I": 500.0}}]}, r"set\.steps_I must be int"),
     ({**GOOD, "drones": [{"id": "a", "set": {"coverage_weight": 2.0}}]}, r"set: coverage_weight must lie in \[0, 1\]"),
+    ({**GOOD, "drones": [{"id": "a", "set": {"nerf": {"model": {"sky_profile": 1}}}}]},
+     r"set: nerf.model.sky_profile must be 0 \(none\) or a whole number of cells >= 2"),
+    ({**GOOD, "drones": [{"id": "a", "set": {"nerf": {"inner_shar": 0.5}}}]}, r"set\.nerf\.inner_shar: not a mission setting"),
+    ({**GOOD, "drones": [{"id": "a", "set": {"nerf": 8}}]}, r"set\.nerf must be an object of TrainConfig settings"),
+    ({**GOOD, "drones": [{"id": "a", "set": {"nerf": {"model": {"field": {"res_schedule": [48, "x"]}}}}}]},
+     r"set\.nerf\.model\.field\.res_schedule\[1\] must be int"),
     ({**GOOD, "drones": [{"id": "a", "colour": "red"}]}, r"unknown key\(s\) colour"),
     ({**GOOD, "zenoh": {"port": 1}}, "zenoh takes only"),
     ({**GOOD, "parallel_jobs": 0}, "parallel_jobs"),
@@ -67,3 +73,15 @@ def test_not_json5(tmp_path):
 def test_an_optional_setting_may_be_turned_off_with_null(tmp_path):
     cfg = load_config(write(tmp_path, {**GOOD, "drones": [{"id": "a", "set": {"steps_I": None, "steps_II": 200}}]}))
     assert cfg.drones[0].set == {"steps_I": None, "steps_II": 200}
+
+
+def test_the_nerf_recipe_is_set_by_nested_objects(tmp_path):
+    """``set: {nerf: {...}}`` reaches the mission's TrainConfig (an int where a float goes is a float)."""
+    from flynerf.ground.station import _mission_config
+
+    body = {**GOOD, "drones": [{"id": "a", "set": {"max_extra": 4, "nerf": {"inner_share": 0.7, "device": "cpu",
+                                                                            "model": {"sampler": {"far_ground_m": 30}}}}}]}
+    cfg = load_config(write(tmp_path, body))
+    m = _mission_config(cfg, cfg.drones[0])
+    assert m.max_extra == 4 and m.nerf.inner_share == 0.7 and m.nerf.model.sky_profile == 8
+    assert m.nerf.model.sampler.far_ground_m == 30.0 and isinstance(m.nerf.model.sampler.far_ground_m, float)

@@ -178,6 +178,7 @@ def test_generate_a_far_ground_variant(tmp_path):
     generate(tmp_path, [v], eval_views=2, size=(48, 36), progress=lambda m: None)
     rows = load_rows(tmp_path)
     assert len(rows) == 2 and rows[0]["settings"]["far_ground_m"] == 40.0
+    assert rows[0]["recipe"]["model.sampler.far_ground_m"] == 40.0 and rows[0]["recipe"]["model.sampler.open_sky"] is True
     with pytest.raises(ValueError, match="needs the open sky"):
         NerfVariant("village", 2, 6, 12, far_ground_m=40.0)
     with pytest.raises(ValueError, match="must be > 0"):
@@ -186,24 +187,25 @@ def test_generate_a_far_ground_variant(tmp_path):
 
 def test_a_variant_refuses_a_box_share_outside_0_1():
     for bad in (0.0, 1.0, 1.5):
-        with pytest.raises(ValueError, match=r"inner_share must lie in \(0, 1\)"):
+        with pytest.raises(ValueError, match="inner_share must lie strictly between 0 and 1"):
             NerfVariant("village", 2, 6, 12, inner_share=bad)
 
 
 def test_cli_dataset_refuses_a_bad_open_sky_margin(tmp_path):
     from flynerf.ground.evaluator.cli import cmd_dataset
 
-    with pytest.raises(SystemExit, match=r"--open-sky takes a margin in \[0, 90\)"):
+    flags = "--open-sky / --far-ground / --inner-share / --sky-profile: "
+    with pytest.raises(SystemExit, match=flags + r"model.sampler.horizon_margin_deg must lie in \[0, 90\)"):
         cmd_dataset(["--out", str(tmp_path / "d"), "--open-sky", "120"])
-    with pytest.raises(SystemExit, match="--far-ground needs --open-sky"):
+    with pytest.raises(SystemExit, match=flags + "far_ground_m needs the open sky"):
         cmd_dataset(["--out", str(tmp_path / "d"), "--far-ground", "40"])
-    with pytest.raises(SystemExit, match="--far-ground takes metres > 0"):
+    with pytest.raises(SystemExit, match=flags + "model.sampler.far_ground_m must be > 0"):
         cmd_dataset(["--out", str(tmp_path / "d"), "--open-sky", "--far-ground", "-1"])
-    with pytest.raises(SystemExit, match=r"--inner-share takes a share in \(0, 1\)"):
+    with pytest.raises(SystemExit, match=flags + "inner_share must lie strictly between 0 and 1"):
         cmd_dataset(["--out", str(tmp_path / "d"), "--inner-share", "1"])
-    with pytest.raises(SystemExit, match="--sky-profile needs --open-sky"):
+    with pytest.raises(SystemExit, match=flags + "sky_profile needs the open sky"):
         cmd_dataset(["--out", str(tmp_path / "d"), "--sky-profile", "8"])
-    with pytest.raises(SystemExit, match="--sky-profile takes 0 .none. or a number of cells >= 2"):
+    with pytest.raises(SystemExit, match=flags + "model.sky_profile must be 0 .none. or a whole number of cells >= 2"):
         cmd_dataset(["--out", str(tmp_path / "d"), "--open-sky", "--sky-profile", "1"])
     assert not (tmp_path / "d").exists()
 
@@ -270,31 +272,35 @@ def test_ship_records_the_sky_its_nerfs_were_trained_with(tmp_path):
     from flynerf.ground.evaluator import Scorer
 
     scorer = Scorer(tmp_path / "ship" / "evaluator.onnx")
-    assert scorer.open_sky_margin_deg == 3.0 and scorer.far_ground_m == 40.0  # what the mission checks
-    assert card["inner_share"] == 0.5 and scorer.inner_share == 0.5  # rows without a share: the engine's default
-    assert card["sky_profile"] == 0 and scorer.sky_profile == 0  # rows without a profile: none
-    assert "No NeRF's sky had a profile by elevation." in (tmp_path / "ship" / "MODEL_CARD.md").read_text()
-    assert "took 0.5 of its grid's vertices" in (tmp_path / "ship" / "MODEL_CARD.md").read_text()
+    # the card holds the recipe as the config (dotted paths of a TrainConfig): what the mission diffs with its own
+    assert scorer.recipe == card["nerf"] and scorer.recipe["model.sampler.open_sky"] is True
+    assert scorer.recipe["model.sampler.horizon_margin_deg"] == 3.0 and scorer.recipe["model.sampler.far_ground_m"] == 40.0
+    assert card["inner_share"] == 0.5 and scorer.recipe["inner_share"] == 0.5  # rows without a share: the engine's default
+    assert card["sky_profile"] == 0 and scorer.recipe["model.sky_profile"] == 0  # rows without a profile: none
+    text = (tmp_path / "ship" / "MODEL_CARD.md").read_text()
+    assert "No NeRF's sky had a profile by elevation." in text and "took 0.5 of its grid's vertices" in text
+    assert "- `model.sampler.far_ground_m`: 40.0" in text and "- `inner_share`" not in text  # the recipe, as it differs
     for r in rows:
         r["settings"]["inner_share"] = 0.85
     (tmp_path / "d" / "rows" / "all.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     assert cmd_ship([str(tmp_path / "m"), "--data", str(tmp_path / "d"), "--dest", str(tmp_path / "ship")]) == 0
-    assert Scorer(tmp_path / "ship" / "evaluator.onnx").inner_share == 0.85
+    assert Scorer(tmp_path / "ship" / "evaluator.onnx").recipe["inner_share"] == 0.85
     for r in rows:
         r["settings"]["sky_profile"] = 8
     (tmp_path / "d" / "rows" / "all.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     assert cmd_ship([str(tmp_path / "m"), "--data", str(tmp_path / "d"), "--dest", str(tmp_path / "ship")]) == 0
-    assert Scorer(tmp_path / "ship" / "evaluator.onnx").sky_profile == 8
+    assert Scorer(tmp_path / "ship" / "evaluator.onnx").recipe["model.sky_profile"] == 8
     assert "a profile of 8 cells by elevation" in (tmp_path / "ship" / "MODEL_CARD.md").read_text()
     rows[2]["settings"]["sky_profile"] = 0  # and one NeRF without: no one profile
     rows[0]["settings"]["open_sky_margin_deg"] = None  # one fog render: the card cannot name one sky
+    rows[0]["settings"].update(far_ground_m=None, sky_profile=0)  # and with it neither far ground nor profile
     rows[1]["settings"]["inner_share"] = None  # nor one share
     (tmp_path / "d" / "rows" / "all.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     assert cmd_ship([str(tmp_path / "m"), "--data", str(tmp_path / "d"), "--dest", str(tmp_path / "ship")]) == 0
     card = json.loads((tmp_path / "ship" / "model.json").read_text())
-    assert card["open_sky_margin_deg"] is None and card["inner_share"] is None
-    assert Scorer(tmp_path / "ship" / "evaluator.onnx").inner_share is None
-    assert card["sky_profile"] is None and Scorer(tmp_path / "ship" / "evaluator.onnx").sky_profile is None
+    assert card["open_sky_margin_deg"] is None and card["inner_share"] is None and card["sky_profile"] is None
+    assert card["nerf"] is None and Scorer(tmp_path / "ship" / "evaluator.onnx").recipe is None  # no one recipe
+    assert "The NeRFs' recipes differ" in (tmp_path / "ship" / "MODEL_CARD.md").read_text()
 
 
 def test_a_variant_with_the_missions_sky_profile_says_so_and_renders_otherwise(tmp_path):

@@ -112,8 +112,10 @@ def test_cli_refuses_a_missing_gpu_clearly(tiny_blender, tmp_path, capsys):
     assert not (tmp_path / "run").exists()
     with pytest.raises(SystemExit, match="at least 1"):
         main(["train", str(tiny_blender), "--out", str(tmp_path / "run"), "--steps", "1", "--rays-per-step", "0"])
-    with pytest.raises(SystemExit, match="--inner-share takes a share of the grid strictly between 0 and 1"):
-        main(["train", str(tiny_blender), "--out", str(tmp_path / "run"), "--steps", "1", "--inner-share", "1"])
-    with pytest.raises(SystemExit, match="--sky-profile takes 0"):
-        main(["train", str(tiny_blender), "--out", str(tmp_path / "run"), "--steps", "1", "--sky-profile", "1"])
+    with pytest.raises(SystemExit, match="nerf.inner_share must lie strictly between 0 and 1"):
+        main(["train", str(tiny_blender), "--out", str(tmp_path / "run"), "--steps", "1", "--set", "nerf.inner_share=1"])
+    with pytest.raises(SystemExit, match="nerf.model.sky_profile must be 0"):
+        main(["train", str(tiny_blender), "--out", str(tmp_path / "run"), "--steps", "1", "--set", "nerf.model.sky_profile=1"])
+    with pytest.raises(SystemExit, match="--set nerf.inner_shares: no such setting; did you mean nerf.inner_share"):
+        main(["train", str(tiny_blender), "--out", str(tmp_path / "run"), "--steps", "1", "--set", "nerf.inner_shares=1"])
     assert not (tmp_path / "run").exists()

@@ -588,7 +588,8 @@ def test_an_unbounded_capture_s_region_of_interest_holds_its_cameras():
 
 
 def test_open_sky_is_on_by_default_for_an_upright_z_up_capture_without_a_box():
-    from flynerf.ground.nerf.trainer import apply_preset, upright_z_up, with_open_sky
+    from flynerf.ground.nerf.trainer import apply_preset, upright_z_up
+    from flynerf.ground.settings import replaced
 
     ring = _ring_dataset(4.0, None)
     assert upright_z_up(ring)
@@ -604,7 +605,7 @@ def test_open_sky_is_on_by_default_for_an_upright_z_up_capture_without_a_box():
     assert apply_preset(TrainConfig(), boxed).model.sampler.open_sky is False
     assert apply_preset(TrainConfig(), boxed).distortion == 0.0
     assert apply_preset(TrainConfig(), _ring_dataset(4.0, np.ones(3, np.float32))).model.sampler.open_sky is False
-    off = apply_preset(with_open_sky(TrainConfig(), False), ring)
+    off = apply_preset(replaced(TrainConfig(), {"model": {"sampler": {"open_sky": False}}}), ring)
     assert off.model.sampler.open_sky is False and off.distortion == 0.0
     down = _ring_dataset(4.0, None)  # nadir views have no up: not taken for an upright capture
     down.cam2world = np.stack([geometry.look_at_cam2world(c[:3, 3] + [0, 0, 5], c[:3, 3]) for c in down.cam2world])
