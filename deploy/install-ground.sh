@@ -16,11 +16,11 @@ python3 -m venv "$VENV"
 "$VENV/bin/pip" install torch==2.13.0   # or the CUDA build for this GPU, within >=2.1,<2.14
 "$VENV/bin/pip" install ".[ground]"
 install -d -m 0750 "$CONF"
-KEY="$CONF/plan.key"
-[ -f "$KEY" ] || { "$VENV/bin/python" -c "import secrets; print(secrets.token_hex(32))" > "$KEY"; chmod 0640 "$KEY"; }
+KEY="$CONF/plan.key"   # this station's Ed25519 private key; plan.pub goes to the drones
+[ -f "$KEY" ] || { "$VENV/bin/flynerf" keys new --name plan --out "$CONF" && chmod 0640 "$KEY"; }
 [ -f "$CONF/station.json5" ] || sed "s#/etc/flynerf#$CONF#g" deploy/ground/station.json5 > "$CONF/station.json5"
 [ -f "$CONF/zenoh-client.json5" ] || install -m 0640 deploy/zenoh/peer-lan.json5 "$CONF/zenoh-client.json5"
-echo "plan key: $KEY — copy it to each drone's /etc/flynerf/plan.key out of band"
+echo "plan key: $KEY stays here; copy $CONF/plan.pub to each drone's /etc/flynerf/station.pub"
 echo "edit $CONF/station.json5 (drones, geofences, Zenoh), then:"
 if [ $SYSTEM = 1 ]; then
   chgrp -R flynerf "$CONF"

@@ -22,8 +22,8 @@ udevadm control --reload-rules && udevadm trigger
 install -d -m 0750 -o root -g flynerf /etc/flynerf
 [ -f /etc/flynerf/agent.env ] || install -m 0640 -g flynerf deploy/agent.env.example /etc/flynerf/agent.env
 [ -f /etc/flynerf/zenoh.json5 ] || install -m 0640 -g flynerf deploy/zenoh/peer-lan.json5 /etc/flynerf/zenoh.json5
-# the plan-signing key is the ground station's secret: copy it here out of band, never into git
-[ -f /etc/flynerf/plan.key ] || echo "copy the ground station's plan key to /etc/flynerf/plan.key (mode 0640, group flynerf)"
+# the ground station's public key (its private key never leaves the station): the agent flies only plans it signed
+[ -f /etc/flynerf/station.pub ] || echo "copy the ground station's public key (STATION.pub from 'flynerf keys new') to /etc/flynerf/station.pub"
 [ -f /etc/flynerf/survey.json ] || echo "write the survey poses to /etc/flynerf/survey.json"
 install -m 0644 deploy/systemd/flynerf-agent.service /etc/systemd/system/flynerf-agent.service
 systemctl daemon-reload

@@ -17,6 +17,7 @@ COMMANDS = {
     "evaluator": ("flynerf.ground.evaluator.cli", "the render-quality CNN: dataset, train, export, score"),
     "bench": ("flynerf.bench.cli", "benchmarks that print JSON lines (stream, ...)"),
     "experiment": ("flynerf.experiments.cli", "a mission in simulation, judged against ground truth with baselines"),
+    "keys": ("flynerf.keys", "a ground station's plan-signing key pair (new, public)"),
     "demo": ("flynerf.demo", "the loopback demo: a simulated drone streams to a ground station"),
 }
 

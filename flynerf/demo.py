@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import secrets
 import signal
 import socket
 import subprocess
@@ -55,6 +54,7 @@ def main(argv: list[str]) -> int:
                    help="live view in Rerun: 'spawn', HOST:PORT of a viewer, or FILE.rrd (needs flynerf[rerun])")
     a = p.parse_args(argv)
 
+    from flynerf.shared.signing import new_keypair
     from flynerf.shared.survey import save_poses
     from flynerf.sim.dataset import survey_poses
     from flynerf.sim.world import get_scene
@@ -68,10 +68,9 @@ def main(argv: list[str]) -> int:
     out = a.out or Path("demo-out") / f"{a.scene}-s{a.seed}-{a.quality}"
     out.mkdir(parents=True, exist_ok=True)
     (out / "keys").mkdir(exist_ok=True)
-    key = out / "keys" / "plan.key"
+    key, pub = out / "keys" / "ground1.key", out / "keys" / "ground1.pub"
     if not key.is_file():
-        key.write_text(secrets.token_hex(32))
-        key.chmod(0o600)
+        new_keypair(key, pub)
     survey = save_poses(out / "survey.json", survey_poses(scene, a.survey_poses or SURVEY_POSES[a.quality]))
     lo, hi = scene.flight_volume_array()
     vport, tport, zport = _port(socket.SOCK_DGRAM), _port(socket.SOCK_DGRAM), _port()
@@ -102,7 +101,7 @@ def main(argv: list[str]) -> int:
                         "--mavsdk", f"udpin://127.0.0.1:{vport}", "--sim-scene", a.scene,
                         "--sim-truth", f"127.0.0.1:{tport}", "--downscale", str(a.downscale), "--survey", str(survey), "--survey-speed", "5",
                         "--still", "0.1",  # photos in a hover: the same poses in every run of a seed
-                        "--plan-key", str(key), f"--geofence={_csv(lo)},{_csv(hi)}",
+                        "--trust", str(pub), f"--geofence={_csv(lo)},{_csv(hi)}",
                         "--listen", f"tcp/127.0.0.1:{zport}", *z])
         sets = [x for s in a.set for x in ("--set", s)] + (["--rerun", a.rerun] if a.rerun else [])
         sets += ["--evaluator", str(a.evaluator.resolve())] if a.evaluator else []

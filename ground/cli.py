@@ -52,7 +52,8 @@ def add_mission_args(m: argparse.ArgumentParser) -> None:
     m.add_argument("--out", type=Path, required=True, help="mission folder (a rerun skips finished stages)")
     m.add_argument("--drone", default="drone1")
     m.add_argument("--station", default="ground1", help="this ground station's id (the drone checks it)")
-    m.add_argument("--plan-key", type=Path, default=None, help="key file to sign plans with")
+    m.add_argument("--plan-key", type=Path, default=None,
+                   help="this station's private key (from 'flynerf keys new') to sign plans with")
     m.add_argument("--evaluator", type=Path, default=None, help="evaluator ONNX model (default: the shipped one)")
     m.add_argument("--quality", default="default", help="preset: quick, default or full")
     m.add_argument("--seed", type=int, default=0)
@@ -78,11 +79,14 @@ def mission_config(a, sets: dict, base: dict | None = None, prog: str = "flynerf
 
 def run_mission(a, cfg: MissionConfig, extensions=(), prog: str = "flynerf ground mission") -> int:
     """Fly ``cfg`` with the drone over Zenoh (the command line's session), with ``extensions``."""
-    from flynerf.shared.signing import load_key
+    from flynerf.shared.signing import SigningKeyError, load_private_key
     from flynerf.shared.zconfig import open_session, settings_from_args
 
     scorer = Scorer(a.evaluator or default_model_path())
-    key = load_key(a.plan_key) if a.plan_key else None
+    try:
+        key = load_private_key(a.plan_key) if a.plan_key else None
+    except SigningKeyError as e:
+        raise SystemExit(f"{prog}: {e}") from None
     view = None
     if a.rerun:
         from .liveview import LiveView, LiveViewError  # rerun-sdk is an optional extra

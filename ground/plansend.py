@@ -18,7 +18,8 @@ class PlanError(RuntimeError):
 
 
 def make_plan(drone_id: str, plan_id: str, plan_seq: int, station_id: str, poses: list[CapturePose],
-              speed_mps: float, key: bytes | None = None, issued_at_s: float | None = None) -> CapturePlan:
+              speed_mps: float, key=None, issued_at_s: float | None = None) -> CapturePlan:
+    """The plan, signed with ``key`` (the station's Ed25519 private key) when one is given."""
     plan = CapturePlan(drone_id, plan_id, plan_seq, time.time() if issued_at_s is None else issued_at_s,
                        station_id, tuple(poses), speed_mps)
     return sign_plan(plan, key) if key is not None else plan

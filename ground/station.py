@@ -27,7 +27,7 @@ from pathlib import Path
 import json5
 
 from flynerf.shared.files import atomic_write
-from flynerf.shared.signing import load_key
+from flynerf.shared.signing import SigningKeyError, load_private_key
 from flynerf.shared.zconfig import ZenohSettings, open_session
 
 from .evaluator import Scorer, default_model_path
@@ -51,7 +51,7 @@ class DroneEntry:
     seed: int = 0
     survey_flight: str = "survey"
     plan_id: str = "plan1"
-    plan_seq: int = 1
+    plan_seq: int | None = None  #: None: the station's clock (see MissionConfig.plan_seq)
     geofence: tuple[float, ...] | None = None  #: x0,y0,z0,x1,y1,z1 (world ENU metres)
     roi: tuple[float, ...] | None = None
     look_at: tuple[float, ...] | None = None
@@ -64,7 +64,7 @@ class StationConfig:
     out: Path
     drones: tuple[DroneEntry, ...]
     logs: Path | None = None  #: default OUT/logs
-    plan_key: Path | None = None  #: HMAC key file (deploy config, never the repository)
+    plan_key: Path | None = None  #: this station's Ed25519 private key ('flynerf keys new'; never the repository)
     evaluator: Path | None = None  #: default: the shipped model
     parallel_jobs: int = 1
     zenoh: dict = field(default_factory=dict)  #: config_file, mode, listen, connect, multicast_scouting
@@ -118,7 +118,7 @@ def _drone(i: int, body) -> DroneEntry:
         raise ConfigError(f"{where}.set: {e}") from None
     return DroneEntry(id=body["id"], quality=body.get("quality", "default"), seed=int(body.get("seed", 0)),
                       survey_flight=str(body.get("survey_flight", "survey")), plan_id=str(body.get("plan_id", "plan1")),
-                      plan_seq=int(body.get("plan_seq", 1)), geofence=_vec(f"{where}.geofence", body.get("geofence"), 6),
+                      plan_seq=None if body.get("plan_seq") is None else int(body["plan_seq"]), geofence=_vec(f"{where}.geofence", body.get("geofence"), 6),
                       roi=_vec(f"{where}.roi", body.get("roi"), 6), look_at=_vec(f"{where}.look_at", body.get("look_at"), 3),
                       set=sets)
 
@@ -163,6 +163,11 @@ def load_config(path: str | Path) -> StationConfig:
                         rerun=str(p(body["rerun"])) if str(body.get("rerun", "")).endswith(".rrd") else body.get("rerun"))
     if cfg.plan_key is not None and not cfg.plan_key.is_file():
         raise ConfigError(f"{path}: plan_key {cfg.plan_key} does not exist")
+    if cfg.plan_key is not None:
+        try:
+            load_private_key(cfg.plan_key)
+        except SigningKeyError as e:
+            raise ConfigError(f"{path}: {e}") from None
     if cfg.evaluator is not None and not cfg.evaluator.is_file():
         raise ConfigError(f"{path}: evaluator {cfg.evaluator} does not exist")
     return cfg
@@ -258,7 +263,7 @@ class Station:
                            multicast_scouting=bool(z.get("multicast_scouting", True)),
                            config_file=Path(z["config_file"]) if z.get("config_file") else None)
         scorer = Scorer(c.evaluator or default_model_path())
-        key = load_key(c.plan_key) if c.plan_key else None
+        key = load_private_key(c.plan_key) if c.plan_key else None
         if key is None:
             self._note("warning: no plan_key: plans go out unsigned and a drone that checks signatures refuses them")
         if c.rerun:

@@ -108,8 +108,10 @@ class Agent:
             self._state(DroneState.LANDING)
             await self.flight.land()
             self._state(DroneState.DONE)
-        except (FlightError, PoseError) as e:
-            rep.error = str(e)
-            log.error("flight aborted: %s", e)
-            self._state(DroneState.ABORTED, str(e))
+        except Exception as e:  # the autopilot, the pose source, the camera, the store, the link: the vehicle is made safe
+            why = str(e) if isinstance(e, (FlightError, PoseError)) else f"{type(e).__name__}: {e}"
+            log.error("flight aborted: %s", why)
+            mode = await self.flight.abort()
+            rep.error = f"{why} (vehicle: {mode or 'return and land not confirmed'})"
+            self._state(DroneState.ABORTED, rep.error)
         return rep

@@ -18,6 +18,8 @@ from flynerf.shared.states import DroneState
 
 __all__ = ["main"]
 
+log = logging.getLogger("flynerf.onboard")
+
 
 def _parse_seqs(text: str) -> frozenset[int]:
     try:
@@ -76,8 +78,14 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--still", type=float, default=None, metavar="MPS",
                    help="a waypoint is reached only once the vehicle is also slower than this (a photo in a hover)")
     g.add_argument("--station", default="ground1", help="the ground station whose plans are flown")
-    g.add_argument("--plan-key", type=Path, default=None, help="key file: refuse plans not signed with it")
+    g.add_argument("--trust", type=Path, action="append", default=[], metavar="STATION.pub",
+                   help="the ground station's public key (repeatable while a key is rotated): plans it did not sign "
+                        "are refused")
+    g.add_argument("--insecure-unsigned-plans", action="store_true",
+                   help="start without --trust and fly unsigned plans from anyone on the network (development only)")
     g.add_argument("--geofence", type=floats(6), default=None, help="x0,y0,z0,x1,y1,z1 world box plans must stay in")
+    g.add_argument("--keep-out", type=floats(6), action="append", default=[], metavar="x0,y0,z0,x1,y1,z1",
+                   help="a world box no plan may enter (repeatable): a plan with a pose or a leg in it is refused")
     g.add_argument("--min-alt", type=float, default=1.0)
     g.add_argument("--max-plan-poses", type=int, default=200)
     g.add_argument("--max-speed", type=float, default=5.0)
@@ -199,7 +207,7 @@ async def _pose_source(a, flight):
 async def _agent(a, stop_flag: threading.Event) -> int:
     import asyncio
 
-    from flynerf.shared.signing import load_key
+    from flynerf.shared.signing import SigningKeyError, load_public_key
     from flynerf.shared.survey import load_poses
     from flynerf.shared.zconfig import open_session, settings_from_args
 
@@ -210,6 +218,16 @@ async def _agent(a, stop_flag: threading.Event) -> int:
     from .store import CaptureStore
     from .stream import FrameStreamer
 
+    if not a.trust and not a.insecure_unsigned_plans:
+        raise SystemExit("flynerf onboard agent: no --trust STATION.pub: the agent flies only plans its ground station "
+                         "signed ('flynerf keys new' on the station makes the pair); --insecure-unsigned-plans for "
+                         "development only")
+    try:
+        trusted = tuple(load_public_key(p) for p in a.trust)
+    except SigningKeyError as e:
+        raise SystemExit(f"flynerf onboard agent: {e}") from None
+    if not trusted:
+        log.critical("INSECURE: --insecure-unsigned-plans: this drone flies unsigned plans from anyone on its network")
     if a.still is not None and not a.still > 0:
         raise SystemExit(f"flynerf onboard agent: --still must be a speed above 0 m/s, got {a.still}")
     if a.camera == "sim":
@@ -219,8 +237,13 @@ async def _agent(a, stop_flag: threading.Event) -> int:
     else:
         raise SystemExit(f"flynerf onboard agent: unknown --camera {a.camera!r} (sim, realsense or realsense:FILE)")
     survey = load_poses(a.survey) if a.survey else None
-    policy = PlanPolicy(station_id=a.station, key=load_key(a.plan_key) if a.plan_key else None,
+    for b in a.keep_out:
+        if any(b[j] >= b[j + 3] for j in range(3)):
+            raise SystemExit(f"flynerf onboard agent: --keep-out {','.join(f'{x:g}' for x in b)}: each low corner "
+                             f"coordinate must be below the high one")
+    policy = PlanPolicy(station_id=a.station, trusted=trusted,
                         max_poses=a.max_plan_poses, max_speed_mps=a.max_speed, min_alt_m=a.min_alt,
+                        keep_out=tuple((tuple(b[:3]), tuple(b[3:])) for b in a.keep_out),
                         **({"geofence_lo": a.geofence[:3], "geofence_hi": a.geofence[3:]} if a.geofence else {}))
     quota = None if a.quota_mb is None else int(a.quota_mb * 1e6)
     store = CaptureStore(a.store, quota_bytes=quota)

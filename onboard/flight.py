@@ -273,15 +273,15 @@ class Flight:
         return self.cfg.still_mps is None or (v is not None and float(np.linalg.norm(v)) <= self.cfg.still_mps)
 
     async def fly_poses(self, poses: list[CapturePose], on_reached=None, speed_mps: float | None = None) -> list[float]:
-        """Fly capture poses in order; ``on_reached(i, pose)`` is awaited at each. Errors end
-        the flight with a return home, and are raised."""
+        """Fly capture poses in order; ``on_reached(i, pose)`` is awaited at each. Any error
+        ends the flight with a return home (:meth:`abort`), and is raised."""
         errors = []
         try:
             for i, pose in enumerate(poses):
                 errors.append(await self.goto(pose.position_m, pose.yaw_deg, speed_mps))
                 if on_reached is not None:
                     await on_reached(i, pose)
-        except FlightError:
+        except Exception:  # the autopilot, or whatever on_reached does (the camera, the pose source, the store)
             await self.abort()
             raise
         return errors
@@ -293,12 +293,37 @@ class Flight:
         await self._call("land", self.action.land())
         await self._wait("land", lambda: not self.state.armed, self.cfg.land_timeout_s)
 
-    async def abort(self) -> None:
-        """Best effort after a failure: return to launch, else land. Never raises."""
-        for name, call in (("return", self.action.return_to_launch), ("land", self.action.land)):
+    async def abort(self, confirm_s: float = 5.0) -> str:
+        """After any failure: command return to launch, else land, each confirmed by the
+        vehicle's own telemetry (its mode, or disarmed on the ground) within ``confirm_s``.
+        Returns what was confirmed ('RETURN_TO_LAUNCH', 'LAND', 'DISARMED', or '' when the
+        vehicle confirmed neither: logged as an error). Never raises."""
+        def safe(modes):
+            def ok():
+                return not self.state.armed or self.state.flight_mode in modes
+            return ok
+
+        with contextlib.suppress(Exception):
+            if await self.offboard.is_active():
+                await asyncio.wait_for(self.offboard.stop(), 3.0)
+        for name, call, modes in (("return", self.action.return_to_launch, ("RETURN_TO_LAUNCH", "LAND")),
+                                  ("land", self.action.land, ("LAND",))):
+            if not self.state.armed:
+                log.warning("flight aborted: the vehicle is disarmed")
+                return "DISARMED"
             try:
                 await asyncio.wait_for(call(), 3.0)
-                log.warning("flight aborted: %s commanded", name)
-                return
+                deadline = time.monotonic() + confirm_s  # not _wait: a low battery or a lost link must not stop this
+                while not safe(modes)():
+                    if time.monotonic() > deadline:
+                        raise TimeoutError(f"mode {self.state.flight_mode or 'unknown'} after {confirm_s:.0f} s")
+                    await asyncio.sleep(0.05)
             except Exception as e:
-                log.warning("abort: %s failed (%s)", name, e)
+                log.warning("abort: %s not confirmed (%s)", name, e)
+                continue
+            mode = "DISARMED" if not self.state.armed else self.state.flight_mode
+            log.warning("flight aborted: %s commanded, the vehicle is in %s", name, mode)
+            return mode
+        log.error("abort: neither return nor land was confirmed (mode %s, armed %s)",
+                  self.state.flight_mode or "unknown", self.state.armed)
+        return ""

@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections import Counter
 from typing import Callable
 
 import zenoh
 
 from flynerf.shared import keys
-from flynerf.shared.messages import CapturePlan, MessageError, PlanReply, Status, StoreIndex, Telemetry, decode, encode
+from flynerf.shared.messages import (CapturePlan, MessageError, PlanReply, Status, StoreIndex, Telemetry, decode, encode,
+                                     shown)
 
 from .store import CaptureStore
 
@@ -38,6 +40,7 @@ class DroneLink:
         self.plan_handler = plan_handler
         self.served = 0
         self.plans_rejected = 0
+        self.errors: Counter = Counter()  #: queries that failed, by queryable and exception
         self._frames = session.declare_publisher(
             keys.frame(drone_id),
             congestion_control=zenoh.CongestionControl.BLOCK,
@@ -80,10 +83,23 @@ class DroneLink:
     # -- serving
 
     def _serve_store(self) -> None:
+        self._serve(self._store_q, self._answer_store, "store")
+
+    def _serve(self, queryable, answer: Callable, what: str) -> None:
+        """Answer ``queryable``'s queries until it is undeclared; a query that makes ``answer``
+        fail is answered with an error, counted in ``errors`` and logged: the next one is served."""
         try:
-            for query in self._store_q:
+            for query in queryable:
                 with query:
-                    self._answer_store(query)
+                    try:
+                        answer(query)
+                    except Exception as e:  # any payload, any bug, a reply Zenoh refuses: this thread outlives it
+                        self.errors[f"{what}: {type(e).__name__}"] += 1
+                        log.warning("%s query on %s failed: %s", what, shown(str(query.key_expr)), shown(str(e), 200))
+                        try:
+                            query.reply_err(f"{what} query failed: {type(e).__name__}".encode())
+                        except zenoh.ZError:
+                            pass
         except zenoh.ZError:
             pass  # undeclared: the link is closing
 
@@ -105,13 +121,7 @@ class DroneLink:
         self.served += 1
 
     def _serve_plans(self) -> None:
-        try:
-            for query in self._plan_q:
-                with query:
-                    reply = self._answer_plan(query)
-                    query.reply(keys.plan(self.drone_id), encode(reply))
-        except zenoh.ZError:
-            pass
+        self._serve(self._plan_q, lambda q: q.reply(keys.plan(self.drone_id), encode(self._answer_plan(q))), "plan")
 
     def _answer_plan(self, query) -> PlanReply:
         raw = query.payload.to_bytes() if query.payload is not None else b""

@@ -1,7 +1,7 @@
 """What the drone checks before it flies a capture plan, in order, each refusal with a reason.
 
-1. **Origin**: the plan's station is the configured ground station and, when a key is
-   configured, its signature verifies (HMAC-SHA256, :mod:`flynerf.shared.signing`).
+1. **Origin**: the plan's station is the configured ground station and, when its public keys
+   are trusted, one of them verifies its signature (Ed25519, :mod:`flynerf.shared.signing`).
 2. **Freshness and order**: issued no more than ``max_age_s`` ago (and not in the future
    beyond ``max_clock_skew_s``), with a ``plan_seq`` above the last accepted one — the last
    accepted seq is kept on disk, so a restart does not reopen replays.
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from flynerf.shared.files import atomic_write
-from flynerf.shared.messages import CapturePlan
+from flynerf.shared.messages import CapturePlan, shown
 from flynerf.shared.signing import verify_plan
 
 __all__ = ["PlanPolicy", "PlanGate"]
@@ -28,7 +28,9 @@ __all__ = ["PlanPolicy", "PlanGate"]
 @dataclass(frozen=True)
 class PlanPolicy:
     station_id: str = "ground1"
-    key: bytes | None = None
+    trusted: tuple[bytes, ...] = ()
+    """the station's Ed25519 public keys (32 bytes each; more than one while a key is rotated);
+    none: unsigned plans are taken (the agent starts so only when told it is insecure)"""
     max_age_s: float = 120.0
     max_clock_skew_s: float = 5.0
     max_poses: int = 200
@@ -85,12 +87,12 @@ class PlanGate:
     def _check(self, plan: CapturePlan, start_m, now: float) -> str:
         pol = self.policy
         if plan.station_id != pol.station_id:
-            return f"unknown station: {plan.station_id!r} is not this drone's ground station"
-        if pol.key is not None:
+            return f"unknown station: {shown(plan.station_id)} is not this drone's ground station"
+        if pol.trusted:
             if plan.signature is None:
                 return "unsigned: this drone takes signed plans only"
-            if not verify_plan(plan, pol.key):
-                return "bad signature: the plan was not signed by the ground station's key (or was altered)"
+            if not verify_plan(plan, pol.trusted):
+                return "bad signature: the plan was not signed by a key this drone trusts for its station (or was altered)"
         age = now - plan.issued_at_s
         if age > pol.max_age_s:
             return f"stale: issued {age:.0f} s ago (max {pol.max_age_s:.0f} s)"

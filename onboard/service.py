@@ -81,6 +81,10 @@ class AgentService:
                 return PlanReply(self.cfg.drone_id, plan.plan_id, False, f"busy: flying {self._flying or 'a queued plan'}")
             if self.streamer.state not in FLIGHT_ENDED:
                 return PlanReply(self.cfg.drone_id, plan.plan_id, False, f"busy: {self.streamer.state}")
+            v = self.flight.state
+            if self.streamer.state == DroneState.ABORTED and (v.armed or v.in_air):
+                return PlanReply(self.cfg.drone_id, plan.plan_id, False,
+                                 f"aborted: the vehicle is not yet disarmed on the ground (armed {v.armed}, in air {v.in_air})")
             reason = self.gate.check(plan, start_m=self.flight.state.position_m)
             if reason:
                 log.warning("plan %s refused: %s", plan.plan_id, reason)

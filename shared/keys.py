@@ -18,7 +18,7 @@ key                                    direction    what
 
 from __future__ import annotations
 
-from .messages import MessageError, check_id
+from .messages import MAX_SEQ, MessageError, check_id, shown
 
 __all__ = [
     "ROOT",
@@ -59,8 +59,8 @@ def store_queryable(drone_id: str) -> str:
 
 
 def store_frame(drone_id: str, flight_id: str, seq: int) -> str:
-    if isinstance(seq, bool) or not isinstance(seq, int) or seq < 0:
-        raise MessageError(f"seq must be a non-negative integer, got {seq!r}")
+    if isinstance(seq, bool) or not isinstance(seq, int) or not 0 <= seq <= MAX_SEQ:
+        raise MessageError(f"seq must be an integer in [0, {MAX_SEQ}], got {shown(seq)}")
     return f"{ROOT}/{_d(drone_id)}/store/{check_id(flight_id, 'flight_id')}/{seq}"
 
 
@@ -80,7 +80,7 @@ def drone_of(key: str) -> str:
     """The drone id in a protocol key; raises MessageError for a key outside the protocol."""
     parts = str(key).split("/")
     if len(parts) < 3 or parts[0] != ROOT:
-        raise MessageError(f"key {key!r} is not a flynerf key")
+        raise MessageError(f"key {shown(key)} is not a flynerf key")
     return check_id(parts[1], "drone_id in key")
 
 
@@ -88,10 +88,11 @@ def parse_store_key(key: str) -> tuple[str, str, int | None]:
     """(drone_id, flight_id, seq) of a store query key; seq is None for the index."""
     parts = str(key).split("/")
     if len(parts) != 5 or parts[0] != ROOT or parts[2] != "store":
-        raise MessageError(f"key {key!r} is not a store key")
+        raise MessageError(f"key {shown(key)} is not a store key")
     drone, flight, last = check_id(parts[1], "drone_id"), check_id(parts[3], "flight_id"), parts[4]
     if last == "index":
         return drone, flight, None
-    if not last.isdigit():
-        raise MessageError(f"store key {key!r} must end in a sequence number or 'index'")
+    # ASCII digits only ('²'.isdigit() holds, int('²') raises), and few enough for MAX_SEQ
+    if not (last.isascii() and last.isdigit() and len(last) <= len(str(MAX_SEQ))) or int(last) > MAX_SEQ:
+        raise MessageError(f"store key {shown(key)} must end in a sequence number in [0, {MAX_SEQ}] or 'index'")
     return drone, flight, int(last)

@@ -24,6 +24,9 @@ from .states import DroneState
 __all__ = [
     "SCHEMA_VERSION",
     "MAX_IMAGE_BYTES",
+    "MAX_SEQ",
+    "MAX_REASON",
+    "shown",
     "MAX_IMAGE_SIDE",
     "MessageError",
     "Intrinsics",
@@ -43,11 +46,23 @@ MAX_IMAGE_BYTES = 24 * 1024 * 1024
 MAX_IMAGE_SIDE = 8192
 MAX_MESSAGE_BYTES = 2 * MAX_IMAGE_BYTES + 65536
 MAX_PLAN_POSES = 1000
+#: the highest frame sequence number of a flight (92 hours at 30 frames a second): a gap is
+#: looked for below it, so a forged number near 2**53 is refused, not searched
+MAX_SEQ = 10_000_000
+#: a refusal's reason on the wire, at most
+MAX_REASON = 1024
 _ID_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-.")
 
 
 class MessageError(ValueError):
     """A message that cannot be accepted; the text says which field and why."""
+
+
+def shown(v, limit: int = 60) -> str:
+    """``repr(v)`` cut to ``limit`` characters: an error quotes what it refused without
+    growing with it (a refusal goes back over the wire, within the reply's own caps)."""
+    r = repr(v)
+    return r if len(r) <= limit else f"{r[:limit - 3]}...({len(r)} chars)"
 
 
 # ----------------------------------------------------------------------------- checks
@@ -116,7 +131,7 @@ def _vec(d: dict, key: str, n: int) -> tuple[float, ...]:
     out = []
     for i, x in enumerate(v):
         if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-            raise MessageError(f"field {key!r}[{i}] must be a finite number, got {x!r}")
+            raise MessageError(f"field {key!r}[{i}] must be a finite number, got {shown(x)}")
         out.append(float(x))
     return tuple(out)
 
@@ -143,15 +158,15 @@ def _state(d: dict) -> DroneState:
     try:
         return DroneState(v)
     except ValueError:
-        raise MessageError(f"state: {v!r} is not a drone state ({', '.join(s.value for s in DroneState)})") from None
+        raise MessageError(f"state: {shown(v)} is not a drone state ({', '.join(s.value for s in DroneState)})") from None
 
 
 def check_id(value: str, what: str = "id") -> str:
     """Drone, flight and plan ids are 1-64 characters of ``[A-Za-z0-9_.-]``, no leading dot."""
     if not isinstance(value, str) or not 1 <= len(value) <= 64:
-        raise MessageError(f"{what} must be a string of 1-64 characters, got {value!r}")
+        raise MessageError(f"{what} must be a string of 1-64 characters, got {shown(value)}")
     if not set(value) <= _ID_CHARS or value.startswith("."):
-        raise MessageError(f"{what} {value!r} may only use letters, digits, '_', '-' and '.'")
+        raise MessageError(f"{what} {shown(value)} may only use letters, digits, '_', '-' and '.'")
     return value
 
 
@@ -255,7 +270,7 @@ class Frame(_Message):
         return cls(
             drone_id=_str(d, "drone_id", ident=True),
             flight_id=_str(d, "flight_id", ident=True),
-            seq=_int(d, "seq", lo=0, hi=2**53),
+            seq=_int(d, "seq", lo=0, hi=MAX_SEQ),
             t_capture_s=_num(d, "t_capture_s", lo=0),
             position_m=_vec(d, "position_m", 3),
             quat_wxyz=_quat(d, "quat_wxyz"),
@@ -335,8 +350,10 @@ class CapturePose:
     capture: bool = True  #: False: a transit waypoint (a detour around an obstacle), no image
 
     def to_dict(self) -> dict:
-        return {"position_m": list(self.position_m), "yaw_deg": self.yaw_deg, "pitch_deg": self.pitch_deg,
-                "capture": self.capture}
+        # numbers as floats: an int where a float goes would encode otherwise, and a signature over
+        # the bytes would not verify once the receiver has read it as a float
+        return {"position_m": [float(x) for x in self.position_m], "yaw_deg": float(self.yaw_deg),
+                "pitch_deg": float(self.pitch_deg), "capture": self.capture}
 
     @classmethod
     def from_dict(cls, d: Any, i: int) -> "CapturePose":
@@ -374,6 +391,7 @@ class CapturePlan(_Message):
     def to_wire(self) -> dict:
         d = {f.name: getattr(self, f.name) for f in fields(self)}
         d["poses"] = [p.to_dict() for p in self.poses]
+        d["issued_at_s"], d["speed_mps"] = float(self.issued_at_s), float(self.speed_mps)  # canonical, as the poses'
         return d
 
     @classmethod
@@ -405,6 +423,10 @@ class PlanReply(_Message):
     accepted: bool
     reason: str = ""
 
+    def __post_init__(self):  # a reason quoting what it refused still fits the reply's cap
+        if isinstance(self.reason, str) and len(self.reason) > MAX_REASON:
+            object.__setattr__(self, "reason", self.reason[:MAX_REASON - 14] + " ...(cut off)")
+
     def to_wire(self) -> dict:
         return asdict(self)
 
@@ -414,7 +436,7 @@ class PlanReply(_Message):
             drone_id=_str(d, "drone_id", ident=True),
             plan_id=_str(d, "plan_id", max_len=64),
             accepted=_bool(d, "accepted"),
-            reason=_str(d, "reason", max_len=1024),
+            reason=_str(d, "reason", max_len=MAX_REASON),
         )
 
 
@@ -451,8 +473,8 @@ class Status(_Message):
             t_s=_num(d, "t_s", lo=0),
             state=_state(d),
             flight_id=flight,
-            last_seq=_int(d, "last_seq", lo=-1, hi=2**53),
-            frames_stored=_int(d, "frames_stored", lo=0, hi=2**53),
+            last_seq=_int(d, "last_seq", lo=-1, hi=MAX_SEQ),
+            frames_stored=_int(d, "frames_stored", lo=0, hi=MAX_SEQ + 1),
             message=_str(d, "message", max_len=1024),
         )
 
@@ -473,9 +495,9 @@ class StoreIndex(_Message):
     def from_wire(cls, d: dict) -> "StoreIndex":
         seqs = d.get("seqs")
         if not isinstance(seqs, (list, tuple)) or not all(
-            isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seqs
+            isinstance(s, int) and not isinstance(s, bool) and 0 <= s <= MAX_SEQ for s in seqs
         ):
-            raise MessageError("field 'seqs' must be a list of non-negative integers")
+            raise MessageError(f"field 'seqs' must be a list of integers in [0, {MAX_SEQ}]")
         return cls(
             drone_id=_str(d, "drone_id", ident=True),
             flight_id=_str(d, "flight_id", ident=True),
@@ -515,13 +537,13 @@ def decode(raw: bytes, expect: type[_Message] | None = None, *, drone_id: str | 
         raise MessageError(f"message must be a map, got {type(d).__name__}")
     v = d.get("v")
     if v != SCHEMA_VERSION:
-        raise MessageError(f"schema version {v!r} is not supported (this side speaks {SCHEMA_VERSION})")
+        raise MessageError(f"schema version {shown(v)} is not supported (this side speaks {SCHEMA_VERSION})")
     name = d.get("type")
     cls = _TYPES.get(name) if isinstance(name, str) else None
     if cls is None:
-        raise MessageError(f"unknown message type {name!r}")
+        raise MessageError(f"unknown message type {shown(name)}")
     if expect is not None and cls is not expect:
-        raise MessageError(f"expected a {expect.TYPE!r} message, got {name!r}")
+        raise MessageError(f"expected a {expect.TYPE!r} message, got {shown(name)}")
     msg = cls.from_wire(d)
     if drone_id is not None and getattr(msg, "drone_id", drone_id) != drone_id:
         raise MessageError(f"message says drone {msg.drone_id!r} but arrived on the key of {drone_id!r}")

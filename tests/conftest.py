@@ -15,6 +15,18 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 
+def optional_module(name: str):
+    """Module ``name``, or every test of the calling module skipped with the reason: an optional
+    dependency that is missing, or present but unable to load (a system library it needs, such
+    as libusb for pyrealsense2, raises OSError, which ``pytest.importorskip`` lets through)."""
+    import importlib
+
+    try:
+        return importlib.import_module(name)
+    except (ImportError, OSError) as e:
+        pytest.skip(f"{name} cannot be imported ({type(e).__name__}: {e})", allow_module_level=True)
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

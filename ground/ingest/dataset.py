@@ -66,6 +66,12 @@ class FlightDataset:
     def __len__(self) -> int:
         return len(self._metas)
 
+    def image_size(self) -> tuple[int, int] | None:
+        """(width, height) of this flight's frames (its first one's), None before the first."""
+        with self._lock:
+            first = next(iter(self._metas.values()), None)
+        return None if first is None else (int(first["intrinsics"]["width"]), int(first["intrinsics"]["height"]))
+
     def seqs(self) -> list[int]:
         with self._lock:
             return sorted(self._metas)

@@ -23,6 +23,7 @@ from typing import Callable
 import zenoh
 
 from flynerf.shared import keys
+from flynerf.shared.codec import decode_jpeg
 from flynerf.shared.messages import Frame, MessageError, Status, Telemetry, decode
 
 from .dataset import FlightDataset, atomic_write, write_merged
@@ -42,6 +43,7 @@ class IngestStats:
     rejected: int = 0
     rejected_by_reason: Counter = field(default_factory=Counter)
     last_reasons: deque = field(default_factory=lambda: deque(maxlen=20))
+    thread_errors: Counter = field(default_factory=Counter)  #: failures a thread caught and outlived, by thread and kind
 
     def to_dict(self) -> dict:
         return {
@@ -53,13 +55,46 @@ class IngestStats:
             "rejected": self.rejected,
             "rejected_by_reason": dict(self.rejected_by_reason),
             "last_reasons": list(self.last_reasons),
+            "thread_errors": dict(self.thread_errors),
         }
+
+
+#: gaps looked for at once in one flight (:meth:`Ingest.missing`)
+GAP_WINDOW = 1024
+
+
+def _gaps(have: list[int], hi: int, limit: int) -> list[int]:
+    """The lowest ``limit`` numbers in [0, hi] not in sorted ``have``."""
+    out: list[int] = []
+    nxt = 0
+    for s in have + [hi + 1]:
+        if s > nxt:
+            out.extend(range(nxt, min(s, nxt + limit - len(out))))
+            if len(out) >= limit:
+                break
+        nxt = max(nxt, s + 1)
+    return out
+
+
+def _check_image(frame: Frame, size: tuple[int, int] | None) -> None:
+    """A frame's image must decode whole and be the size of its flight's others (the header
+    alone was checked on decode): one that does not is refused before anything is written."""
+    w, h = frame.intrinsics.width, frame.intrinsics.height
+    if size is not None and (w, h) != size:
+        raise MessageError(f"image is {w}x{h}, this flight's frames are {size[0]}x{size[1]}")
+    try:
+        img = decode_jpeg(frame.image)
+    except ValueError as e:
+        raise MessageError(f"image does not decode: {e}") from None
+    if img.shape[:2] != (h, w):
+        raise MessageError(f"image decodes to {img.shape[1]}x{img.shape[0]}, its intrinsics say {w}x{h}")
 
 
 def _reason_class(err: str) -> str:
     """A short, stable bucket for a rejection reason (the full text goes to last_reasons)."""
     for marker in ("not a msgpack", "schema version", "unknown message type", "over the cap",
-                   "not JPEG", "not unit", "must be finite", "arrived on the key", "expected a"):
+                   "not JPEG", "not unit", "must be finite", "arrived on the key", "expected a",
+                   "does not decode", "this flight's frames are", "sequence number"):
         if marker in err:
             return marker
     return err.split(":")[0][:60]
@@ -132,7 +167,10 @@ class Ingest:
         self._threads[0].join(timeout=10)
         self._stop.set()
         self._threads[1].join(timeout=10)
-        self.flush()
+        try:
+            self.flush()
+        except OSError as e:  # every frame and its meta are on disk already; the files are rebuilt on the next start
+            log.error("ingest: the last flush failed: %s", e)
 
     def __enter__(self) -> "Ingest":
         return self.start()
@@ -156,6 +194,9 @@ class Ingest:
         except MessageError as e:
             self._reject(key, str(e))
             return
+        except Exception as e:  # in Zenoh's callback thread: nothing may escape it
+            self._reject(key, f"{type(e).__name__}: {e}")
+            return
         self.telemetry[t.drone_id] = t
 
     def _work(self) -> None:
@@ -168,7 +209,9 @@ class Ingest:
                     self._handle_status(key, raw)
             except MessageError as e:
                 self._reject(key, str(e))
-            except Exception:  # a bug here must not end ingest; the frame is fetched again later
+            except Exception as e:  # a full disk, a bug: ingest goes on; the frame is fetched again later
+                with self._lock:
+                    self.stats.thread_errors[f"worker: {type(e).__name__}"] += 1
                 log.exception("failed to ingest a sample on %s", key)
 
     def _reject(self, key: str, reason: str) -> None:
@@ -196,6 +239,8 @@ class Ingest:
         st = self._flight(frame.drone_id, frame.flight_id)
         with self._lock:
             self.stats.received += 1
+        if frame.seq not in st.dataset:  # a duplicate is not decoded again
+            _check_image(frame, st.dataset.image_size())
         written = st.dataset.add(frame)
         with self._lock:
             if written:
@@ -231,14 +276,15 @@ class Ingest:
         return len(self._flight(drone_id, flight_id).dataset)
 
     def missing(self) -> dict[tuple[str, str], list[int]]:
-        """Sequence numbers known to exist on a drone but not yet in the dataset."""
+        """Sequence numbers known to exist on a drone but not yet in the dataset: per flight the
+        lowest :data:`GAP_WINDOW` of them (the next ones once those are in), so the cost is the
+        frames held, never the highest number a drone announced."""
         out = {}
         with self._lock:
             items = list(self._flights.items())
         for k, st in items:
             have = st.dataset.seqs()
-            hi = max(st.announced_last, have[-1] if have else -1)
-            gaps = sorted(set(range(hi + 1)) - set(have))
+            gaps = _gaps(have, max(st.announced_last, have[-1] if have else -1), GAP_WINDOW)
             if gaps:
                 out[k] = gaps
         return out
@@ -246,10 +292,18 @@ class Ingest:
     def _housekeep(self) -> None:
         last_files = 0.0
         while not self._stop.wait(0.05):
-            self._fetch_missing()
-            if time.monotonic() - last_files > 0.5:
-                self.flush()
-                last_files = time.monotonic()
+            try:
+                self._fetch_missing()
+                if time.monotonic() - last_files > 0.5:
+                    self.flush()
+                    last_files = time.monotonic()
+            except Exception as e:  # a full disk, a bug: counted, logged, and the next round tries again
+                with self._lock:
+                    self.stats.thread_errors[f"housekeeping: {type(e).__name__}"] += 1
+                    n = self.stats.thread_errors[f"housekeeping: {type(e).__name__}"]
+                if n in (1, 10, 100) or n % 1000 == 0:
+                    log.error("ingest housekeeping failed (%d times so far): %s", n, e)
+                self._stop.wait(0.5)
 
     def _fetch_missing(self) -> None:
         now = time.monotonic()

@@ -14,7 +14,7 @@ from flynerf.ground.nerf.trainer import TrainConfig
 from flynerf.ground.planner.route import WITHIN
 from flynerf.ground.settings import replaced
 
-__all__ = ["MissionConfig", "MISSION_NERF", "PRESETS", "preset", "place"]
+__all__ = ["MissionConfig", "MISSION_NERF", "PRESETS", "preset", "place", "keep_out_boxes"]
 
 #: the mission's NeRF recipe: the engine's, with the region of interest given 0.85 of the grid
 #: (inner-share.md), the open sky with a 3-degree horizon margin and the far ground from 40 m
@@ -40,13 +40,18 @@ class MissionConfig:
     station_id: str = "ground1"
     survey_flight: str = "survey"
     plan_id: str = "plan1"
-    plan_seq: int = 1
+    plan_seq: int | None = None
+    """the plan's sequence number, above every one the drone accepted (None: the station's clock
+    in milliseconds, which a second mission and a restarted station go on from with no state)"""
     # where the drone may fly and what to reconstruct (world ENU metres; in simulation, the scene's)
     geofence_lo: tuple[float, float, float] = (-16.0, -16.0, 1.5)
     geofence_hi: tuple[float, float, float] = (16.0, 16.0, 14.0)
     roi_lo: tuple[float, float, float] | None = None  #: region of interest (default: the cameras' focus)
     roi_hi: tuple[float, float, float] | None = None
     look_at: tuple[float, float, float] | None = None  #: candidates face it (default: the ROI centre)
+    keep_out: tuple[float, ...] = ()
+    """boxes no plan may enter, six numbers each (x0,y0,z0,x1,y1,z1, world ENU metres): occupied
+    for the planner, as the drone's own ``--keep-out`` boxes are refused by it"""
     # NeRF (docs/experiments/training-budget.md, grid-resolution.md, inner-share.md, open-sky.md, sky-profile.md)
     nerf: TrainConfig = MISSION_NERF
     """the recipe every NeRF of the mission trains with (``--set nerf.model.sky_profile=8``); its
@@ -112,6 +117,9 @@ class MissionConfig:
             _within("coverage_max_angle_deg", self.coverage_max_angle_deg, 0.0, 180.0,
                     " degrees, or None for any direction", open_lo=True)
         _within("hybrid_share", self.hybrid_share, 0.0, 1.0, " (1 = 'worst' alone)")
+        k = self.keep_out
+        if len(k) % 6 or any(k[i + j] >= k[i + j + 3] for i in range(0, len(k), 6) for j in range(3)):
+            raise ValueError(f"keep_out takes boxes of six numbers, x0,y0,z0,x1,y1,z1 with each low below its high, got {k!r}")
         if not 0.0 < self.threshold < 1.0:
             raise ValueError(f"threshold is a probability in (0, 1), got {self.threshold}")
 
@@ -128,6 +136,11 @@ def preset(name: str, **overrides) -> MissionConfig:
     if name not in PRESETS:
         raise ValueError(f"unknown quality preset {name!r}: choose from {', '.join(PRESETS)}")
     return replaced(MissionConfig(), {**PRESETS[name], **overrides})
+
+
+def keep_out_boxes(flat) -> list[tuple[tuple[float, ...], tuple[float, ...]]]:
+    """``keep_out``'s six numbers a box as (lo, hi) corner pairs."""
+    return [(tuple(flat[i:i + 3]), tuple(flat[i + 3:i + 6])) for i in range(0, len(flat), 6)]
 
 
 def place(geofence=None, roi=None, look_at=None) -> dict:

@@ -1,9 +1,13 @@
 """The mission's training sets: ingested flights (and extra folders of frames) as one
-nerfstudio ``transforms.json`` that points at their images, with the region of interest."""
+nerfstudio ``transforms.json`` with the region of interest, in a folder of its own: its images
+are hard links to the sources' (copies where links cannot be made), so that the dataset names
+no path outside itself, as :func:`~flynerf.ground.nerf.data.load_dataset` requires."""
 
 from __future__ import annotations
 
 import json
+import os
+import shutil
 from collections import Counter
 from pathlib import Path
 
@@ -34,6 +38,21 @@ def captured_positions(out: Path, drone_id: str, flights: list[str]) -> np.ndarr
     return np.array(pos).reshape(-1, 3)
 
 
+def _link(src: Path, dst: Path) -> None:
+    """``dst`` the same file as ``src`` (a hard link, else a copy); one already there is kept
+    (a source image is written once, atomically, and never changes)."""
+    if dst.exists():
+        return
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(dst.name + ".part")
+    tmp.unlink(missing_ok=True)
+    try:
+        os.link(src, tmp)
+    except OSError:
+        shutil.copyfile(src, tmp)
+    os.replace(tmp, dst)
+
+
 def training_set(out: Path, name: str, sources: list[Path], roi=None, input_filter: bool = True) -> tuple[Path, Counter]:
     """``out/train/<name>/transforms.json`` over the dataset folders ``sources``, each frame
     carrying its own camera, with ``scene_bounds`` = ``roi`` (two corners) when given; with
@@ -55,7 +74,9 @@ def training_set(out: Path, name: str, sources: list[Path], roi=None, input_filt
         if not kept:
             continue
         f = dict(f)
-        f["file_path"] = str(Path("../..") / src.relative_to(out) / f["file_path"])
+        rel = Path("src") / src.relative_to(out) / f["file_path"]  # the same name in every set: warm starts match by it
+        _link(src / f["file_path"], root / rel)
+        f["file_path"] = rel.as_posix()
         for k in _CAMERA_KEYS:
             if k in body and k not in f:
                 f[k] = body[k]

@@ -57,6 +57,10 @@ class DroneLink:
             time.sleep(0.2)
         raise MissionError(f"flight {flight_id} did not finish within {timeout_s:.0f} s")
 
+    def status(self):
+        """The drone's latest Status (None: not heard yet, or no link)."""
+        return self.ingest.statuses.get(self.drone_id) if self.ingest is not None else None
+
     def telemetry(self, wait_s: float, ok: Callable = lambda t: True):
         """The drone's latest telemetry for which ``ok`` holds, waiting up to ``wait_s``; None if none came."""
         deadline = time.monotonic() + wait_s

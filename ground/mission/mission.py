@@ -30,7 +30,7 @@ from flynerf.ground.planner.coverage import CoverageConfig, ViewCoverage
 from flynerf.ground.plansend import make_plan, send_plan
 
 from . import datasets
-from .config import MissionConfig
+from .config import MissionConfig, keep_out_boxes
 from .nerf import evaluator_notes, recipe, train_config, train_run
 from .report import ReportSection, write_report
 from .drone import DroneLink
@@ -189,7 +189,8 @@ class Mission:
             lo, hi = np.asarray(self.roi())
             region = (lo - c.occupancy_margin_m, hi + c.occupancy_margin_m)
         occ = OccupancyMap.from_density(nerf_density_fn(self.model("I"), c.occupancy_cell_m), c.geofence_lo,
-                                        c.geofence_hi, c.occupancy_cell_m, c.occupancy_alpha, region=region)
+                                        c.geofence_hi, c.occupancy_cell_m, c.occupancy_alpha,
+                                        region=region).with_boxes(keep_out_boxes(c.keep_out))
         occ.save(self.out)
         cc = CandidateConfig(lo=c.geofence_lo, hi=c.geofence_hi, increment_m=c.candidate_increment_m,
                              look_at=tuple(self.look_at()), min_alt_m=c.min_alt_m, clearance_m=c.clearance_m)
@@ -250,12 +251,16 @@ class Mission:
     def _send(self) -> dict:
         self.drone.need("sending the plan")
         c = self.cfg
-        plan_ = make_plan(c.drone_id, c.plan_id, c.plan_seq, c.station_id, list(Plan.load(self.out).poses), c.speed_mps,
+        st = self.drone.status()
+        if st is not None and st.flight_id == c.plan_id:  # sent before this station restarted: not twice
+            return {"accepted": True, "reason": f"the drone took it already (now {st.state.value})", "signed": None}
+        seq = c.plan_seq if c.plan_seq is not None else int(time.time() * 1000)
+        plan_ = make_plan(c.drone_id, c.plan_id, seq, c.station_id, list(Plan.load(self.out).poses), c.speed_mps,
                           key=self.plan_key)
         reply = send_plan(self.session, plan_, timeout_s=20)
         if not reply.accepted:
             raise MissionError(f"the drone refused the plan: {reply.reason}")
-        return {"accepted": True, "reason": reply.reason, "signed": self.plan_key is not None}
+        return {"accepted": True, "reason": reply.reason, "signed": self.plan_key is not None, "plan_seq": seq}
 
     def _exports(self) -> dict:
         res = {}

@@ -35,7 +35,7 @@ import numpy as np
 from PIL import Image
 
 from flynerf.shared import geometry
-from flynerf.shared.messages import Intrinsics
+from flynerf.shared.messages import Intrinsics, shown
 
 __all__ = ["NerfDataset", "load_dataset", "DatasetError", "available_memory", "check_memory"]
 
@@ -127,24 +127,48 @@ def _read_json(path: Path) -> dict:
         raise DatasetError(f"cannot read {path}: {e}") from None
 
 
-def _resolve_image(root: Path, file_path: str) -> Path:
+def _inside(root: Path, file_path, where: str, what: str) -> Path:
+    """``root / file_path``, refused when ``file_path`` is not a relative path inside ``root``."""
+    if not isinstance(file_path, str) or not file_path:
+        raise DatasetError(f"{where}: {what} must be a path, got {shown(file_path)}")
     p = root / file_path
+    if Path(file_path).is_absolute() or not p.resolve().is_relative_to(root.resolve()):
+        raise DatasetError(f"{where}: {what} {shown(file_path)} leads outside the dataset folder {root}")
+    return p
+
+
+def _resolve_image(root: Path, file_path, where: str, what: str = "file_path") -> Path:
+    """``file_path`` under ``root`` (an extension may be left off); one that is absolute or
+    leads out of the dataset folder is refused, as a path a dataset from elsewhere must not name."""
+    p = _inside(root, file_path, where, what)
     if p.is_file():
         return p
     for suffix in (".png", ".jpg", ".jpeg", ".PNG", ".JPG"):
         q = p.with_name(p.name + suffix)
         if q.is_file():
             return q
-    raise DatasetError(f"image {p} does not exist")
+    raise DatasetError(f"{where}: image {p} does not exist")
 
 
-def _load_image(path: Path, size: tuple[int, int] | None, background: np.ndarray | None) -> np.ndarray:
-    with Image.open(path) as im:
-        has_alpha = im.mode in ("RGBA", "LA") or (im.mode == "P" and "transparency" in im.info)
-        im = im.convert("RGBA" if has_alpha else "RGB")
-        if size is not None and im.size != size:
-            im = im.resize(size, Image.Resampling.BOX if size[0] < im.size[0] else Image.Resampling.BICUBIC)
-        a = np.asarray(im, dtype=np.float32) / 255.0
+def _image_size(path: Path, where: str) -> tuple[int, int]:
+    try:
+        with Image.open(path) as im:
+            return im.size
+    except (OSError, Image.DecompressionBombError) as e:
+        raise DatasetError(f"{where}: cannot read image {path}: {e}") from None
+
+
+def _load_image(path: Path, size: tuple[int, int] | None, background: np.ndarray | None,
+                where: str = "") -> np.ndarray:
+    try:
+        with Image.open(path) as im:
+            has_alpha = im.mode in ("RGBA", "LA") or (im.mode == "P" and "transparency" in im.info)
+            im = im.convert("RGBA" if has_alpha else "RGB")
+            if size is not None and im.size != size:
+                im = im.resize(size, Image.Resampling.BOX if size[0] < im.size[0] else Image.Resampling.BICUBIC)
+            a = np.asarray(im, dtype=np.float32) / 255.0
+    except (OSError, Image.DecompressionBombError) as e:  # truncated, not an image
+        raise DatasetError(f"{where or path}: cannot read image {path}: {e}") from None
     if a.shape[-1] == 4:
         bg = background if background is not None else np.zeros(3, np.float32)
         a = a[..., :3] * a[..., 3:] + bg * (1 - a[..., 3:])  # composite, then forget alpha
@@ -166,32 +190,45 @@ def _load_mask(path: Path, image_wh: tuple[int, int], size: tuple[int, int], whe
         raise DatasetError(f"{where}: cannot read mask {path}: {e}") from None
 
 
+def _number(m: dict, key: str, where: str, default=None, positive: bool = False, whole: bool = False) -> float:
+    """Field ``key`` of a transforms file as a finite number (``default`` where it is absent)."""
+    v = m.get(key, default)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+            or (positive and v <= 0) or (whole and v != int(v)):
+        kind = "a whole number > 0" if whole else "a number > 0" if positive else "a finite number"
+        raise DatasetError(f"{where}: {key!r} must be {kind}, got {shown(v)}")
+    return int(v) if whole else float(v)
+
+
 def _intrinsics(d: dict, top: dict, img_wh: tuple[int, int] | None, where: str) -> Intrinsics:
     m = {**top, **d}
-    w = int(m.get("w", img_wh[0] if img_wh else 0))
-    h = int(m.get("h", img_wh[1] if img_wh else 0))
-    if w <= 0 or h <= 0:
+    if img_wh is None and ("w" not in m or "h" not in m):
         raise DatasetError(f"{where}: image size unknown (no w/h)")
+    w = _number(m, "w", where, img_wh[0] if img_wh else None, positive=True, whole=True)
+    h = _number(m, "h", where, img_wh[1] if img_wh else None, positive=True, whole=True)
     if "fl_x" in m:
-        fx = float(m["fl_x"])
-        fy = float(m.get("fl_y", fx))
+        fx = _number(m, "fl_x", where, positive=True)
+        fy = _number(m, "fl_y", where, fx, positive=True)
     elif "camera_angle_x" in m:
-        fx = 0.5 * w / math.tan(0.5 * float(m["camera_angle_x"]))
-        fy = 0.5 * h / math.tan(0.5 * float(m["camera_angle_y"])) if "camera_angle_y" in m else fx
+        ax = _number(m, "camera_angle_x", where, positive=True)
+        fx = 0.5 * w / math.tan(0.5 * ax)
+        fy = 0.5 * h / math.tan(0.5 * _number(m, "camera_angle_y", where, positive=True)) if "camera_angle_y" in m else fx
+        if not (math.isfinite(fx) and fx > 0 and math.isfinite(fy) and fy > 0):
+            raise DatasetError(f"{where}: camera_angle_x / camera_angle_y must be angles in (0, pi) radians")
     else:
         raise DatasetError(f"{where}: no focal length (fl_x or camera_angle_x)")
-    cx = float(m.get("cx", w / 2))
-    cy = float(m.get("cy", h / 2))
+    cx = _number(m, "cx", where, w / 2)
+    cy = _number(m, "cy", where, h / 2)
     model = str(m.get("camera_model", "OPENCV"))
     if model not in ("PINHOLE", "SIMPLE_PINHOLE", "OPENCV", "SIMPLE_RADIAL", "RADIAL"):
         raise DatasetError(f"{where}: camera_model {model!r} is not supported (pinhole / OPENCV only)")
     if m.get("is_fisheye"):
         raise DatasetError(f"{where}: fisheye cameras (is_fisheye) are not supported (pinhole / OPENCV only)")
-    extra = [k for k in ("k3", "k4", "k5", "k6") if float(m.get(k, 0.0)) != 0.0]
+    extra = [k for k in ("k3", "k4", "k5", "k6") if _number(m, k, where, 0.0) != 0.0]
     if extra:
         raise DatasetError(f"{where}: distortion terms {', '.join(extra)} are not supported "
                            f"(OPENCV k1 k2 p1 p2 only; undistort the images first)")
-    dist = tuple(float(m.get(k, 0.0)) for k in ("k1", "k2", "p1", "p2"))
+    dist = tuple(_number(m, k, where, 0.0) for k in ("k1", "k2", "p1", "p2"))
     return Intrinsics(w, h, fx, fy, cx, cy, dist if any(dist) else None)
 
 
@@ -240,12 +277,11 @@ def load_dataset(path: str | Path, downscale: float = 1.0, max_size: int | None 
         raise DatasetError(f"{root} holds no transforms.json nor transforms_train.json")
     checked: list[_Frame] = []  # every frame checked (and its image's size read) before any image is loaded
     for i, (s, f, body) in enumerate(items):
-        where = f"{root} frame {i}"
-        if "file_path" not in f:
-            raise DatasetError(f"{where}: no file_path")
-        img_path = _resolve_image(root, f["file_path"])
-        with Image.open(img_path) as im:
-            wh = im.size
+        where = f"{root / (f'transforms_{s}.json' if fmt == 'blender' else 'transforms.json')} frames[{i}]"
+        if not isinstance(f, dict) or "file_path" not in f:
+            raise DatasetError(f"{where}: a frame must be an object with a file_path")
+        img_path = _resolve_image(root, f["file_path"], where)
+        wh = _image_size(img_path, where)
         k = _intrinsics(f, {k: v for k, v in body.items() if k != "frames"}, wh, where)
         if (k.width, k.height) != wh:
             k = Intrinsics(wh[0], wh[1], k.fx * wh[0] / k.width, k.fy * wh[1] / k.height,
@@ -253,7 +289,7 @@ def load_dataset(path: str | Path, downscale: float = 1.0, max_size: int | None 
         size = _target_size(wh[0], wh[1], downscale, max_size)
         mask = None
         if f.get("mask_path"):
-            mask = root / f["mask_path"]
+            mask = _inside(root, f["mask_path"], where, "mask_path")
             if not mask.is_file():
                 raise DatasetError(f"{where}: mask {mask} does not exist")
         checked.append(_Frame(img_path, wh, size, k if size == wh else k.scaled(size[0] / wh[0]), _pose(f, where), s,
@@ -262,7 +298,7 @@ def load_dataset(path: str | Path, downscale: float = 1.0, max_size: int | None 
     if len(sizes) != 1:
         raise DatasetError(f"{root}: images of different sizes {sizes} are not supported")
     check_memory(root, len(checked), *sizes[0])
-    images = [_load_image(fr.image, fr.size, bg) for fr in checked]
+    images = [_load_image(fr.image, fr.size, bg, fr.where) for fr in checked]
     masks = None
     if any(fr.mask is not None for fr in checked):
         masks = np.stack([np.ones(fr.size[::-1], bool) if fr.mask is None

@@ -49,6 +49,18 @@ class OccupancyMap:
             dist = np.full(occupied.shape, np.inf)
         return cls(np.asarray(lo, float), float(cell_m), occupied, dist)
 
+    def with_boxes(self, boxes) -> "OccupancyMap":
+        """This map with every cell whose centre lies in one of ``boxes`` ((lo xyz, hi xyz)
+        pairs, world metres: keep-out zones) occupied, so no candidate or leg goes there."""
+        if not len(boxes):
+            return self
+        idx = np.indices(self.occupied.shape).reshape(3, -1).T
+        centres = self.lo + idx * self.cell_m
+        occ = self.occupied.copy().reshape(-1)
+        for lo, hi in boxes:
+            occ |= np.all((centres >= np.asarray(lo, float)) & (centres <= np.asarray(hi, float)), axis=1)
+        return OccupancyMap.from_occupied(self.lo, self.cell_m, occ.reshape(self.occupied.shape))
+
     @classmethod
     def from_density(cls, alpha_fn: DensityFn, lo, hi, cell_m: float = 0.5, alpha: float = 0.5,
                      samples_per_cell: int = 2, region=None) -> "OccupancyMap":

@@ -48,7 +48,7 @@ def test_unit_is_hardened():
     assert s["Type"] == "notify" and int(s["WatchdogSec"]) > 0 and s["Restart"] == "on-failure"
     assert s["User"] != "root" and s["NoNewPrivileges"] == "yes" and s["ProtectSystem"] == "strict"
     assert s["DevicePolicy"] == "closed" and "EnvironmentFile" in s
-    assert "--plan-key" in s["ExecStart"] and "--geofence" in s["ExecStart"]
+    assert "--trust" in s["ExecStart"] and "--geofence" in s["ExecStart"] and "--insecure" not in s["ExecStart"]
 
 
 def test_notify_protocol(tmp_path, monkeypatch):

@@ -6,7 +6,9 @@ import sys
 import numpy as np
 import pytest
 
-pytest.importorskip("rerun")
+from ..conftest import optional_module  # noqa: E402
+
+optional_module("rerun")
 
 from flynerf.ground.liveview import LiveView, LiveViewError  # noqa: E402
 from flynerf.shared.codec import encode_jpeg  # noqa: E402

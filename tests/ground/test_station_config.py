@@ -3,6 +3,7 @@
 import json5
 import pytest
 
+from flynerf.shared.signing import new_keypair
 from flynerf.ground.station import ConfigError, load_config, _mission_config
 
 from ..conftest import REPO
@@ -19,7 +20,7 @@ GOOD = {"station_id": "g", "out": "st", "drones": [{"id": "d1", "geofence": [-5,
 
 def test_shipped_example_loads_once_its_key_exists(tmp_path):
     text = (REPO / "deploy" / "ground" / "station.json5").read_text()
-    (tmp_path / "plan.key").write_text("0" * 64)
+    new_keypair(tmp_path / "plan.key", tmp_path / "plan.pub")
     p = tmp_path / "station.json5"
     p.write_text(text.replace('"/etc/flynerf/plan.key"', '"plan.key"'))
     cfg = load_config(p)
@@ -28,6 +29,9 @@ def test_shipped_example_loads_once_its_key_exists(tmp_path):
     assert m.drone_id == "drone1" and m.station_id == "ground1" and m.max_extra == 16 and m.geofence_hi == (16, 16, 14)
     with pytest.raises(ConfigError, match="plan_key .* does not exist"):
         load_config(write(tmp_path, {**GOOD, "plan_key": "missing.key"}))
+    (tmp_path / "old.key").write_text("0" * 64)  # a shared secret of the HMAC days: not a station's private key
+    with pytest.raises(ConfigError, match="old.key: not a readable PEM private key"):
+        load_config(write(tmp_path, {**GOOD, "plan_key": "old.key"}))
 
 
 def test_relative_paths_are_from_the_config_folder(tmp_path):

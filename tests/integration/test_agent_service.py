@@ -11,9 +11,12 @@ import numpy as np
 import pytest
 import zenoh
 
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+
 from flynerf.ground.ingest import Ingest
 from flynerf.ground.plansend import make_plan, send_plan
 from flynerf.onboard.store import CaptureStore
+from flynerf.shared.signing import public_key_of
 from flynerf.shared.messages import CapturePose
 from flynerf.shared.survey import rectangle_survey, save_poses
 from flynerf.shared.zconfig import ZenohSettings, open_session
@@ -22,14 +25,14 @@ from ..conftest import free_port, wait_for
 from ..onboard.test_flight import udp_port
 
 SCENE = "pillars"
-KEY = bytes(range(32))
+KEY = Ed25519PrivateKey.generate()  #: the ground station's; the agent trusts its public key
 
 
 def start(procs, tmp_path, vport, tport, zport, name="agent"):
     return procs.flynerf(
         "onboard", "agent", "--drone", "d1", "--store", str(tmp_path / "store"), "--mavsdk", f"udpin://127.0.0.1:{vport}",
         "--sim-scene", SCENE, "--sim-truth", f"127.0.0.1:{tport}", "--downscale", "24", "--survey",
-        str(tmp_path / "survey.json"), "--survey-speed", "4", "--plan-key", str(tmp_path / "plan.key"),
+        str(tmp_path / "survey.json"), "--survey-speed", "4", "--trust", str(tmp_path / "ground1.pub"),
         "--geofence=-16,-16,0,16,16,14", "--listen", f"tcp/127.0.0.1:{zport}", "--no-multicast-scouting",
         name=name)
 
@@ -37,7 +40,7 @@ def start(procs, tmp_path, vport, tport, zport, name="agent"):
 def vehicle_and_agent(procs, tmp_path, survey_poses):
     """A sim vehicle and an agent (own processes) that will fly a survey of ``survey_poses``."""
     vport, tport, zport = udp_port(), udp_port(), free_port()
-    (tmp_path / "plan.key").write_bytes(KEY.hex().encode())
+    (tmp_path / "ground1.pub").write_text(public_key_of(KEY).hex())
     save_poses(tmp_path / "survey.json",
                rectangle_survey((-7, -9), (7, 7), 7.0, (0, 0, 1.2), margin_m=2.0, n_poses=survey_poses))
     procs.flynerf("sim", "vehicle", "--port", str(vport), "--truth-port", str(tport), "--scene", SCENE, name="vehicle")
@@ -67,7 +70,7 @@ def test_survey_then_plans_refused_and_flown(procs, tmp_path):
         good = make_plan("d1", "plan1", 1, "ground1", plan_poses(), 3.0, key=KEY)
         cases = {
             "unsigned": dataclasses.replace(good, signature=None),
-            "bad signature": make_plan("d1", "plan1", 1, "ground1", plan_poses(), 3.0, key=bytes(32)),
+            "bad signature": make_plan("d1", "plan1", 1, "ground1", plan_poses(), 3.0, key=Ed25519PrivateKey.generate()),
             "unknown station": make_plan("d1", "plan1", 1, "other", plan_poses(), 3.0, key=KEY),
             "stale": make_plan("d1", "plan1", 1, "ground1", plan_poses(), 3.0, key=KEY, issued_at_s=time.time() - 900),
             "outside the geofence": make_plan("d1", "plan1", 1, "ground1",

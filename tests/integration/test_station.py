@@ -4,12 +4,12 @@ its whole mission while drone2, never heard from, waits without holding anything
 station's status file and per-drone logs say so; SIGTERM stops it cleanly."""
 
 import json
-import secrets
 import signal
 
 import json5
 import pytest
 
+from flynerf.shared.signing import new_keypair
 from flynerf.shared.survey import save_poses
 from flynerf.sim.dataset import survey_poses
 from flynerf.sim.world import get_scene
@@ -26,8 +26,8 @@ def test_station_serves_one_drone_through_its_mission_while_another_waits(procs,
     scene = get_scene("courtyard")
     lo, hi = scene.flight_volume_array()
     blo, bhi = scene.bounds_array()
-    key = tmp_path / "plan.key"
-    key.write_text(secrets.token_hex(32))
+    key, pub = tmp_path / "station-a.key", tmp_path / "station-a.pub"
+    new_keypair(key, pub)
     survey = save_poses(tmp_path / "survey.json", survey_poses(scene, 12))
     vport, tport, zport = free_port(), free_port(), free_port()
     procs.flynerf("sim", "vehicle", "--port", str(vport), "--truth-port", str(tport), "--scene", "courtyard",
@@ -35,7 +35,7 @@ def test_station_serves_one_drone_through_its_mission_while_another_waits(procs,
     procs.flynerf("onboard", "agent", "--drone", "drone1", "--store", str(tmp_path / "store"), "--mavsdk",
                   f"udpin://127.0.0.1:{vport}", "--sim-scene", "courtyard", "--sim-truth", f"127.0.0.1:{tport}",
                   "--downscale", "24", "--survey", str(survey), "--survey-speed", "5", "--station", "station-a",
-                  "--plan-key", str(key), f"--geofence={_csv(lo)},{_csv(hi)}", "--listen", f"tcp/127.0.0.1:{zport}",
+                  "--trust", str(pub), f"--geofence={_csv(lo)},{_csv(hi)}", "--listen", f"tcp/127.0.0.1:{zport}",
                   "--no-multicast-scouting", name="agent")
     out = tmp_path / "station"
     tiny = {"train_s_I": 12, "train_s_II": 6, "candidate_increment_m": 8.0, "max_extra": 4}

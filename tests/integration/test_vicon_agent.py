@@ -9,7 +9,9 @@ import json
 import numpy as np
 import pytest
 
-pytest.importorskip("pyvicon_datastream")
+from ..conftest import optional_module  # noqa: E402
+
+optional_module("pyvicon_datastream")
 
 from flynerf.ground.ingest import Ingest  # noqa: E402
 from flynerf.shared.survey import load_poses, rectangle_survey, save_poses  # noqa: E402
@@ -32,7 +34,8 @@ def test_agent_flies_its_survey_on_vicon_poses(procs, tmp_path):
                           "--mavsdk", f"udpin://127.0.0.1:{vport}", "--pose-source", f"vicon:127.0.0.1:{mport}", M2W,
                           "--sim-scene", "pillars", "--sim-truth", f"127.0.0.1:{tport}", "--downscale", "24",
                           "--survey", str(tmp_path / "survey.json"), "--survey-speed", "4",
-                          "--listen", f"tcp/127.0.0.1:{zport}", "--no-multicast-scouting", name="agent")
+                          "--listen", f"tcp/127.0.0.1:{zport}", "--no-multicast-scouting",
+                          "--insecure-unsigned-plans", name="agent")  # it flies its survey only
     with open_session(ZenohSettings.loopback(zport, listen=False)) as s, Ingest(s, tmp_path / "ground") as ing:
         def st():
             assert agent.poll() is None, agent.log_path.read_text(errors="replace")[-2000:]

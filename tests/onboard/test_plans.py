@@ -6,9 +6,13 @@ import pytest
 
 from flynerf.onboard.plans import PlanGate, PlanPolicy
 from flynerf.shared.messages import CapturePlan, CapturePose, decode, encode
-from flynerf.shared.signing import load_key, sign_plan, verify_plan
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
-KEY = bytes(range(1, 33))
+from flynerf.shared.signing import (SigningKeyError, load_private_key, load_public_key, new_keypair, public_key_of,
+                                    sign_plan, verify_plan)
+
+KEY = Ed25519PrivateKey.generate()  #: the station's
+PUB = public_key_of(KEY)  #: what the drone trusts
 NOW = 1_800_000_000.0
 
 
@@ -19,32 +23,45 @@ def plan(seq=1, poses=None, station="ground1", issued=NOW, speed=2.0, key=KEY):
 
 
 def gate(tmp_path=None, **kw):
-    pol = PlanPolicy(key=KEY, geofence_lo=(-10, -10, 0), geofence_hi=(10, 10, 12), min_alt_m=1.0,
+    pol = PlanPolicy(trusted=(PUB,), geofence_lo=(-10, -10, 0), geofence_hi=(10, 10, 12), min_alt_m=1.0,
                      keep_out=(((-2, -2, 0), (2, 2, 6)),), **kw)
     return PlanGate(pol, state_path=None if tmp_path is None else tmp_path / "state.json")
 
 
 def test_signature_round_trip_and_tamper():
     p = plan()
-    assert verify_plan(p, KEY) and not verify_plan(p, bytes(32))
+    other = public_key_of(Ed25519PrivateKey.generate())
+    assert verify_plan(p, PUB) and not verify_plan(p, other) and verify_plan(p, (other, PUB))  # rotation: either
     wire = decode(encode(p), CapturePlan)
-    assert verify_plan(wire, KEY)
-    assert not verify_plan(dataclasses.replace(wire, plan_seq=2), KEY)
-    assert not verify_plan(dataclasses.replace(wire, signature=None), KEY)
+    assert verify_plan(wire, PUB)
+    assert not verify_plan(dataclasses.replace(wire, plan_seq=2), PUB)
+    assert not verify_plan(dataclasses.replace(wire, signature=None), PUB)
+    assert not verify_plan(dataclasses.replace(wire, signature=b"\x00" * 64), PUB)
 
 
-def test_key_file(tmp_path):
-    (tmp_path / "k").write_text(KEY.hex() + "\n")
-    assert load_key(tmp_path / "k") == KEY
-    (tmp_path / "short").write_text("abcd")
-    with pytest.raises(ValueError, match="at least 16"):
-        load_key(tmp_path / "short")
+def test_key_files_and_what_is_refused(tmp_path):
+    """``new_keypair`` writes the private key 0600 and never over another; the drone's file holds
+    the public key only, which cannot sign; files that are not keys are refused with the path."""
+    pub = new_keypair(tmp_path / "g.key", tmp_path / "g.pub")
+    assert (tmp_path / "g.key").stat().st_mode & 0o777 == 0o600
+    assert load_public_key(tmp_path / "g.pub") == pub and public_key_of(load_private_key(tmp_path / "g.key")) == pub
+    assert "PRIVATE" not in (tmp_path / "g.pub").read_text()
+    with pytest.raises(SigningKeyError, match="exists: a key is never overwritten"):
+        new_keypair(tmp_path / "g.key", tmp_path / "g2.pub")
+    (tmp_path / "short.pub").write_text("abcd")
+    with pytest.raises(SigningKeyError, match="short.pub: 2 bytes, an Ed25519 public key has 32"):
+        load_public_key(tmp_path / "short.pub")
+    (tmp_path / "hmac.key").write_text("0" * 64)  # an old shared secret
+    with pytest.raises(SigningKeyError, match="hmac.key: not a readable PEM private key"):
+        load_private_key(tmp_path / "hmac.key")
+    signed = sign_plan(plan(key=None), load_private_key(tmp_path / "g.key"))
+    assert verify_plan(signed, load_public_key(tmp_path / "g.pub")) and not verify_plan(signed, PUB)
 
 
 @pytest.mark.parametrize("make,reason", [
     (lambda: plan(station="evil"), "unknown station"),
     (lambda: plan(key=None), "unsigned"),
-    (lambda: plan(key=bytes(32)), "bad signature"),
+    (lambda: plan(key=Ed25519PrivateKey.generate()), "bad signature"),  # another station's key
     (lambda: plan(issued=NOW - 600), "stale"),
     (lambda: plan(issued=NOW + 60), "from the future"),
     (lambda: plan(speed=9.0), "too fast"),
@@ -76,3 +93,28 @@ def test_good_plan_then_replay_survives_restart(tmp_path):
 def test_leg_from_start_through_a_keep_out_box_is_refused():
     g = gate()
     assert g.check(plan(), start_m=(-6, 0, 3), now_s=NOW).startswith("no clearance: leg 0")
+
+
+def test_the_keys_command_makes_a_pair_and_prints_a_public_key(tmp_path, capsys):
+    from flynerf.keys import main
+
+    assert main(["new", "--name", "ground1", "--out", str(tmp_path)]) == 0
+    pub = load_public_key(tmp_path / "ground1.pub")
+    assert pub.hex() in capsys.readouterr().out
+    assert main(["public", str(tmp_path / "ground1.key")]) == 0
+    assert capsys.readouterr().out.strip() == pub.hex()
+    with pytest.raises(SystemExit, match="flynerf keys: .*exists: a key is never overwritten"):
+        main(["new", "--name", "ground1", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit, match="flynerf keys: --name 'a/b' may only use"):
+        main(["new", "--name", "a/b", "--out", str(tmp_path)])
+
+
+def test_the_agent_does_not_start_without_a_trusted_key_unless_told_it_is_insecure(tmp_path):
+    from flynerf.onboard.cli import main
+
+    with pytest.raises(SystemExit, match="no --trust STATION.pub: the agent flies only plans its ground station signed"):
+        main(["agent", "--store", str(tmp_path / "store"), "--camera", "sim", "--sim-scene", "courtyard"])
+    (tmp_path / "bad.pub").write_text("zz")
+    with pytest.raises(SystemExit, match="trusted key .*bad.pub: not 64 hex digits"):
+        main(["agent", "--store", str(tmp_path / "store"), "--trust", str(tmp_path / "bad.pub")])
+    assert not (tmp_path / "store").exists()  # refused before anything was made

@@ -7,7 +7,9 @@ import time
 import numpy as np
 import pytest
 
-rs = pytest.importorskip("pyrealsense2")
+from ..conftest import optional_module  # noqa: E402
+
+rs = optional_module("pyrealsense2")
 
 from flynerf.onboard.camera.realsense import CameraError, DeviceClock, RealSenseCamera  # noqa: E402
 

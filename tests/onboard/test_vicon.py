@@ -9,7 +9,9 @@ import time
 import numpy as np
 import pytest
 
-pytest.importorskip("pyvicon_datastream")
+from ..conftest import optional_module  # noqa: E402
+
+optional_module("pyvicon_datastream")
 
 from flynerf.onboard.pose import ViconPoseSource  # noqa: E402
 from flynerf.sim.vicon import SimVicon  # noqa: E402

@@ -59,7 +59,7 @@ def test_all_types_round_trip():
         assert decode(encode(m)) == m
 
 
-@given(st.integers(0, 2**40), st.floats(0, 2e9, allow_nan=False))
+@given(st.integers(0, 10_000_000), st.floats(0, 2e9, allow_nan=False))  # MAX_SEQ: a flight's frames at most
 def test_frame_round_trip_property(seq, t):
     f = make_frame(seq=seq, t_capture_s=t)
     assert decode(encode(f), Frame) == f
@@ -174,3 +174,33 @@ def test_a_status_carries_a_drone_state_and_refuses_an_unknown_one():
     raw = msgpack.packb({**wire, "state": "dancing"})
     with pytest.raises(MessageError, match="state: 'dancing' is not a drone state"):
         decode(raw)
+
+
+def test_a_plan_signed_with_int_numbers_verifies_after_the_wire():
+    """A station config's ``speed_mps: 2`` (an int) once made every plan a 'bad signature': the
+    wire form is canonical (numbers as floats), so what the drone decodes signs the same."""
+    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+
+    from flynerf.shared.messages import CapturePlan, CapturePose, decode, encode
+    from flynerf.shared.signing import public_key_of, sign_plan, verify_plan
+
+    key = Ed25519PrivateKey.generate()
+    plan = sign_plan(CapturePlan("d1", "p1", 1, 100, "ground1", (CapturePose((1, 2, 3), 90, 0),), speed_mps=2), key)
+    received = decode(encode(plan), CapturePlan)
+    assert verify_plan(received, public_key_of(key)) and received.speed_mps == 2.0
+    assert encode(plan) == encode(received)
+
+
+def test_refusals_quote_what_they_refused_within_bounds():
+    """An error quoting a 2,000-character field stays short: a plan's refusal reason goes back
+    over the wire within its cap, and a PlanReply cuts any longer reason."""
+    import msgpack
+
+    from flynerf.shared.messages import MAX_REASON, MessageError, PlanReply, decode, encode
+
+    raw = msgpack.packb({"v": 1, "type": "t" * 2000}, use_bin_type=True)
+    with pytest.raises(MessageError) as e:
+        decode(raw)
+    assert len(str(e.value)) < 200 and "2002 chars" in str(e.value)
+    reply = PlanReply("d1", "", False, "x" * 5000)
+    assert len(reply.reason) <= MAX_REASON and decode(encode(reply)).reason == reply.reason

@@ -81,7 +81,7 @@ def test_cameras_it_cannot_model_are_refused_with_the_frame_named(tmp_path, extr
     (tmp_path / "transforms.json").write_text(json.dumps({"frames": [frame]}))
     with pytest.raises(DatasetError, match=message) as e:
         load_dataset(tmp_path)
-    assert "frame 0" in str(e.value)
+    assert "frames[0]" in str(e.value)
 
 
 def test_bad_poses_and_mixed_sizes_are_refused(tmp_path):
@@ -89,7 +89,7 @@ def test_bad_poses_and_mixed_sizes_are_refused(tmp_path):
     _png(tmp_path / "b.png", 10, 6)
     good = {"file_path": "a.png", "transform_matrix": POSE, "fl_x": 10.0}
     (tmp_path / "transforms.json").write_text(json.dumps({"frames": [good, {**good, "transform_matrix": [[1, 2]]}]}))
-    with pytest.raises(DatasetError, match="frame 1: transform_matrix must be a finite 4x4"):
+    with pytest.raises(DatasetError, match=r"frames\[1\]: transform_matrix must be a finite 4x4"):
         load_dataset(tmp_path)
     (tmp_path / "transforms.json").write_text(json.dumps({"frames": [good, {**good, "file_path": "b.png"}]}))
     with pytest.raises(DatasetError, match="images of different sizes"):
@@ -173,10 +173,10 @@ def test_masked_pixels_are_not_trained_on(tmp_path):
     tr.train_step(0.0)  # and it trains
 
     (tmp_path / "masks" / "f0.png").unlink()
-    with pytest.raises(DatasetError, match="frame 0: mask .* does not exist"):
+    with pytest.raises(DatasetError, match=r"frames\[0\]: mask .* does not exist"):
         load_dataset(tmp_path)
     Image.fromarray(np.zeros((3, 4), np.uint8)).save(tmp_path / "masks" / "f0.png")
-    with pytest.raises(DatasetError, match="frame 0: mask .* is 4x3, its image 8x6"):
+    with pytest.raises(DatasetError, match=r"frames\[0\]: mask .* is 4x3, its image 8x6"):
         load_dataset(tmp_path)
     Image.fromarray(np.zeros((6, 8), np.uint8)).save(tmp_path / "masks" / "f0.png")
     body = json.loads((tmp_path / "transforms.json").read_text())
@@ -184,3 +184,43 @@ def test_masked_pixels_are_not_trained_on(tmp_path):
     (tmp_path / "transforms.json").write_text(json.dumps(body))
     with pytest.raises(ValueError, match="every training pixel is masked out"):
         Trainer(load_dataset(tmp_path, holdout_every=0), TrainConfig(), log=lambda m: None)
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"w": "abc"}, r"frames\[0\]: 'w' must be a whole number > 0, got 'abc'"),
+    ({"fl_x": float("nan")}, r"frames\[0\]: 'fl_x' must be a number > 0, got nan"),
+    ({"fl_x": -3.0}, r"frames\[0\]: 'fl_x' must be a number > 0"),
+    ({"cx": "middle"}, r"frames\[0\]: 'cx' must be a finite number, got 'middle'"),
+    ({"k1": float("inf")}, r"frames\[0\]: 'k1' must be a finite number, got inf"),
+    ({"file_path": "/etc/hostname"}, r"frames\[0\]: file_path '/etc/hostname' leads outside the dataset folder"),
+    ({"file_path": "../outside.png"}, r"frames\[0\]: file_path '../outside.png' leads outside the dataset folder"),
+    ({"file_path": 7}, r"frames\[0\]: file_path must be a path, got 7"),
+    ({"mask_path": "../outside.png"}, r"frames\[0\]: mask_path '../outside.png' leads outside the dataset folder"),
+])
+def test_a_users_transforms_with_bad_fields_is_refused_naming_the_file_and_the_field(tmp_path, change, message):
+    """A transforms.json from elsewhere: a non-numeric or non-finite camera field, or a path out
+    of the dataset folder, is one DatasetError naming the file, the frame and the field."""
+    root = tmp_path / "ds"
+    _png(root / "a.png")
+    _png(tmp_path / "outside.png")
+    frame = {"file_path": "a.png", "transform_matrix": POSE, "fl_x": 10.0, **change}
+    (root / "transforms.json").write_text(json.dumps({"frames": [frame]}))
+    with pytest.raises(DatasetError, match=message) as e:
+        load_dataset(root)
+    assert str(root / "transforms.json") in str(e.value)
+
+
+def test_a_truncated_or_unreadable_image_is_refused_naming_it(tmp_path):
+    from PIL import Image
+
+    img = (np.random.default_rng(0).random((24, 32, 3)) * 255).astype(np.uint8)
+    Image.fromarray(img).save(tmp_path / "a.jpg", quality=90)
+    whole = (tmp_path / "a.jpg").read_bytes()
+    (tmp_path / "b.jpg").write_bytes(whole[: len(whole) // 2])  # the header is whole, the body cut
+    (tmp_path / "c.jpg").write_bytes(b"not an image at all")
+    good = {"file_path": "a.jpg", "transform_matrix": POSE, "fl_x": 30.0}
+    for name, what in (("b.jpg", r"frames\[1\]: cannot read image .*b.jpg: image file is truncated"),
+                       ("c.jpg", r"frames\[1\]: cannot read image .*c.jpg")):
+        (tmp_path / "transforms.json").write_text(json.dumps({"frames": [good, {**good, "file_path": name}]}))
+        with pytest.raises(DatasetError, match=what):
+            load_dataset(tmp_path)

@@ -70,3 +70,24 @@ def test_every_artifact_reads_back_as_it_was_saved(tmp_path):
     assert [w.to_dict() for w in pl.poses] == [w.to_dict() for w in p.poses]
     o = OccupancyMap.load(tmp_path)
     assert np.array_equal(o.occupied, occ.occupied) and o.cell_m == 0.5
+
+
+def test_a_keep_out_box_takes_the_low_region_out_of_the_plan():
+    """``keep_out`` boxes are occupied cells for the planner: no capture and no leg enters one
+    (the drone refuses such a plan anyway); a box that is not one is refused by the config."""
+    from flynerf.ground.mission.config import keep_out_boxes
+
+    qmap, bad = _map()
+    low = low_regions(qmap.candidates, qmap.quality, CFG)
+    free = OccupancyMap.from_occupied((-12.0, -12.0, 0.0), 1.0, np.zeros((25, 25, 15), bool))
+    cfg = MissionConfig(**{**CFG.__dict__, "keep_out": (3.0, 3.0, 0.0, 12.0, 12.0, 14.0)})
+    occ = free.with_boxes(keep_out_boxes(cfg.keep_out))
+    assert occ.occupied.sum() > 0 and not free.occupied.any()
+    with pytest.raises(PlanError):  # the low corner lies inside the box: nothing of it is reachable
+        plan(qmap, low, occ, [-10.0, -10.0, 2.0], np.zeros((0, 3)), cfg)
+    cfg = MissionConfig(**{**CFG.__dict__, "keep_out": (-12.0, -12.0, 0.0, -4.0, 12.0, 14.0)})
+    p = plan(qmap, low, free.with_boxes(keep_out_boxes(cfg.keep_out)), [0.0, 0.0, 3.0], np.zeros((0, 3)), cfg)
+    assert all(qmap.candidates.positions[i][0] > -4.0 + cfg.clearance_m for i in p.captured)
+    for bad_box in ((0.0, 0.0, 0.0, 1.0, 1.0), (1.0, 0.0, 0.0, 0.0, 1.0, 1.0)):
+        with pytest.raises(ValueError, match="keep_out takes boxes of six numbers"):
+            MissionConfig(keep_out=bad_box)
