@@ -17,8 +17,11 @@ from ..conftest import REPO, free_port, wait_for
 
 def router_acl() -> dict:
     acl = json5.loads((REPO / "deploy" / "zenoh" / "router.json5").read_text())["access_control"]
-    names = {"drones": ["drone1", "drone2"], "ground stations": ["ground1", "ground2"]}
-    acl["subjects"] = [{"id": s["id"], "usernames": names[s["id"]]} for s in acl["subjects"]]
+    def users(subject):  # the certificate names' first label; a second ground station besides
+        names = [cn.split(".")[0] for cn in subject["cert_common_names"]]
+        return names + (["ground2"] if subject["id"] == "ground stations" else [])
+
+    acl["subjects"] = [{"id": s["id"], "usernames": users(s)} for s in acl["subjects"]]
     return acl
 
 
@@ -43,24 +46,31 @@ def config(port, tmp_path, user=None):
 def check_rules(s, others, forgers, over=""):
     """drone1 answers plan queries and publishes frames; only ground1 gets a plan answer, and
     ``s["ground2" or "ground1"]`` hears only drone1's frame, not the ``forgers``'."""
-    frames = []
+    frames, overheard = [], {f: [] for f in forgers}
     listener = s.get("ground2") or s["ground1"]
     s["drone1"].declare_queryable("flynerf/drone1/plan", lambda q: q.reply("flynerf/drone1/plan", b"accepted"))
     listener.declare_subscriber("flynerf/drone1/frame", lambda smp: frames.append(smp.payload.to_bytes()))
+    for f in forgers:  # a forger answering drone1's plans, or listening to its frames, gets nothing through
+        s[f].declare_queryable("flynerf/drone1/plan", lambda q, f=f: q.reply("flynerf/drone1/plan", f"forged by {f}".encode()))
+        s[f].declare_subscriber("flynerf/drone1/frame", lambda smp, f=f: overheard[f].append(smp.payload.to_bytes()))
     time.sleep(0.5)
 
     def plan_replies(user):
         return [r.ok.payload.to_bytes() for r in s[user].get("flynerf/drone1/plan", timeout=1.5) if r.ok is not None]
 
     wait_for(lambda: plan_replies("ground1") == [b"accepted"], 10, f"the ground station's plan query {over}")
-    for other in others:
-        assert plan_replies(other) == [], other
+    for other in others:  # (a session's own queryable answers it locally: that is no way through the router)
+        assert [r for r in plan_replies(other) if r != f"forged by {other}".encode()] == [], other
     s["drone1"].put("flynerf/drone1/frame", b"real")
     for f in forgers:
         s[f].put("flynerf/drone1/frame", f"forged by {f}".encode())
     wait_for(lambda: b"real" in frames, 5, f"the drone's frame {over}")
     time.sleep(0.5)
     assert frames == [b"real"]
+    for f in forgers:
+        if not f.startswith("ground"):  # a ground station may listen; a drone or a stranger hears nothing of drone1
+            assert b"real" not in overheard[f], (f, overheard[f])
+    assert plan_replies("ground1") == [b"accepted"]  # no forged answer reached the station
 
 
 @pytest.mark.timeout(60)
@@ -69,7 +79,7 @@ def test_router_enforces_who_may_do_what(tmp_path):
     with zenoh.open(config(port, tmp_path)):
         s = {u: zenoh.open(config(port, tmp_path, u)) for u in ("drone1", "drone2", "ground1", "ground2", "stranger")}
         try:
-            check_rules(s, others=("stranger", "drone2"), forgers=("stranger", "ground1"))
+            check_rules(s, others=("stranger", "drone2"), forgers=("stranger", "ground1", "drone2"))
         finally:
             for x in s.values():
                 x.close()
