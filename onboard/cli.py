@@ -237,14 +237,13 @@ async def _agent(a, stop_flag: threading.Event) -> int:
     else:
         raise SystemExit(f"flynerf onboard agent: unknown --camera {a.camera!r} (sim, realsense or realsense:FILE)")
     survey = load_poses(a.survey) if a.survey else None
-    for b in a.keep_out:
-        if any(b[j] >= b[j + 3] for j in range(3)):
-            raise SystemExit(f"flynerf onboard agent: --keep-out {','.join(f'{x:g}' for x in b)}: each low corner "
-                             f"coordinate must be below the high one")
-    policy = PlanPolicy(station_id=a.station, trusted=trusted,
-                        max_poses=a.max_plan_poses, max_speed_mps=a.max_speed, min_alt_m=a.min_alt,
-                        keep_out=tuple((tuple(b[:3]), tuple(b[3:])) for b in a.keep_out),
-                        **({"geofence_lo": a.geofence[:3], "geofence_hi": a.geofence[3:]} if a.geofence else {}))
+    try:
+        policy = PlanPolicy(station_id=a.station, trusted=trusted,
+                            max_poses=a.max_plan_poses, max_speed_mps=a.max_speed, min_alt_m=a.min_alt,
+                            keep_out=tuple((tuple(b[:3]), tuple(b[3:])) for b in a.keep_out),
+                            **({"geofence_lo": a.geofence[:3], "geofence_hi": a.geofence[3:]} if a.geofence else {}))
+    except ValueError as e:
+        raise SystemExit(f"flynerf onboard agent: --keep-out: {e}") from None
     quota = None if a.quota_mb is None else int(a.quota_mb * 1e6)
     store = CaptureStore(a.store, quota_bytes=quota)
     gate = PlanGate(policy, state_path=Path(a.store) / "plan_state.json")

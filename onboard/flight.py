@@ -297,24 +297,21 @@ class Flight:
         """After any failure: command return to launch, else land, each confirmed by the
         vehicle's own telemetry (its mode, or disarmed on the ground) within ``confirm_s``.
         Returns what was confirmed ('RETURN_TO_LAUNCH', 'LAND', 'DISARMED', or '' when the
-        vehicle confirmed neither: logged as an error). Never raises."""
-        def safe(modes):
-            def ok():
-                return not self.state.armed or self.state.flight_mode in modes
-            return ok
-
-        with contextlib.suppress(Exception):
-            if await self.offboard.is_active():
-                await asyncio.wait_for(self.offboard.stop(), 3.0)
+        vehicle confirmed neither: logged as an error). A vehicle already returning, landing or
+        disarmed is left as it is (a second abort commands nothing). Never raises."""
         for name, call, modes in (("return", self.action.return_to_launch, ("RETURN_TO_LAUNCH", "LAND")),
                                   ("land", self.action.land, ("LAND",))):
-            if not self.state.armed:
-                log.warning("flight aborted: the vehicle is disarmed")
-                return "DISARMED"
+            if not self.state.armed or self.state.flight_mode in ("RETURN_TO_LAUNCH", "LAND"):
+                mode = "DISARMED" if not self.state.armed else self.state.flight_mode
+                log.warning("flight aborted: the vehicle is in %s", mode)
+                return mode
+            with contextlib.suppress(Exception):
+                if await self.offboard.is_active():
+                    await asyncio.wait_for(self.offboard.stop(), 3.0)
             try:
                 await asyncio.wait_for(call(), 3.0)
                 deadline = time.monotonic() + confirm_s  # not _wait: a low battery or a lost link must not stop this
-                while not safe(modes)():
+                while self.state.armed and self.state.flight_mode not in modes:
                     if time.monotonic() > deadline:
                         raise TimeoutError(f"mode {self.state.flight_mode or 'unknown'} after {confirm_s:.0f} s")
                     await asyncio.sleep(0.05)

@@ -41,6 +41,12 @@ class PlanPolicy:
     keep_out: tuple = ()  #: ((lo xyz), (hi xyz)) boxes the drone must never enter
     clearance_m: float = 0.5
 
+    def __post_init__(self):
+        for k, (lo, hi) in enumerate(self.keep_out):
+            if len(lo) != 3 or len(hi) != 3 or any(a >= b for a, b in zip(lo, hi)):
+                raise ValueError(f"keep-out box {k} ({', '.join(f'{x:g}' for x in (*lo, *hi))}): each low corner "
+                                 f"coordinate must be below the high one")
+
 
 def _seg_hits_box(a, b, lo, hi) -> bool:
     """Whether segment a-b meets the box [lo, hi] (slab test)."""

@@ -77,24 +77,23 @@ def _gaps(have: list[int], hi: int, limit: int) -> list[int]:
 
 
 def _check_image(frame: Frame, size: tuple[int, int] | None) -> None:
-    """A frame's image must decode whole and be the size of its flight's others (the header
-    alone was checked on decode): one that does not is refused before anything is written."""
+    """A frame's image must decode whole (its header, which agrees with the intrinsics, was
+    checked on decode) and be the size of its flight's others: one that is not is refused
+    before anything is written."""
     w, h = frame.intrinsics.width, frame.intrinsics.height
     if size is not None and (w, h) != size:
         raise MessageError(f"image is {w}x{h}, this flight's frames are {size[0]}x{size[1]}")
     try:
-        img = decode_jpeg(frame.image)
+        decode_jpeg(frame.image)
     except ValueError as e:
         raise MessageError(f"image does not decode: {e}") from None
-    if img.shape[:2] != (h, w):
-        raise MessageError(f"image decodes to {img.shape[1]}x{img.shape[0]}, its intrinsics say {w}x{h}")
 
 
 def _reason_class(err: str) -> str:
     """A short, stable bucket for a rejection reason (the full text goes to last_reasons)."""
     for marker in ("not a msgpack", "schema version", "unknown message type", "over the cap",
                    "not JPEG", "not unit", "must be finite", "arrived on the key", "expected a",
-                   "does not decode", "this flight's frames are", "sequence number"):
+                   "does not decode", "this flight's frames are"):
         if marker in err:
             return marker
     return err.split(":")[0][:60]
@@ -298,9 +297,10 @@ class Ingest:
                     self.flush()
                     last_files = time.monotonic()
             except Exception as e:  # a full disk, a bug: counted, logged, and the next round tries again
+                kind = f"housekeeping: {type(e).__name__}"
                 with self._lock:
-                    self.stats.thread_errors[f"housekeeping: {type(e).__name__}"] += 1
-                    n = self.stats.thread_errors[f"housekeeping: {type(e).__name__}"]
+                    self.stats.thread_errors[kind] += 1
+                    n = self.stats.thread_errors[kind]
                 if n in (1, 10, 100) or n % 1000 == 0:
                     log.error("ingest housekeeping failed (%d times so far): %s", n, e)
                 self._stop.wait(0.5)

@@ -192,7 +192,7 @@ def rubble(seed: int) -> Scene:
                  tuple(prims), _m("photo:gravel", 2.0), ((-8, -8, 0), (8, 8, 4)), FV, (0.0, 0.0, 1.0))
 
 
-# --- training scene types added in session 25. The first five leave whole kinds of structure
+# --- training scene types added in 8cd0d5b. The first five leave whole kinds of structure
 # out — tall structures, enclosed yards, canopies with things beneath, fine-patterned ground —
 # and the evaluator, judged on scenes it never saw, ranked renders of such scenes poorly. These
 # four are kinds a drone mapping system meets, each laid out anew by its seed (sizes, positions,
