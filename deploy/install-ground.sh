@@ -19,16 +19,9 @@ install -d -m 0750 "$CONF"
 KEY="$CONF/plan.key"   # this station's Ed25519 private key; plan.pub goes to the drones
 [ -f "$KEY" ] || { "$VENV/bin/flynerf" keys new --name plan --out "$CONF" && chmod 0640 "$KEY"; }
 [ -f "$CONF/station.json5" ] || sed "s#/etc/flynerf#$CONF#g" deploy/ground/station.json5 > "$CONF/station.json5"
-# Zenoh closed by default: mutual TLS to the fleet's router; FLYNERF_ZENOH=peer: the open LAN peer config (development)
-if [ "${FLYNERF_ZENOH:-tls}" = peer ]; then
-  echo "WARNING: FLYNERF_ZENOH=peer: no authentication, no encryption, anyone on the LAN can talk to this station"
-  [ -f "$CONF/zenoh-client.json5" ] || install -m 0640 deploy/zenoh/peer-lan.json5 "$CONF/zenoh-client.json5"
-else
-  install -d -m 0750 "$CONF/tls"
-  [ -f "$CONF/zenoh-client.json5" ] || sed "s#/etc/flynerf/tls/#$CONF/tls/#g; s#this-key.pem#station-key.pem#; s#this-cert.pem#station-cert.pem#" \
-      deploy/zenoh/client-tls.json5 > "$CONF/zenoh-client.json5"
-  [ -f "$CONF/tls/station-cert.pem" ] || echo "put ca.pem, station-key.pem and station-cert.pem (common name STATION_ID.flynerf) in $CONF/tls/"
-fi
+# Zenoh closed by default (mutual TLS and a password; FLYNERF_FLEET, FLYNERF_ROUTER, FLYNERF_ZENOH=peer:
+# see deploy/install-zenoh.sh)
+bash deploy/install-zenoh.sh "$CONF" zenoh-client.json5
 echo "plan key: $KEY stays here; copy $CONF/plan.pub to each drone's /etc/flynerf/station.pub"
 echo "edit $CONF/station.json5 (drones, geofences, Zenoh), then:"
 if [ $SYSTEM = 1 ]; then

@@ -21,17 +21,9 @@ RULES
 udevadm control --reload-rules && udevadm trigger
 install -d -m 0750 -o root -g flynerf /etc/flynerf
 [ -f /etc/flynerf/agent.env ] || install -m 0640 -g flynerf deploy/agent.env.example /etc/flynerf/agent.env
-# Zenoh closed by default: mutual TLS to the fleet's router (which enforces the per-drone access
-# control); FLYNERF_ZENOH=peer installs the open LAN peer config instead (development only)
-if [ "${FLYNERF_ZENOH:-tls}" = peer ]; then
-  echo "WARNING: FLYNERF_ZENOH=peer: no authentication, no encryption, anyone on the LAN can talk to this drone"
-  [ -f /etc/flynerf/zenoh.json5 ] || install -m 0640 -g flynerf deploy/zenoh/peer-lan.json5 /etc/flynerf/zenoh.json5
-else
-  install -d -m 0750 -o root -g flynerf /etc/flynerf/tls
-  [ -f /etc/flynerf/zenoh.json5 ] || sed "s#this-key.pem#drone-key.pem#; s#this-cert.pem#drone-cert.pem#" \
-      deploy/zenoh/client-tls.json5 | install -m 0640 -g flynerf /dev/stdin /etc/flynerf/zenoh.json5
-  [ -f /etc/flynerf/tls/drone-cert.pem ] || echo "put ca.pem, drone-key.pem and drone-cert.pem (common name DRONE_ID.flynerf) in /etc/flynerf/tls/"
-fi
+# Zenoh closed by default: mutual TLS and a password to the fleet's router, which enforces the
+# per-drone access control (FLYNERF_FLEET=FLEET/DRONE_ID, FLYNERF_ZENOH=peer: see deploy/install-zenoh.sh)
+bash deploy/install-zenoh.sh /etc/flynerf zenoh.json5 flynerf
 # the ground station's public key (its private key never leaves the station): the agent flies only plans it signed
 [ -f /etc/flynerf/station.pub ] || echo "copy the ground station's public key (STATION.pub from 'flynerf keys new') to /etc/flynerf/station.pub"
 [ -f /etc/flynerf/survey.json ] || echo "write the survey poses to /etc/flynerf/survey.json"

@@ -18,6 +18,7 @@ COMMANDS = {
     "bench": ("flynerf.bench.cli", "benchmarks that print JSON lines (stream, ...)"),
     "experiment": ("flynerf.experiments.cli", "a mission in simulation, judged against ground truth with baselines"),
     "keys": ("flynerf.keys", "a ground station's plan-signing key pair (new, public)"),
+    "fleet": ("flynerf.fleet", "the fleet's Zenoh identities (certificates, passwords, router ACL) and its router"),
     "demo": ("flynerf.demo", "the loopback demo: a simulated drone streams to a ground station"),
 }
 

@@ -51,7 +51,7 @@ class DroneEntry:
     seed: int = 0
     survey_flight: str = "survey"
     plan_id: str = "plan1"
-    plan_seq: int | None = None  #: None: the station's clock (see MissionConfig.plan_seq)
+    plan_seq: int | None = None  #: None: the station's plan counter (OUT/plan_seq.json)
     geofence: tuple[float, ...] | None = None  #: x0,y0,z0,x1,y1,z1 (world ENU metres)
     roi: tuple[float, ...] | None = None
     look_at: tuple[float, ...] | None = None
@@ -175,8 +175,17 @@ def load_config(path: str | Path) -> StationConfig:
 
 def _mission_config(station: StationConfig, d: DroneEntry) -> MissionConfig:
     kw = dict(drone_id=d.id, station_id=station.station_id, seed=d.seed, survey_flight=d.survey_flight,
-              plan_id=d.plan_id, plan_seq=d.plan_seq, **place(d.geofence, d.roi, d.look_at))
+              plan_id=d.plan_id, plan_seq=d.plan_seq, plan_counter=str(station.out / "plan_seq.json"),
+              **place(d.geofence, d.roi, d.look_at))
     return preset(d.quality, **{**kw, **d.set})
+
+
+def _ingest_health(ingest) -> dict | None:
+    """What ingest refused and what its threads caught and outlived (each loop goes on after an error)."""
+    if ingest is None:
+        return None
+    st = ingest.stats.to_dict()
+    return {k: st[k] for k in ("received", "written", "rejected", "rejected_by_reason", "fetch_failures", "thread_errors")}
 
 
 def _file_logger(name: str, path: Path) -> logging.Logger:
@@ -226,7 +235,8 @@ class Station:
                            "stages_done": sorted(m.records) if m else [],
                            "frames": r.ingest.total_frames() if r.ingest else 0,
                            "drone_state": st.state if st else None, "drone_message": st.message if st else None,
-                           "error": r.error, "report": r.report}
+                           "drone_link_errors": st.link_errors if st else None,
+                           "ingest": _ingest_health(r.ingest), "error": r.error, "report": r.report}
         return {"station_id": self.cfg.station_id, "updated": time.time(), "drones": drones}
 
     def write_status(self) -> None:

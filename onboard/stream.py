@@ -87,6 +87,7 @@ class FrameStreamer:
             last_seq=seqs[-1] if seqs else -1,
             frames_stored=len(seqs),
             message=self.message,
+            link_errors=sum(self.link.errors.values()) if self.link is not None else 0,
         )
 
     def publish_status(self) -> None:

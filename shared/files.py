@@ -13,12 +13,16 @@ def atomic_write(path: str | Path, data: bytes | str, fsync: bool = True) -> Non
     """Write ``data`` (bytes, or text as UTF-8) to ``path`` through a temporary file beside it."""
     path = Path(path)
     tmp = path.with_name(f".tmp.{path.name}")
-    with open(tmp, "wb") as f:
-        f.write(data.encode() if isinstance(data, str) else data)
-        if fsync:
-            f.flush()
-            os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data.encode() if isinstance(data, str) else data)
+            if fsync:
+                f.flush()
+                os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:  # a full disk: the half-written temporary would hold the space it lacked
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def write_json(path: str | Path, body) -> Path:

@@ -456,6 +456,7 @@ class Status(_Message):
     last_seq: int = -1
     frames_stored: int = 0
     message: str = ""
+    link_errors: int = 0  #: queries the drone's link failed to answer since it started (any payload, any bug)
 
     def __post_init__(self):
         object.__setattr__(self, "state", _state({"state": self.state}))
@@ -476,6 +477,7 @@ class Status(_Message):
             last_seq=_int(d, "last_seq", lo=-1, hi=MAX_SEQ),
             frames_stored=_int(d, "frames_stored", lo=0, hi=MAX_SEQ + 1),
             message=_str(d, "message", max_len=1024),
+            link_errors=_int({"link_errors": d.get("link_errors", 0)}, "link_errors", lo=0, hi=2**53),
         )
 
 

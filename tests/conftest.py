@@ -68,6 +68,12 @@ class Procs:
         return "\n".join(out)
 
 
+@pytest.fixture(autouse=True)
+def _state_home(tmp_path, monkeypatch):
+    """Each test's state folder (the station's plan counter) is its own, never the user's."""
+    monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path / "state"))
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_makereport(item, call):
     """A failed test that started processes shows the tail of each one's log in its report."""

@@ -118,7 +118,12 @@ class FlightDataset:
         with self._lock:
             self.dirty = False
         body = transforms_from_metas(self.metas())
-        atomic_write(path, json.dumps(body, indent=1).encode(), self.fsync)
+        try:
+            atomic_write(path, json.dumps(body, indent=1).encode(), self.fsync)
+        except BaseException:  # a full disk: written again at the next flush, not only after the next frame
+            with self._lock:
+                self.dirty = True
+            raise
         return path
 
 

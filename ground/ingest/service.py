@@ -128,6 +128,7 @@ class Ingest:
         self._flights: dict[tuple[str, str], _FlightState] = {}
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        self._merged_stale = False  #: the merged transforms.json lags the flights' (a write failed)
         self._decls = []
         self._threads = []
         self._resume()
@@ -323,17 +324,19 @@ class Ingest:
 
     def _fetch(self, drone: str, flight: str, seq: int) -> bool:
         key = keys.store_frame(drone, flight, seq)
-        try:
-            for reply in self.session.get(key, timeout=self.fetch_timeout_s):
-                if reply.ok is None:
-                    continue
-                try:
-                    self._handle_frame(key, reply.ok.payload.to_bytes(), fetched=True)
-                    return True
-                except MessageError as e:
-                    self._reject(key, str(e))
+        try:  # every reply taken before any is handled: a handler that raises leaves no query half-read
+            replies = list(self.session.get(key, timeout=self.fetch_timeout_s))
         except zenoh.ZError as e:
             log.warning("fetch of %s failed: %s", key, e)
+            replies = []
+        for reply in replies:
+            if reply.ok is None:
+                continue
+            try:
+                self._handle_frame(key, reply.ok.payload.to_bytes(), fetched=True)
+                return True
+            except MessageError as e:
+                self._reject(key, str(e))
         with self._lock:
             self.stats.fetch_failures += 1
         return False
@@ -347,8 +350,10 @@ class Ingest:
             if ds.dirty and len(ds):
                 ds.write_transforms()
                 changed = True
-        if changed:
+        if changed or self._merged_stale:
+            self._merged_stale = True
             write_merged(self.root, [d for d in flights if len(d)], self.fsync)
+            self._merged_stale = False
         with self._lock:
             body = {**self.stats.to_dict(), "flights": {f"{d.drone_id}/{d.flight_id}": len(d) for d in flights}}
         atomic_write(self.root / "ingest_stats.json", json.dumps(body, indent=1).encode(), fsync=False)

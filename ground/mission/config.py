@@ -41,8 +41,10 @@ class MissionConfig:
     survey_flight: str = "survey"
     plan_id: str = "plan1"
     plan_seq: int | None = None
-    """the plan's sequence number, above every one the drone accepted (None: the station's clock
-    in milliseconds, which a second mission and a restarted station go on from with no state)"""
+    """the plan's sequence number, above every one the drone accepted (None: the next from the
+    station's plan counter, :class:`~flynerf.ground.plansend.PlanCounter`)"""
+    plan_counter: str | None = None
+    """the file the station's plan counter lives in (None: ``$XDG_STATE_HOME/flynerf/plan_seq.json``)"""
     # where the drone may fly and what to reconstruct (world ENU metres; in simulation, the scene's)
     geofence_lo: tuple[float, float, float] = (-16.0, -16.0, 1.5)
     geofence_hi: tuple[float, float, float] = (16.0, 16.0, 14.0)

@@ -61,6 +61,14 @@ class DroneLink:
         """The drone's latest Status (None: not heard yet, or no link)."""
         return self.ingest.statuses.get(self.drone_id) if self.ingest is not None else None
 
+    def heard(self, wait_s: float):
+        """The drone's latest Status, waiting up to ``wait_s`` for a first one (a station just
+        started has heard nothing yet); None if none came."""
+        deadline = time.monotonic() + wait_s
+        while (st := self.status()) is None and time.monotonic() < deadline and not self.stop.is_set():
+            time.sleep(0.1)
+        return st
+
     def telemetry(self, wait_s: float, ok: Callable = lambda t: True):
         """The drone's latest telemetry for which ``ok`` holds, waiting up to ``wait_s``; None if none came."""
         deadline = time.monotonic() + wait_s

@@ -27,7 +27,8 @@ from flynerf.ground.planner import (CandidateConfig, Candidates, LowRegions, Occ
                                     QualityMap, candidate_grid, low_regions, nerf_density_fn, plan,
                                     score_candidates, write_qgc_plan)
 from flynerf.ground.planner.coverage import CoverageConfig, ViewCoverage
-from flynerf.ground.plansend import make_plan, send_plan
+from flynerf.ground.plansend import PlanCounter, make_plan, send_plan
+from flynerf.ground.plansend import PlanError as SendError
 
 from . import datasets
 from .config import MissionConfig, keep_out_boxes
@@ -251,14 +252,23 @@ class Mission:
     def _send(self) -> dict:
         self.drone.need("sending the plan")
         c = self.cfg
-        st = self.drone.status()
-        if st is not None and st.flight_id == c.plan_id:  # sent before this station restarted: not twice
+        def taken(st):  # sent before this station restarted (or its answer lost): never twice
+            self.say(f"  the drone took plan {c.plan_id} already (now {st.state.value}): not sent again")
             return {"accepted": True, "reason": f"the drone took it already (now {st.state.value})", "signed": None}
-        seq = c.plan_seq if c.plan_seq is not None else int(time.time() * 1000)
-        plan_ = make_plan(c.drone_id, c.plan_id, seq, c.station_id, list(Plan.load(self.out).poses), c.speed_mps,
-                          key=self.plan_key)
-        reply = send_plan(self.session, plan_, timeout_s=20)
+
+        st = self.drone.heard(10.0)
+        if st is not None and st.flight_id == c.plan_id:
+            return taken(st)
+        try:
+            seq = c.plan_seq if c.plan_seq is not None else PlanCounter(c.plan_counter).next(c.drone_id)
+            plan_ = make_plan(c.drone_id, c.plan_id, seq, c.station_id, list(Plan.load(self.out).poses), c.speed_mps,
+                              key=self.plan_key)
+            reply = send_plan(self.session, plan_, timeout_s=20)
+        except SendError as e:
+            raise MissionError(str(e)) from None
         if not reply.accepted:
+            if (st := self.drone.status()) is not None and st.flight_id == c.plan_id:
+                return taken(st)
             raise MissionError(f"the drone refused the plan: {reply.reason}")
         return {"accepted": True, "reason": reply.reason, "signed": self.plan_key is not None, "plan_seq": seq}
 

@@ -1,48 +1,91 @@
-"""The install scripts deploy Zenoh closed by default: the ground script's Zenoh step, run for
-real into a temporary config folder, writes the mutual-TLS client config (certificates under
-that folder, parsed by the real zenoh); the open peer config only with FLYNERF_ZENOH=peer, and
-then with a warning. The onboard script's step is the same, for /etc/flynerf (root only)."""
+"""The install scripts deploy Zenoh closed by default. Their Zenoh step (deploy/install-zenoh.sh,
+run for real into temporary config folders) installs a machine's folder from ``flynerf fleet
+new`` and the fleet's router; the installed configs, read by the real zenoh, connect over mutual
+TLS with the machine's password. Without a fleet folder it writes the TLS template and says
+what is missing; the open peer config comes only with FLYNERF_ZENOH=peer, and with a warning."""
 
+import json
 import os
-import re
+import signal
 import subprocess
 
 import json5
+import pytest
 import zenoh
 
-from ..conftest import REPO
+from flynerf.fleet import make_fleet
+
+from ..conftest import REPO, free_port, wait_for
 
 
-def _zenoh_step(script: str) -> str:
-    text = (REPO / "deploy" / script).read_text()
-    m = re.search(r"^# Zenoh closed by default.*?^fi$", text, re.S | re.M)
-    assert m, f"{script} has no Zenoh step"
-    return m.group(0)
+def _step(conf, name, **env):
+    conf.mkdir(exist_ok=True)
+    r = subprocess.run(["bash", "deploy/install-zenoh.sh", str(conf), name], cwd=REPO, text=True, capture_output=True,
+                       env={**os.environ, **env}, timeout=30)
+    return r
 
 
-def _run_ground_step(tmp_path, **env):
-    conf = tmp_path / "conf"
-    conf.mkdir()
-    r = subprocess.run(["bash", "-euo", "pipefail", "-c", _zenoh_step("install-ground.sh")], cwd=REPO, text=True,
-                       capture_output=True, env={**os.environ, "CONF": str(conf), **env}, timeout=30)
+def test_both_install_scripts_run_the_zenoh_step():
+    for script, args in (("install-ground.sh", '"$CONF" zenoh-client.json5'), ("install-onboard.sh", "/etc/flynerf zenoh.json5 flynerf")):
+        assert f"bash deploy/install-zenoh.sh {args}" in (REPO / "deploy" / script).read_text(), script
+
+
+def test_without_a_fleet_folder_the_tls_template_and_what_is_missing(tmp_path):
+    r = _step(tmp_path / "conf", "zenoh-client.json5")
     assert r.returncode == 0, r.stderr
-    return conf, r.stdout
-
-
-def test_the_ground_install_writes_the_tls_client_config_by_default(tmp_path):
-    conf, out = _run_ground_step(tmp_path)
-    body = json5.loads((conf / "zenoh-client.json5").read_text())
+    body = json5.loads((tmp_path / "conf" / "zenoh-client.json5").read_text())
     tls = body["transport"]["link"]["tls"]
     assert body["mode"] == "client" and body["connect"]["endpoints"][0].startswith("tls/")
-    assert tls["enable_mtls"] and tls["connect_certificate"] == f"{conf}/tls/station-cert.pem"
-    assert not body["scouting"]["multicast"]["enabled"]
-    zenoh.Config.from_file(str(conf / "zenoh-client.json5"))  # the real zenoh reads it
-    assert "station-cert.pem" in out and "WARNING" not in out
+    assert tls["enable_mtls"] and tls["connect_certificate"] == f"{tmp_path}/conf/tls/cert.pem"
+    assert not body["scouting"]["multicast"]["enabled"] and "usrpwd" in body["transport"]["auth"]
+    zenoh.Config.from_file(str(tmp_path / "conf" / "zenoh-client.json5"))  # the real zenoh reads it
+    assert "flynerf fleet new" in r.stdout and "WARNING" not in r.stdout
 
 
 def test_the_open_peer_config_only_when_asked_and_with_a_warning(tmp_path):
-    conf, out = _run_ground_step(tmp_path, FLYNERF_ZENOH="peer")
-    assert "WARNING: FLYNERF_ZENOH=peer" in out
-    assert json5.loads((conf / "zenoh-client.json5").read_text())["mode"] == "peer"
-    onboard = _zenoh_step("install-onboard.sh")
-    assert 'FLYNERF_ZENOH:-tls}" = peer' in onboard and "client-tls.json5" in onboard
+    r = _step(tmp_path / "conf", "zenoh-client.json5", FLYNERF_ZENOH="peer")
+    assert r.returncode == 0 and "WARNING: FLYNERF_ZENOH=peer" in r.stdout
+    assert json5.loads((tmp_path / "conf" / "zenoh-client.json5").read_text())["mode"] == "peer"
+
+
+def test_a_missing_fleet_file_is_refused_with_its_name(tmp_path):
+    f = make_fleet(tmp_path / "fleet", "localhost", ["drone1"], ["ground1"])
+    (f["drone1"] / "tls" / "key.pem").unlink()
+    r = _step(tmp_path / "conf", "zenoh.json5", FLYNERF_FLEET=str(f["drone1"]))
+    assert r.returncode != 0 and "key.pem" in r.stderr and "flynerf fleet new" in r.stderr
+
+
+@pytest.mark.timeout(60)
+def test_installed_fleet_configs_connect_over_tls_with_a_password(procs, tmp_path):
+    f = make_fleet(tmp_path / "fleet", "localhost", ["drone1"], ["ground1"])
+    station, drone = tmp_path / "station", tmp_path / "drone"
+    r = _step(station, "zenoh-client.json5", FLYNERF_FLEET=str(f["ground1"]), FLYNERF_ROUTER=str(f["router"]))
+    assert r.returncode == 0, r.stderr
+    assert "router: flynerf fleet router" in r.stdout
+    r = _step(drone, "zenoh.json5", FLYNERF_FLEET=str(f["drone1"]))
+    assert r.returncode == 0, r.stderr
+    for p in (station / "tls" / "key.pem", station / "zenoh-client.json5", station / "router" / "zenoh-users.txt"):
+        assert p.stat().st_mode & 0o007 == 0, p  # nobody else reads a key or a password
+    port = free_port()
+
+    def installed(path):
+        body = json.loads(path.read_text())
+        key = "listen" if body["mode"] == "router" else "connect"
+        body[key]["endpoints"] = [f"tls/{'127.0.0.1' if key == 'listen' else 'localhost'}:{port}"]
+        assert all(str(path.parent) in v for v in json.dumps(body["transport"]).split('"') if v.endswith(".pem"))
+        return body
+
+    router_cfg = station / "router" / "on-test-port.json5"
+    router_cfg.write_text(json.dumps(installed(station / "router" / "zenoh.json5")))
+    router = procs.flynerf("fleet", "router", "--config", str(router_cfg), name="router")
+    wait_for(lambda: "zenoh router" in router.log_path.read_text(), 30, "the router to start")
+    with zenoh.open(zenoh.Config.from_json5(json.dumps(installed(station / "zenoh-client.json5")))) as g, \
+            zenoh.open(zenoh.Config.from_json5(json.dumps(installed(drone / "zenoh.json5")))) as d:
+        got = []
+        g.declare_subscriber("flynerf/drone1/status", lambda s: got.append(s.payload.to_bytes()))
+        pub = d.declare_publisher("flynerf/drone1/status")
+        wait_for(lambda: pub.matching_status.matching, 10, "the station's subscriber, through the router")
+        pub.put(b"up")
+        wait_for(lambda: got == [b"up"], 10, "the drone's status at the station")
+    router.send_signal(signal.SIGTERM)
+    assert router.wait(timeout=20) == 0

@@ -1,9 +1,9 @@
 """The router's access-control rules, enforced by a real zenoh router on loopback.
 
-The shipped router authenticates by TLS certificate name; here the same rules and policies
-are bound to usernames (zenoh's user/password authentication) so the test needs no
-certificates: drones may publish frames and answer plan queries, only a ground station may
-send a plan, and an unknown peer can do neither."""
+The shipped router authenticates by TLS certificate name and password together
+(``tests/deploy/test_fleet.py`` runs it so); here the same rules and policies are bound to
+usernames alone, so that the rules are seen apart from TLS: drones may publish frames and
+answer plan queries, only a ground station may send a plan, and an unknown peer can do neither."""
 
 import json
 import time
@@ -16,12 +16,14 @@ from ..conftest import REPO, free_port, wait_for
 
 
 def router_acl() -> dict:
+    """The shipped rules and policies, each subject bound to its username alone (no certificate);
+    a second ground station, ground2, joins ground1's policy."""
     acl = json5.loads((REPO / "deploy" / "zenoh" / "router.json5").read_text())["access_control"]
-    def users(subject):  # the certificate names' first label; a second ground station besides
-        names = [cn.split(".")[0] for cn in subject["cert_common_names"]]
-        return names + (["ground2"] if subject["id"] == "ground stations" else [])
-
-    acl["subjects"] = [{"id": s["id"], "usernames": users(s)} for s in acl["subjects"]]
+    acl["subjects"] = [{"id": s["id"], "usernames": s["usernames"]} for s in acl["subjects"]]
+    acl["subjects"].append({"id": "ground2", "usernames": ["ground2"]})
+    for p in acl["policies"]:
+        if "ground1" in p["subjects"]:
+            p["subjects"].append("ground2")
     return acl
 
 
@@ -80,50 +82,6 @@ def test_router_enforces_who_may_do_what(tmp_path):
         s = {u: zenoh.open(config(port, tmp_path, u)) for u in ("drone1", "drone2", "ground1", "ground2", "stranger")}
         try:
             check_rules(s, others=("stranger", "drone2"), forgers=("stranger", "ground1", "drone2"))
-        finally:
-            for x in s.values():
-                x.close()
-
-
-def make_certs(tmp_path):
-    """A fleet CA and certificates for the router (named localhost, where the test reaches it)
-    and the machines, as the README's openssl commands make them."""
-    import shutil
-    import subprocess
-
-    if shutil.which("openssl") is None:
-        pytest.skip("needs the openssl command")
-
-    def run(*args):
-        subprocess.run(["openssl", *args], cwd=tmp_path, check=True, capture_output=True, timeout=30)
-
-    run("req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes", "-days", "30",
-        "-subj", "/CN=flynerf-ca", "-keyout", "ca-key.pem", "-out", "ca.pem")
-    for n, cn in (("router", "localhost"), ("drone1", "drone1.flynerf"), ("ground1", "ground1.flynerf"),
-                  ("stranger", "stranger.flynerf")):
-        run("req", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes", "-subj", f"/CN={cn}",
-            "-addext", f"subjectAltName=DNS:{cn}", "-keyout", f"{n}-key.pem", "-out", f"{n}.csr")
-        run("x509", "-req", "-in", f"{n}.csr", "-CA", "ca.pem", "-CAkey", "ca-key.pem", "-CAcreateserial", "-days", "30",
-            "-copy_extensions", "copy", "-out", f"{n}-cert.pem")
-
-
-def tls_config(path, port, tmp_path, who):
-    """A shipped config (router.json5 or client-tls.json5) with this test's files and port."""
-    text = (REPO / "deploy" / "zenoh" / path).read_text().replace("/etc/flynerf/tls/", f"{tmp_path}/")
-    text = text.replace("this-key.pem", f"{who}-key.pem").replace("this-cert.pem", f"{who}-cert.pem")
-    text = text.replace("tls/0.0.0.0:7447", f"tls/127.0.0.1:{port}").replace("tls/router.flynerf:7447", f"tls/localhost:{port}")
-    (tmp_path / f"{who}.json5").write_text(text)
-    return zenoh.Config.from_file(str(tmp_path / f"{who}.json5"))
-
-
-@pytest.mark.timeout(60)
-def test_shipped_tls_router_and_client_configs_enforce_the_rules(tmp_path):
-    make_certs(tmp_path)
-    port = free_port()
-    with zenoh.open(tls_config("router.json5", port, tmp_path, "router")):
-        s = {u: zenoh.open(tls_config("client-tls.json5", port, tmp_path, u)) for u in ("drone1", "ground1", "stranger")}
-        try:
-            check_rules(s, others=("stranger",), forgers=("stranger",), over="over TLS")
         finally:
             for x in s.values():
                 x.close()

@@ -194,3 +194,21 @@ def test_after_an_abort_a_plan_is_taken_only_once_the_vehicle_is_disarmed_on_the
         finally:
             loop.close()
             link.close()
+
+
+@pytest.mark.timeout(60)
+def test_a_query_the_link_fails_to_answer_is_counted_and_reaches_the_ground_in_the_status(link_pair, tmp_path):
+    from flynerf.onboard.stream import FrameStreamer
+
+    _, gs, link = link_pair
+    (tmp_path / "store" / "f1" / "00000000.msgpack").unlink()  # the index holds it, the disk no longer does
+    replies = list(gs.get(keys.store_frame("d1", "f1", 0), timeout=5))
+    assert replies and all(r.ok is None for r in replies)  # answered with an error, not left hanging
+    assert link.errors == {"store: FileNotFoundError": 1}
+    streamer = FrameStreamer(link.store, link, "d1", "f1", status_period_s=0.1)
+    try:
+        with Ingest(gs, tmp_path / "ground", ("d1",)) as ing:
+            wait_for(lambda: (st := ing.statuses.get("d1")) is not None and st.link_errors == 1, 10,
+                     "the drone's status with its link error count")
+    finally:
+        streamer.close()

@@ -1,9 +1,13 @@
 """The long-running ground station (`flynerf ground run`) serving two drones from one config:
 drone1 (sim vehicle + onboard agent, separate processes, real MAVSDK and Zenoh) goes through
 its whole mission while drone2, never heard from, waits without holding anything up; the
-station's status file and per-drone logs say so; SIGTERM stops it cleanly."""
+station's status file and per-drone logs say so; SIGTERM stops it cleanly. On the way the
+station is SIGKILLed once the drone has accepted its plan, and the plan stage's record is
+removed (what a kill between the drone's accept and the record leaves on disk): restarted, it
+does not send the plan again and the mission finishes."""
 
 import json
+import os
 import signal
 
 import json5
@@ -32,7 +36,7 @@ def test_station_serves_one_drone_through_its_mission_while_another_waits(procs,
     vport, tport, zport = free_port(), free_port(), free_port()
     procs.flynerf("sim", "vehicle", "--port", str(vport), "--truth-port", str(tport), "--scene", "courtyard",
                   f"--start={lo[0] + 2:g},{lo[1] + 2:g}", name="vehicle")
-    procs.flynerf("onboard", "agent", "--drone", "drone1", "--store", str(tmp_path / "store"), "--mavsdk",
+    agent = procs.flynerf("onboard", "agent", "--drone", "drone1", "--store", str(tmp_path / "store"), "--mavsdk",
                   f"udpin://127.0.0.1:{vport}", "--sim-scene", "courtyard", "--sim-truth", f"127.0.0.1:{tport}",
                   "--downscale", "24", "--survey", str(survey), "--survey-speed", "5", "--station", "station-a",
                   "--trust", str(pub), f"--geofence={_csv(lo)},{_csv(hi)}", "--listen", f"tcp/127.0.0.1:{zport}",
@@ -51,6 +55,13 @@ def test_station_serves_one_drone_through_its_mission_while_another_waits(procs,
         p = out / "station.json"
         return json.loads(p.read_text()) if p.is_file() else None
 
+    wait_for(lambda: (s := status()) and "send" in s["drones"]["drone1"]["stages_done"], 300,
+             "the drone to accept drone1's plan", poll_s=0.2)
+    os.kill(st.pid, signal.SIGKILL)
+    st.wait(timeout=10)
+    (out / "drone1" / "stages" / "send.json").unlink()  # the kill came before the record
+    st = procs.flynerf("ground", "run", "--config", str(tmp_path / "station.json5"), name="station2")
+
     done = wait_for(lambda: (s := status()) and s["drones"]["drone1"]["state"] in ("done", "failed") and s,
                     360, "drone1's mission to end", poll_s=1)
     log = st.log_path.read_text(errors="replace")
@@ -59,11 +70,14 @@ def test_station_serves_one_drone_through_its_mission_while_another_waits(procs,
     assert d1["frames"] >= 12 and d1["report"].endswith("report.html") and "send" in d1["stages_done"]
     assert d2["state"] == "running" and d2["stage"] == "flight_I" and d2["frames"] == 0 and d2["drone_state"] is None
     stages = json.loads((out / "drone1" / "report.json").read_text())["stages"]
-    assert stages["send"]["accepted"] and stages["send"]["signed"]
+    assert stages["send"]["accepted"] and stages["send"]["reason"].startswith("the drone took it already")
     assert stages["flight_II"]["frames"] == stages["plan"]["captures"] >= 1
     assert (out / "drone1" / "data" / "drone1" / "survey" / "transforms.json").is_file()
     d1log = (out / "logs" / "drone1.log").read_text()
-    assert "[plan] done" in d1log and "mission done" in d1log
+    assert "[plan] done" in d1log and "mission done" in d1log and "the drone took plan plan1 already" in d1log
+    assert agent.log_path.read_text().count("accepted:") == 1  # one plan, flown once
+    assert d1["drone_link_errors"] == 0 and d1["ingest"]["rejected"] == 0, d1
+    assert isinstance(json.loads((out / "plan_seq.json").read_text())["drone1"], int)  # the station's counter
     assert "waiting for flight survey" in (out / "logs" / "drone2.log").read_text()
     st.send_signal(signal.SIGTERM)
     wait_for(lambda: st.poll() is not None, 60, "the station to stop on SIGTERM", poll_s=0.2)

@@ -174,6 +174,11 @@ def test_a_status_carries_a_drone_state_and_refuses_an_unknown_one():
     raw = msgpack.packb({**wire, "state": "dancing"})
     with pytest.raises(MessageError, match="state: 'dancing' is not a drone state"):
         decode(raw)
+    # the link's error count travels; a status without one (an older agent) reads as none
+    assert decode(encode(Status("d1", 1.0, "idle", link_errors=3))).link_errors == 3
+    assert decode(msgpack.packb({k: v for k, v in wire.items() if k != "link_errors"})).link_errors == 0
+    with pytest.raises(MessageError, match="link_errors"):
+        decode(msgpack.packb({**wire, "link_errors": -1}))
 
 
 def test_a_plan_signed_with_int_numbers_verifies_after_the_wire():
