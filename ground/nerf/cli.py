@@ -142,7 +142,9 @@ def cmd_render(argv) -> int:
     p.add_argument("--poses", type=Path, required=True,
                    help="a transforms.json (poses and intrinsics) or a JSON list of {position_m, yaw_deg, pitch_deg}")
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--size", type=image_size, default=(320, 180), help="image size for a pose list")
+    p.add_argument("--size", type=image_size, default=None,
+                   help="image size for a pose list (default 320x180), or for a transforms file's frames "
+                        "that have no w/h and no image beside it")
     p.add_argument("--fov-deg", type=float, default=69.4, help="horizontal field of view for a pose list")
     p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
     a = p.parse_args(argv)
@@ -159,19 +161,29 @@ def cmd_render(argv) -> int:
     from .render import render_view
     from .trainer import load_run
 
-    model, _ = load_run(a.run, a.device)
-    body = json.loads(a.poses.read_text())
-    if isinstance(body, dict) and "frames" in body:
-        from .data import _intrinsics, _pose
+    from .data import DatasetError, cameras_from_transforms
 
-        cams = [(_pose(f, str(a.poses)), _intrinsics(f, body, None, str(a.poses))) for f in body["frames"]]
+    try:
+        model, _ = load_run(a.run, a.device)
+        body = json.loads(a.poses.read_text())
+    except (OSError, ValueError) as e:
+        raise SystemExit(f"flynerf render: {e}") from None
+    if isinstance(body, dict) and "frames" in body:
+        try:
+            cams = cameras_from_transforms(a.poses, a.size)
+        except DatasetError as e:
+            raise SystemExit(f"flynerf render: {e}") from None
     else:
         from flynerf.shared.survey import load_poses
 
-        w, h = a.size
+        w, h = a.size or (320, 180)
         f = 0.5 * w / math.tan(math.radians(a.fov_deg) / 2)
         k = Intrinsics(w, h, f, f, w / 2, h / 2)
-        cams = [(geometry.cam2world_from_yaw_pitch(q.position_m, q.yaw_deg, q.pitch_deg), k) for q in load_poses(a.poses)]
+        try:
+            poses = load_poses(a.poses)
+        except (ValueError, KeyError, TypeError) as e:
+            raise SystemExit(f"flynerf render: {a.poses}: not a transforms file or a pose list ({e})") from None
+        cams = [(geometry.cam2world_from_yaw_pitch(q.position_m, q.yaw_deg, q.pitch_deg), k) for q in poses]
     a.out.mkdir(parents=True, exist_ok=True)
     for i, (c2w, k) in enumerate(cams):
         v = render_view(model, c2w, k)

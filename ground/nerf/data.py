@@ -37,7 +37,7 @@ from PIL import Image
 from flynerf.shared import geometry
 from flynerf.shared.messages import Intrinsics, shown
 
-__all__ = ["NerfDataset", "load_dataset", "DatasetError", "available_memory", "check_memory"]
+__all__ = ["NerfDataset", "load_dataset", "DatasetError", "available_memory", "cameras_from_transforms", "check_memory"]
 
 
 class DatasetError(ValueError):
@@ -239,6 +239,32 @@ def _pose(f: dict, where: str) -> np.ndarray:
     if t.shape != (4, 4) or not np.all(np.isfinite(t)):
         raise DatasetError(f"{where}: transform_matrix must be a finite 4x4 matrix")
     return geometry.opencv_from_opengl_c2w(t)
+
+
+def cameras_from_transforms(path: Path, size: tuple[int, int] | None = None) -> list[tuple[np.ndarray, Intrinsics]]:
+    """The cameras of a transforms file (nerfstudio or Blender format), to render at: each
+    frame's pose and intrinsics. A frame without ``w``/``h`` (Blender's files have none) takes
+    its image's size when the image is beside the file, else ``size``."""
+    path = Path(path)
+    body = _read_json(path)
+    if not isinstance(body, dict) or not isinstance(body.get("frames"), list) or not body["frames"]:
+        raise DatasetError(f"{path}: no frames (a transforms file has a non-empty 'frames' list)")
+    cams = []
+    for i, f in enumerate(body["frames"]):
+        where = f"{path} frames[{i}]"
+        if not isinstance(f, dict):
+            raise DatasetError(f"{where}: a frame must be an object, got {shown(f)}")
+        wh = None
+        if "w" not in {**body, **f} or "h" not in {**body, **f}:
+            try:
+                wh = _image_size(_resolve_image(path.parent, f.get("file_path"), where), where)
+            except DatasetError:
+                if size is None:
+                    raise DatasetError(f"{where}: no w/h and no image to take the size from: "
+                                       "give the size to render at (--size WxH)") from None
+                wh = tuple(size)
+        cams.append((_pose(f, where), _intrinsics(f, body, wh, where)))
+    return cams
 
 
 def _target_size(w: int, h: int, downscale: float, max_size: int | None) -> tuple[int, int]:

@@ -87,6 +87,32 @@ class GridAdam:
             self.rows_d = RowAdam(f.density, self.lr_density, self.betas, self.eps)
             self.rows_c = RowAdam(f.colour, self.lr_colour, self.betas, self.eps)
 
+    def state_dict(self) -> dict:
+        """The moments and step counts, one layout for both backends (a run saved on the CPU
+        resumes on a GPU): per table ``m``, ``v`` (rows x channels) and ``t``."""
+        if self.field.backend == "numba":
+            return {"t_d": self.t, "t_c": self.t, "m_d": torch.from_numpy(self.m_d.copy()),
+                    "v_d": torch.from_numpy(self.v_d.copy()), "m_c": torch.from_numpy(self.m_c.copy()),
+                    "v_c": torch.from_numpy(self.v_c.copy())}
+        out = {}
+        for k, rows in (("d", self.rows_d), ("c", self.rows_c)):
+            st = rows.state.detach().cpu()
+            out.update({f"t_{k}": rows.t, f"m_{k}": st[:, : rows.c].clone(), f"v_{k}": st[:, rows.c :].clone()})
+        return out
+
+    def load_state_dict(self, state: dict) -> None:
+        f = self.field
+        if tuple(state["m_d"].shape) != (f.res**3, 1) or state["m_c"].shape[0] != f.res**3:
+            raise ValueError(f"optimiser state for {state['m_d'].shape[0]} grid rows, the field has {f.res**3}")
+        if f.backend == "numba":
+            self.t = int(state["t_d"])
+            for k in ("m_d", "v_d", "m_c", "v_c"):
+                getattr(self, k)[...] = state[k].numpy()
+            return
+        for k, rows in (("d", self.rows_d), ("c", self.rows_c)):
+            rows.t = int(state[f"t_{k}"])
+            rows.state.copy_(torch.cat([state[f"m_{k}"], state[f"v_{k}"]], 1).to(rows.state.device))
+
     @torch.no_grad()
     def step(self) -> None:
         f = self.field

@@ -474,24 +474,49 @@ def _cfg_from_json(d: dict) -> TrainConfig:
     return TrainConfig(model=model, **{k: v for k, v in d.items() if k != "model"})
 
 
+#: the learned tensors that belong to one training image each (a warm start maps them by image name)
+PER_IMAGE = ("appearance", "pose_delta")
+
+
+def _learned(m: NerfModel) -> dict:
+    """Every learned tensor of a model, by its name in a checkpoint (the far ground: a list)."""
+    return {"density": m.field.density, "colour": m.field.colour, "env": m.env, "sky": m.sky,
+            "ground": list(m.ground), "appearance": m.appearance, "pose_delta": m.pose_delta}
+
+
+def _load_learned(m: NerfModel, state: dict, reshaped_ok: tuple[str, ...] = ()) -> None:
+    """Copy ``state``'s tensors into ``m`` (on its device). A tensor a run saved before it existed
+    (the sky profile, the far ground) keeps the model's initial values, and so does one named in
+    ``reshaped_ok`` whose shape changed (a warm start with another sky profile); any other
+    shape mismatch is an error."""
+    with torch.no_grad():
+        for k, dst in _learned(m).items():
+            src = state.get(k)
+            if src is None:
+                continue
+            for d, t in zip(dst if isinstance(dst, list) else [dst], src if isinstance(src, list) else [src]):
+                if d.shape != t.shape:
+                    if k in reshaped_ok:
+                        continue
+                    raise ValueError(f"checkpoint tensor {k} has shape {tuple(t.shape)}, the model's is {tuple(d.shape)}")
+                d.data = t.detach().to(d.device, copy=True)
+
+
 def save_run(run: Path, tr: Trainer) -> None:
     run = Path(run)
     run.mkdir(parents=True, exist_ok=True)
     m = tr.model
-    state = {  # on the CPU: a checkpoint loads on any device
-        "density": m.field.density.detach().cpu(),
-        "colour": m.field.colour.detach().cpu(),
-        "env": m.env.detach().cpu(),
-        "sky": m.sky.detach().cpu(),
-        "ground": [g.detach().cpu() for g in m.ground],
-        "appearance": m.appearance.detach().cpu(),
-        "pose_delta": m.pose_delta.detach().cpu(),
-        "occupancy": m.occupancy.occ.cpu(),
-    }
+    state = {k: [t.detach().cpu() for t in v] if isinstance(v, list) else v.detach().cpu()
+             for k, v in _learned(m).items()}  # on the CPU: a checkpoint loads on any device
+    state["occupancy"] = m.occupancy.occ.cpu()
     if m.occupancy.carved is not None:
         state["carved_cells"] = m.occupancy.carved.cpu()
     if tr.carved_vertices is not None:
         state["carved_vertices"] = tr.carved_vertices.cpu()
+    # what makes a resumed run the run it continues: the optimisers' moments and the ray sampler's state
+    state["optim"] = {"grid": tr.opt_grid.state_dict(), "small": tr.opt_small.state_dict(),
+                      "pose": tr.opt_pose.state_dict()}
+    state["rng"] = {"sampler": tr.gen.get_state(), "torch": torch.get_rng_state()}
     tmp = run / ".checkpoint.pt.tmp"
     torch.save(state, tmp)
     os.replace(tmp, run / "checkpoint.pt")
@@ -529,16 +554,7 @@ def load_run(run: Path, device: str = "cpu") -> tuple[NerfModel, dict]:
     state = torch.load(run / "checkpoint.pt", weights_only=True, map_location="cpu")
     bg = None if body["background"] is None else np.asarray(body["background"], np.float32)
     model = NerfModel(mcfg, SceneNorm.from_dict(body["norm"]), body["n_images"], bg, res=body["res"], device=dev)
-    with torch.no_grad():
-        model.field.density.data = state["density"].to(dev, copy=True)
-        model.field.colour.data = state["colour"].to(dev, copy=True)
-        model.env.data = state["env"].to(dev)
-        if "sky" in state:  # a run saved before the sky profile has none (ModelConfig.sky_profile 0)
-            model.sky.data = state["sky"].to(dev, copy=True)
-        for g, saved in zip(model.ground, state.get("ground", [])):  # a run saved before the far ground: zeros
-            g.data = saved.to(dev, copy=True)
-        model.appearance.data = state["appearance"].to(dev)
-        model.pose_delta.data = state["pose_delta"].to(dev)
+    _load_learned(model, state)
     model.occupancy.occ = state["occupancy"]
     model.occupancy.carved = state.get("carved_cells")
     model.occupancy.to(dev)
@@ -555,22 +571,25 @@ def resume(run: Path, ds: NerfDataset, log=None, device: str | None = None) -> T
     if body["n_images"] != len(ds.train_idx):
         raise ValueError(f"{run} was trained on {body['n_images']} images, this dataset has {len(ds.train_idx)}")
     tr = Trainer(ds, cfg, SceneNorm.from_dict(body["norm"]), log=log)
-    model, _ = load_run(run, str(tr.device))
     if tr.model.field.res != body["res"]:
         tr.model.field.upsample(body["res"])
-    with torch.no_grad():
-        tr.model.field.density.data = model.field.density.data
-        tr.model.field.colour.data = model.field.colour.data
-        tr.model.env.data, tr.model.appearance.data = model.env.data, model.appearance.data
-        tr.model.sky.data = model.sky.data
-        for g, src in zip(tr.model.ground, model.ground):
-            g.data = src.data
-        tr.model.pose_delta.data = model.pose_delta.data
-    tr.model.occupancy = model.occupancy
     state = torch.load(Path(run) / "checkpoint.pt", weights_only=True, map_location="cpu")
+    _load_learned(tr.model, state)
+    occ = type(tr.model.occupancy)(tr.model.field.res, tr.model.field.bound, tr.device)
+    occ.occ, occ.carved = state["occupancy"], state.get("carved_cells")
+    occ.to(tr.device)
+    tr.model.occupancy = occ
     tr.carved_vertices = state.get("carved_vertices")
     tr.level, tr.step, tr.elapsed_s = body["level"], body["step"], body["elapsed_s"]
     tr._make_optim()
+    if "optim" in state:
+        tr.opt_grid.load_state_dict(state["optim"]["grid"])
+        tr.opt_small.load_state_dict(state["optim"]["small"])
+        tr.opt_pose.load_state_dict(state["optim"]["pose"])
+        tr.gen.set_state(state["rng"]["sampler"])
+        torch.set_rng_state(state["rng"]["torch"])
+    else:
+        tr.log(f"{run}: saved without optimiser state (before 2026-12-22): fresh moments, the sampler seeded again")
     return tr
 
 
@@ -593,14 +612,8 @@ def warm_start(run: Path, ds: NerfDataset, cfg: TrainConfig | None = None, log=N
     if tr.model.field.res != body["res"]:
         tr.model.field.upsample(body["res"])
     old = {name: j for j, name in enumerate(body.get("images", []))}
+    _load_learned(tr.model, {k: v for k, v in _learned(model).items() if k not in PER_IMAGE}, reshaped_ok=("sky",))
     with torch.no_grad():
-        tr.model.field.density.data = model.field.density.data.clone()
-        tr.model.field.colour.data = model.field.colour.data.clone()
-        tr.model.env.data = model.env.data.clone()
-        if tr.model.sky.shape == model.sky.shape:
-            tr.model.sky.data = model.sky.data.clone()
-        for g, src in zip(tr.model.ground, model.ground):
-            g.data = src.data.clone()
         for j, i in enumerate(ds.train_idx):
             k = old.get(ds.names[i]) if ds.names and keep_image_terms else None
             if k is not None:

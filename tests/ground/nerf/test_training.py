@@ -699,3 +699,32 @@ def test_the_sky_profile_is_trained_saved_and_warm_started(tiny_scene, tmp_path)
     del body["train"]["model"]["sky_profile"]
     (tmp_path / "run" / "config.json").write_text(json.dumps(body))
     assert load_run(tmp_path / "run")[0].sky.shape == (3, 0)
+
+
+def test_render_takes_a_blender_file_without_w_h(trained, tmp_path, tiny_blender):
+    """Blender's transforms files have no w/h: the size is the images' when they are beside the
+    file, else --size; without either, one line says what to pass (no traceback)."""
+    import subprocess
+    import sys
+
+    ds, tr = trained
+    save_run(tmp_path / "run", tr)
+    test = json.loads((Path(tiny_blender) / "transforms_test.json").read_text())
+    assert "w" not in test and "w" not in test["frames"][0]
+
+    def render(poses, *extra):
+        return subprocess.run([sys.executable, "-m", "flynerf", "render", str(tmp_path / "run"), "--poses", str(poses),
+                               "--out", str(tmp_path / "out"), *extra], capture_output=True, text=True, timeout=120)
+
+    r = render(Path(tiny_blender) / "transforms_test.json")
+    assert r.returncode == 0, r.stderr
+    from PIL import Image
+    assert Image.open(tmp_path / "out" / "render_00000.png").size == (40, 40)  # the images' size
+    alone = tmp_path / "poses_only.json"
+    alone.write_text(json.dumps({**test, "frames": test["frames"][:2]}))  # no images beside it
+    r = render(alone)
+    assert r.returncode != 0 and "Traceback" not in r.stderr and "--size WxH" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    r = render(alone, "--size", "24x16")
+    assert r.returncode == 0, r.stderr
+    assert Image.open(tmp_path / "out" / "render_00001.png").size == (24, 16)

@@ -1,0 +1,43 @@
+"""A resumed run is the run it continues: stopped at step k (checkpoint written) and resumed,
+it ends with the weights of a run never stopped — the optimisers' moments, the schedulers'
+step and the ray sampler's state travel in the checkpoint, across a grid upsampling and the
+occupancy updates."""
+
+import dataclasses
+
+import pytest
+import torch
+
+from flynerf.ground.nerf.data import load_dataset
+from flynerf.ground.nerf.trainer import Trainer, resume
+
+from .test_training import CFG
+
+STEPS = 120
+
+
+def _weights(tr):
+    m = tr.model
+    return {"density": m.field.density.detach().clone(), "colour": m.field.colour.detach().clone(),
+            "env": m.env.detach().clone(), "appearance": m.appearance.detach().clone()}
+
+
+@pytest.mark.parametrize("stop_at", [30, 70])  # before and after the upsampling at 40% (step 48)
+def test_a_run_stopped_and_resumed_ends_where_one_never_stopped_does(tiny_blender, tmp_path, stop_at):
+    torch.set_num_threads(2)
+    ds = load_dataset(tiny_blender)
+    cfg = dataclasses.replace(CFG, occupancy_every=8)
+    whole = Trainer(ds, cfg, log=lambda m: None)
+    whole.fit(steps=STEPS, progress=False)
+    first = Trainer(ds, cfg, log=lambda m: None)
+    first.fit(steps=STEPS, progress=False, checkpoint_dir=tmp_path / "run", should_stop=lambda: first.step >= stop_at)
+    assert first.step == stop_at
+    logs = []
+    second = resume(tmp_path / "run", ds, log=logs.append)
+    assert second.step == stop_at and not any("fresh moments" in m for m in logs)
+    second.fit(steps=STEPS, progress=False)
+    assert second.step == whole.step == STEPS and second.model.field.res == whole.model.field.res
+    a, b = _weights(whole), _weights(second)
+    for k in a:
+        assert torch.allclose(a[k], b[k], atol=1e-5, rtol=1e-4), (k, float((a[k] - b[k]).abs().max()))
+    assert torch.equal(whole.model.occupancy.occ.cpu(), second.model.occupancy.occ.cpu())
