@@ -46,6 +46,11 @@ def main(argv: list[str]) -> int:
     p.add_argument("--out", type=Path, default=None, help="folder for everything (default: demo-out/SCENE-sSEED-QUALITY)")
     p.add_argument("--downscale", type=float, default=12.0, help="sim camera: D435i 1920x1080 / this")
     p.add_argument("--survey-poses", type=int, default=None, help="survey poses (default by --quality)")
+    p.add_argument("--flights", type=int, choices=(1, 2), default=2,
+                   help="1: the drone holds in the air after its survey and flies the plan on the same battery; "
+                        "2: it lands between (the paper's mission)")
+    p.add_argument("--hold-for-plan", type=float, default=900.0, metavar="S",
+                   help="with --flights 1: how long the drone hovers for its plan before it returns and lands")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a mission setting")
     p.add_argument("--evaluator", type=Path, default=None,
                    help="evaluator ONNX model (default: the shipped one), e.g. from 'flynerf evaluator ship --dest'")
@@ -102,8 +107,10 @@ def main(argv: list[str]) -> int:
                         "--sim-truth", f"127.0.0.1:{tport}", "--downscale", str(a.downscale), "--survey", str(survey), "--survey-speed", "5",
                         "--still", "0.1",  # photos in a hover: the same poses in every run of a seed
                         "--trust", str(pub), f"--geofence={_csv(lo)},{_csv(hi)}",
+                        *(["--hold-for-plan", str(a.hold_for_plan)] if a.flights == 1 else []),
                         "--listen", f"tcp/127.0.0.1:{zport}", *z])
         sets = [x for s in a.set for x in ("--set", s)] + (["--rerun", a.rerun] if a.rerun else [])
+        sets += ["--set", f"flights={a.flights}"]
         sets += ["--evaluator", str(a.evaluator.resolve())] if a.evaluator else []
         ground = subprocess.Popen(py + ["experiment", "mission", "--out", str(out / "mission"), "--sim-scene", a.scene,
                                         "--quality", a.quality, "--seed", str(a.seed), "--plan-key", str(key),
@@ -140,7 +147,8 @@ def main(argv: list[str]) -> int:
         for k in ("psnr_q25_I", "psnr_q10_I", "psnr_q05_I", "psnr_q25_II", "psnr_q10_II", "psnr_q05_II",
                   "psnr_q10_random", "psnr_q10_farthest", "psnr_q10_oracle", "psnr_q10_rise", "psnr_q10_lead_random",
                   "psnr_q10_lead_farthest", "psnr_q10_lead_oracle", "oracle_map_spearman_psnr",
-                  "n_survey_images", "n_extra_images", "wall_s"):
+                  "n_survey_images", "n_extra_images", "flights", "survey_end_to_plan_s", "landings_before_plan",
+                  "hover_s", "battery_left_pct", "wall_s"):
             if k in result:
                 print(f"  {k:24} {result[k]}")
         for w in result.get("warnings", []):

@@ -85,9 +85,10 @@ class Agent:
                               pose_source=self.pose_source_name)
 
     async def fly_and_capture(self, poses: list[CapturePose], alt_m: float, state: DroneState = DroneState.SURVEY,
-                              speed_mps: float | None = None) -> CaptureReport:
-        """Take off, fly ``poses`` capturing at each, land. Errors abort (return home) and are
-        reported, never raised past here: the frames already stored stay stored."""
+                              speed_mps: float | None = None, takeoff: bool = True, land: bool = True) -> CaptureReport:
+        """Take off, fly ``poses`` capturing at each, land (``takeoff`` False: it is in the air
+        already; ``land`` False: hold where the last pose is). Errors abort (return home) and
+        are reported, never raised past here: the frames already stored stay stored."""
         rep = CaptureReport(waypoints=len(poses))
 
         async def at(i, pose):
@@ -101,13 +102,17 @@ class Agent:
                 rep.frames += 1
 
         try:
-            self._state(DroneState.TAKEOFF)
-            await self.flight.takeoff(alt_m)
+            if takeoff:
+                self._state(DroneState.TAKEOFF)
+                await self.flight.takeoff(alt_m)
             self._state(state)
             rep.position_errors_m = await self.flight.fly_poses(poses, at, speed_mps)
-            self._state(DroneState.LANDING)
-            await self.flight.land()
-            self._state(DroneState.DONE)
+            if land:
+                self._state(DroneState.LANDING)
+                await self.flight.land()
+                self._state(DroneState.DONE)
+            else:
+                await self.flight.hold()
         except Exception as e:  # the autopilot, the pose source, the camera, the store, the link: the vehicle is made safe
             why = str(e) if isinstance(e, (FlightError, PoseError)) else f"{type(e).__name__}: {e}"
             log.error("flight aborted: %s", why)

@@ -89,6 +89,14 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--min-alt", type=float, default=1.0)
     g.add_argument("--max-plan-poses", type=int, default=200)
     g.add_argument("--max-speed", type=float, default=5.0)
+    g.add_argument("--battery-full-s", type=float, default=1200.0, help="hover time on a full battery, s")
+    g.add_argument("--battery-s-per-m", type=float, default=0.2, help="each metre flown costs this many seconds of hover")
+    g.add_argument("--battery-reserve-pct", type=float, default=25.0,
+                   help="charge kept to return and land: a plan must fit in what is above it")
+    g.add_argument("--no-battery-check", action="store_true", help="fly plans whatever they cost of the battery")
+    g.add_argument("--hold-for-plan", type=float, default=0.0, metavar="S",
+                   help="after the survey, hover where it ended up to S s for a plan, then return and land "
+                        "(a plan refused or the battery reserve ends the wait sooner); 0: land after the survey")
     g.add_argument("--exit-after-plans", type=int, default=0, help="stop after N flown plans (0 = never)")
     g.add_argument("--jpeg-quality", type=int, default=90)
     add_zenoh_args(g)
@@ -207,6 +215,7 @@ async def _pose_source(a, flight):
 async def _agent(a, stop_flag: threading.Event) -> int:
     import asyncio
 
+    from flynerf.shared.energy import EnergyModel
     from flynerf.shared.signing import SigningKeyError, load_public_key
     from flynerf.shared.survey import load_poses
     from flynerf.shared.zconfig import open_session, settings_from_args
@@ -228,6 +237,8 @@ async def _agent(a, stop_flag: threading.Event) -> int:
         raise SystemExit(f"flynerf onboard agent: {e}") from None
     if not trusted:
         log.critical("INSECURE: --insecure-unsigned-plans: this drone flies unsigned plans from anyone on its network")
+    if not (0 <= a.hold_for_plan < float("inf")):
+        raise SystemExit(f"flynerf onboard agent: --hold-for-plan must be seconds >= 0, got {a.hold_for_plan}")
     if a.still is not None and not a.still > 0:
         raise SystemExit(f"flynerf onboard agent: --still must be a speed above 0 m/s, got {a.still}")
     if a.camera == "sim":
@@ -241,9 +252,11 @@ async def _agent(a, stop_flag: threading.Event) -> int:
         policy = PlanPolicy(station_id=a.station, trusted=trusted,
                             max_poses=a.max_plan_poses, max_speed_mps=a.max_speed, min_alt_m=a.min_alt,
                             keep_out=tuple((tuple(b[:3]), tuple(b[3:])) for b in a.keep_out),
+                            energy=None if a.no_battery_check else EnergyModel(a.battery_full_s, a.battery_s_per_m,
+                                                                               a.battery_reserve_pct),
                             **({"geofence_lo": a.geofence[:3], "geofence_hi": a.geofence[3:]} if a.geofence else {}))
     except ValueError as e:
-        raise SystemExit(f"flynerf onboard agent: --keep-out: {e}") from None
+        raise SystemExit(f"flynerf onboard agent: {e}") from None
     quota = None if a.quota_mb is None else int(a.quota_mb * 1e6)
     store = CaptureStore(a.store, quota_bytes=quota)
     gate = PlanGate(policy, state_path=Path(a.store) / "plan_state.json")
@@ -257,7 +270,7 @@ async def _agent(a, stop_flag: threading.Event) -> int:
             async with Flight(FlightConfig(address=a.mavsdk, waypoint_timeout_s=120, still_mps=a.still)) as f:
                 src = await _pose_source(a, f)
                 svc = AgentService(ServiceConfig(a.drone, a.survey_flight, survey_speed_mps=a.survey_speed,
-                                                 exit_after_plans=a.exit_after_plans),
+                                                 exit_after_plans=a.exit_after_plans, hold_for_plan_s=a.hold_for_plan),
                                    f, src.buffer, camera, intr, link, streamer, gate, survey,
                                    pose_source_name="mocap" if a.pose_source.startswith("vicon:") else "telemetry")
                 await svc.run(stop)

@@ -286,6 +286,24 @@ class Flight:
             raise
         return errors
 
+    async def hold(self) -> None:
+        """Hover where the vehicle is (offboard stopped, the autopilot's hold mode)."""
+        with contextlib.suppress(Exception):
+            if await self.offboard.is_active():
+                await self.offboard.stop()
+        await self._call("hold", self.action.hold())
+        await self._wait("hold", lambda: self.state.flight_mode == "HOLD", 5.0)
+
+    async def return_home(self) -> None:
+        """Return to launch and land there, until disarmed on the ground."""
+        with contextlib.suppress(Exception):
+            if await self.offboard.is_active():
+                await self.offboard.stop()
+        await self._call("return", self.action.return_to_launch())
+        far = float(np.linalg.norm(self.state.position_m[:2])) if self.state.position_m is not None else 0.0
+        await self._wait("return and land", lambda: not self.state.armed,
+                         self.cfg.land_timeout_s + far / max(self.cfg.speed_mps, 0.5) + 10.0)
+
     async def land(self) -> None:
         with contextlib.suppress(Exception):
             if await self.offboard.is_active():

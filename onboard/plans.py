@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from flynerf.shared.files import atomic_write
+from flynerf.shared.energy import EnergyModel, plan_cost
 from flynerf.shared.messages import CapturePlan, shown
 from flynerf.shared.signing import verify_plan
 
@@ -40,6 +41,8 @@ class PlanPolicy:
     min_alt_m: float = 1.0
     keep_out: tuple = ()  #: ((lo xyz), (hi xyz)) boxes the drone must never enter
     clearance_m: float = 0.5
+    energy: EnergyModel | None = EnergyModel()
+    """what a plan costs of the battery; a plan must fit in the charge above the reserve (None: not checked)"""
 
     def __post_init__(self):
         for k, (lo, hi) in enumerate(self.keep_out):
@@ -77,9 +80,14 @@ class PlanGate:
         if self.state_path is not None and Path(self.state_path).is_file():
             self.last_seq = int(json.loads(Path(self.state_path).read_text()).get("last_plan_seq", -1))
 
-    def check(self, plan: CapturePlan, start_m=None, now_s: float | None = None) -> str:
-        """'' when the plan may be flown, else the reason it may not."""
+    def check(self, plan: CapturePlan, start_m=None, now_s: float | None = None, battery_pct: float | None = None,
+              airborne: bool = False) -> str:
+        """'' when the plan may be flown, else the reason it may not (``battery_pct``: the
+        vehicle's charge now, None: the battery is not checked; ``airborne``: it hovers, no
+        take-off to pay for)."""
         reason = self._check(plan, start_m, time.time() if now_s is None else now_s)
+        if not reason and battery_pct is not None and self.policy.energy is not None and start_m is not None:
+            reason = self._battery(plan, start_m, battery_pct, airborne)
         if reason:
             key = reason.split(":")[0]
             self.refused[key] = self.refused.get(key, 0) + 1
@@ -89,6 +97,18 @@ class PlanGate:
         self.last_seq = plan.plan_seq
         if self.state_path is not None:
             atomic_write(self.state_path, json.dumps({"last_plan_seq": self.last_seq}))
+
+    def _battery(self, plan: CapturePlan, start_m, battery_pct: float, airborne: bool) -> str:
+        e, pol = self.policy.energy, self.policy
+        start = np.asarray(start_m, float).copy()
+        start[2] = max(start[2], pol.min_alt_m)  # from the ground it takes off straight up, as the station plans
+        path, flight_s = plan_cost(start, [p.position_m for p in plan.poses], sum(p.capture for p in plan.poses),
+                                   plan.speed_mps, airborne=airborne)
+        need, have = e.pct(flight_s, path), e.available_pct(battery_pct)
+        if need > have:
+            return (f"over the battery: the plan needs {need:.0f}% ({path:.0f} m, {flight_s:.0f} s), "
+                    f"{battery_pct:.0f}% left with {e.reserve_pct:g}% kept to return and land")
+        return ""
 
     def _check(self, plan: CapturePlan, start_m, now: float) -> str:
         pol = self.policy

@@ -40,6 +40,9 @@ from .stream import FrameStreamer
 
 __all__ = ["ServiceConfig", "AgentService"]
 
+#: refusals of a plan this drone cannot take as its station's (a holding drone waits on past them)
+UNAUTHENTIC = ("unknown station", "unsigned", "bad signature", "stale", "from the future", "replayed")
+
 log = logging.getLogger(__name__)
 
 
@@ -51,6 +54,9 @@ class ServiceConfig:
     survey_speed_mps: float = 3.0
     telemetry_hz: float = 2.0
     exit_after_plans: int = 0  #: stop after this many flown plans (0 = run until stopped)
+    hold_for_plan_s: float = 0.0
+    """after the survey, hover where it ended and wait this long for a plan, then return and land
+    (a plan refused, or the battery at its reserve, ends the wait sooner); 0: land after the survey"""
 
 
 class AgentService:
@@ -69,6 +75,8 @@ class AgentService:
         self._flying = ""
         self._queue: asyncio.Queue[CapturePlan] | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
+        self._holding = False
+        self._refused_while_holding = ""  #: an authentic plan refused while hovering: the wait ends
         link.plan_handler = self.on_plan
 
     # -- plans (called on the link's thread)
@@ -85,9 +93,11 @@ class AgentService:
             if self.streamer.state == DroneState.ABORTED and (v.armed or v.in_air):
                 return PlanReply(self.cfg.drone_id, plan.plan_id, False,
                                  f"aborted: the vehicle is not yet disarmed on the ground (armed {v.armed}, in air {v.in_air})")
-            reason = self.gate.check(plan, start_m=self.flight.state.position_m)
+            reason = self.gate.check(plan, start_m=v.position_m, battery_pct=v.battery_pct, airborne=bool(v.in_air))
             if reason:
                 log.warning("plan %s refused: %s", plan.plan_id, reason)
+                if self._holding and not reason.startswith(UNAUTHENTIC):  # the station's own plan: no use waiting
+                    self._refused_while_holding = reason
                 return PlanReply(self.cfg.drone_id, plan.plan_id, False, reason)
             self.gate.accept(plan)
             self._flying = plan.plan_id
@@ -136,15 +146,58 @@ class AgentService:
         await self.flight.land()
         return True
 
-    async def _fly(self, flight_id: str, poses: list[CapturePose], state: str, speed: float, alt: float | None):
+    async def _fly(self, flight_id: str, poses: list[CapturePose], state: str, speed: float, alt: float | None,
+                   takeoff: bool = True, land: bool = True):
         self.streamer.flight_id = flight_id
         alt_m = alt if alt is not None else float(poses[0].position_m[2])
-        rep = await self.agent.fly_and_capture(poses, alt_m, state=state, speed_mps=speed)
+        rep = await self.agent.fly_and_capture(poses, alt_m, state=state, speed_mps=speed, takeoff=takeoff, land=land)
         if rep.error:
             log.error("%s %s ended: %s", state, flight_id, rep.error)
         else:
             log.info("%s %s: %d/%d poses, %d frames", state, flight_id, rep.reached, rep.waypoints, rep.frames)
         return rep
+
+    async def _hold(self, stop: asyncio.Event) -> CapturePlan | None:
+        """Hover for a plan up to ``hold_for_plan_s``: the plan, or None once the wait ended (no
+        plan in time, an authentic plan refused, the battery at its reserve, the agent stopping)
+        and the vehicle returned and landed. The wait and the decision are in the status."""
+        limit, t0 = self.cfg.hold_for_plan_s, time.monotonic()
+        energy = self.gate.policy.energy
+        with self._busy:
+            self._holding, self._refused_while_holding = True, ""
+        try:
+            while True:
+                waited, battery = time.monotonic() - t0, self.flight.state.battery_pct
+                why = ""
+                if self._refused_while_holding:
+                    why = f"the plan was refused ({self._refused_while_holding})"
+                elif energy is not None and battery <= energy.reserve_pct:
+                    why = f"battery at {battery:.0f}%, the {energy.reserve_pct:g}% reserve"
+                elif waited >= limit:
+                    why = f"no plan within {limit:.0f} s"
+                elif stop.is_set():
+                    why = "the agent is stopping"
+                if why:
+                    break
+                self._state(DroneState.HOLDING, f"holding for a plan: {5 * int(waited // 5)} of {limit:.0f} s, "
+                                                f"battery {battery:.0f}%")
+                try:
+                    return await asyncio.wait_for(self._queue.get(), timeout=min(1.0, limit - waited))
+                except asyncio.TimeoutError:
+                    continue
+        finally:
+            with self._busy:
+                self._holding = False
+        log.warning("holding ended: %s: returning to land", why)
+        self._state(DroneState.LANDING, f"{why}: returning to land")
+        try:
+            await self.flight.return_home()
+        except Exception as e:  # the vehicle made safe whatever failed
+            mode = await self.flight.abort()
+            self._state(DroneState.ABORTED, f"{why}; return failed: {e} (vehicle: {mode or 'not confirmed'})")
+            return None
+        self._state(DroneState.WAITING_PLAN, f"{why}: returned and landed")
+        return None
 
     async def run(self, stop: asyncio.Event) -> None:
         self._queue = asyncio.Queue()
@@ -160,25 +213,35 @@ class AgentService:
                 self._state(DroneState.ABORTED, str(e))
                 return
             marker = self.streamer.store.root / f"{self.cfg.survey_flight_id}.done"
+            hold = self.cfg.hold_for_plan_s > 0
+            airborne = False
             if self.survey and not marker.exists():
+                with self._busy:  # plans are taken from the moment the survey holds
+                    self._loop = asyncio.get_running_loop()
                 rep = await self._fly(self.cfg.survey_flight_id, self.survey, DroneState.SURVEY, self.cfg.survey_speed_mps,
-                                      self.cfg.survey_alt_m)
+                                      self.cfg.survey_alt_m, land=not hold)
                 if rep.error:
                     return
                 marker.write_text(f"{rep.frames} frames\n")
+                airborne = hold
             with self._busy:
                 self._loop = asyncio.get_running_loop()
-            self._state(DroneState.WAITING_PLAN)
-            while not stop.is_set():
-                get = asyncio.create_task(self._queue.get())
-                halt = asyncio.create_task(stop.wait())
-                done, _ = await asyncio.wait({get, halt}, return_when=asyncio.FIRST_COMPLETED)
-                if get not in done:
-                    get.cancel()
-                    break
-                halt.cancel()
-                plan = get.result()
-                rep = await self._fly(plan.plan_id, list(plan.poses), DroneState.CAPTURING, plan.speed_mps, None)
+            first = await self._hold(stop) if airborne else None
+            if first is None and not airborne:
+                self._state(DroneState.WAITING_PLAN)
+            while first is not None or not stop.is_set():
+                plan, airborne, first = first, first is not None, None  # one taken while hovering: flown from there
+                if plan is None:
+                    get = asyncio.create_task(self._queue.get())
+                    halt = asyncio.create_task(stop.wait())
+                    done, _ = await asyncio.wait({get, halt}, return_when=asyncio.FIRST_COMPLETED)
+                    if get not in done:
+                        get.cancel()
+                        break
+                    halt.cancel()
+                    plan = get.result()
+                rep = await self._fly(plan.plan_id, list(plan.poses), DroneState.CAPTURING, plan.speed_mps, None,
+                                      takeoff=not airborne)
                 self.plans_flown += 1
                 with self._busy:
                     self._flying = ""

@@ -20,6 +20,7 @@ class DroneState(str, Enum):
     LANDING = "landing"
     DONE = "done"
     WAITING_PLAN = "waiting_plan"
+    HOLDING = "holding"  #: the survey flown, hovering where it ended for a plan (one-flight mission)
     ABORTED = "aborted"
     STORE_FULL = "store_full"
 
@@ -27,5 +28,6 @@ class DroneState(str, Enum):
         return self.value
 
 
-#: the states a flight ends in: everything it captured is in the store
-FLIGHT_ENDED = (DroneState.WAITING_PLAN, DroneState.ABORTED)
+#: the states a flight ends in: everything it captured is in the store (holding: the survey is
+#: over and the drone hovers, waiting for a plan)
+FLIGHT_ENDED = (DroneState.WAITING_PLAN, DroneState.HOLDING, DroneState.ABORTED)

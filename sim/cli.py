@@ -50,7 +50,9 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--truth-port", type=int, default=None,
                    help="answer true-pose requests on this UDP port (for a sim camera in another process)")
     v.add_argument("--max-speed", type=float, default=5.0)
-    v.add_argument("--battery-s", type=float, default=1200.0, help="flight time on a full battery")
+    v.add_argument("--battery-s", type=float, default=1200.0, help="hover time on a full battery, s")
+    v.add_argument("--battery-s-per-m", type=float, default=0.2, help="each metre flown costs this many seconds of hover")
+    v.add_argument("--battery-start", type=float, default=100.0, help="the charge at power-on, percent")
     v.add_argument("--pose-noise", type=float, default=0.0, help="noise on the reported position (m)")
     v.add_argument("--seed", type=int, default=0)
     v.add_argument("--start", type=floats(2), default=(0.0, 0.0), help="x,y (world, m) where it stands at power-on")
@@ -118,7 +120,8 @@ def main(argv: list[str]) -> int:
         stop = threading.Event()
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         signal.signal(signal.SIGINT, lambda *_: stop.set())
-        kw = dict(sysid=a.sysid, max_speed_mps=a.max_speed, battery_s=a.battery_s, pose_noise_m=a.pose_noise,
+        kw = dict(sysid=a.sysid, max_speed_mps=a.max_speed, battery_s=a.battery_s, battery_s_per_m=a.battery_s_per_m,
+                  battery_start=a.battery_start / 100.0, pose_noise_m=a.pose_noise,
                   seed=a.seed, start_ned=(a.start[1], a.start[0], 0.0))
         if a.scene:
             lo, hi = get_scene(a.scene).flight_volume_array()

@@ -13,6 +13,7 @@ from flynerf.ground.nerf.sampler import SamplerConfig
 from flynerf.ground.nerf.trainer import TrainConfig
 from flynerf.ground.planner.route import WITHIN
 from flynerf.ground.settings import replaced
+from flynerf.shared.energy import EnergyModel
 
 __all__ = ["MissionConfig", "MISSION_NERF", "PRESETS", "preset", "place", "keep_out_boxes"]
 
@@ -96,11 +97,20 @@ class MissionConfig:
     speed_mps: float = 5.0
     order: str = "2opt"
     """'2opt' (nearest neighbour, then 2-opt) or 'subsequent' (the paper's order, the report's comparison)"""
-    battery_s: float = 900.0  #: flight time left on the battery, s
+    energy: EnergyModel = EnergyModel()
+    """the drone's battery: hover time on a full one, the cost of a metre flown, the reserve kept to
+    return and land (``--set energy.full_s=900``); the plan's budget is the charge its telemetry
+    reports above the reserve, as the drone's own check of the plan is"""
     # waiting on the drone
     flight_timeout_s: float = 900.0
+    flights: int = 2
+    """1: the drone holds after its survey (its agent started with ``--hold-for-plan``) and the
+    plan reaches it in the air, the captures flown on the same battery; 2: it lands, and takes
+    off again for the plan (the paper's mission)"""
 
     def __post_init__(self):
+        if self.flights not in (1, 2):
+            raise ValueError(f"flights must be 1 (hold after the survey) or 2 (land between), got {self.flights!r}")
         if self.nerf.seed != TrainConfig().seed:
             raise ValueError("nerf.seed: the mission's NeRFs take the mission's seed (--seed, or seed)")
         for name in ("steps_I", "steps_II"):

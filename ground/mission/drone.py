@@ -36,11 +36,13 @@ class DroneLink:
         ing, did = self.ingest, self.drone_id
         deadline = time.monotonic() + timeout_s
         last_note = 0.0
+        ended_at = None
         while time.monotonic() < deadline:
             if self.stop.is_set():
                 raise MissionStopped(f"stopped while waiting for flight {flight_id}")
             st = ing.statuses.get(did)
             if st is not None and st.flight_id == flight_id and st.state in FLIGHT_ENDED:
+                ended_at = ended_at or time.time()
                 n = ing.frames(did, flight_id)
                 if n == st.last_seq + 1 and not ing.missing().get((did, flight_id)):
                     ing.flush()
@@ -48,7 +50,10 @@ class DroneLink:
                         self.say(f"flight {flight_id} aborted on the drone: {st.message}")
                     if n == 0:
                         raise MissionError(f"flight {flight_id} brought no frames ({st.state}: {st.message})")
-                    return {"frames": n, "drone_state": st.state.value, "drone_message": st.message}
+                    t = ing.telemetry.get(did)
+                    return {"frames": n, "drone_state": st.state.value, "drone_message": st.message,
+                            "ended_at": round(ended_at, 3), "frames_in_s": round(time.time() - ended_at, 2),
+                            "battery_pct": round(t.battery_pct, 1) if t is not None else None}
             if time.monotonic() - last_note > 5:
                 n = ing.frames(did, flight_id)
                 self.say(f"  waiting for flight {flight_id}: drone {st.state if st else 'not heard yet'}, "

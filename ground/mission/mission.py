@@ -29,6 +29,7 @@ from flynerf.ground.planner import (CandidateConfig, Candidates, LowRegions, Occ
 from flynerf.ground.planner.coverage import CoverageConfig, ViewCoverage
 from flynerf.ground.plansend import PlanCounter, make_plan, send_plan
 from flynerf.ground.plansend import PlanError as SendError
+from flynerf.shared.states import DroneState
 
 from . import datasets
 from .config import MissionConfig, keep_out_boxes
@@ -233,11 +234,14 @@ class Mission:
 
     def _plan(self) -> dict:
         c = self.cfg
+        start = self.drone.start_position(c.min_alt_m)
+        tele = self.drone.telemetry(5.0)  # start_position had telemetry: it is there
+        battery = tele.battery_pct
         try:
-            p = plan(self.quality(), LowRegions.load(self.out), OccupancyMap.load(self.out), self.drone.start_position(c.min_alt_m),
-                     self.captured_positions([c.survey_flight]), c)
+            p = plan(self.quality(), LowRegions.load(self.out), OccupancyMap.load(self.out), start,
+                     self.captured_positions([c.survey_flight]), c, battery_pct=battery, airborne=tele.in_air)
         except PlanError as e:
-            raise MissionError(str(e)) from None
+            raise MissionError(f"{e} (battery {battery:.0f}%, {c.energy.reserve_pct:g}% kept in reserve)") from None
         p.save(self.out)
         t = self.drone.telemetry(5.0, lambda t: t.origin_lla is not None)
         origin = tuple(t.origin_lla) if t is not None else None
@@ -247,7 +251,8 @@ class Mission:
             self.say("  no global position from the drone yet: plan.plan (QGroundControl) not written")
         s = p.summary()
         return {**{k: s[k] for k in ("captures", "waypoints", "path_m", "unreachable_candidates")},
-                "origin_lla": list(origin) if origin is not None else None, **{k: s[k] for k in list(s)[4:]}}
+                "origin_lla": list(origin) if origin is not None else None, "battery_pct": round(battery, 1),
+                "battery_needed_pct": round(c.energy.pct(p.flight_s, p.path_m), 1), **{k: s[k] for k in list(s)[4:]}}
 
     def _send(self) -> dict:
         self.drone.need("sending the plan")
@@ -259,6 +264,10 @@ class Mission:
         st = self.drone.heard(10.0)
         if st is not None and st.flight_id == c.plan_id:
             return taken(st)
+        held = st is not None and st.state == DroneState.HOLDING
+        if c.flights == 1 and not held:
+            self.say(f"  one flight asked for, but the drone is {st.state.value if st else 'not heard'} "
+                     "(its agent holds after the survey only with --hold-for-plan): the plan is a second flight")
         try:
             seq = c.plan_seq if c.plan_seq is not None else PlanCounter(c.plan_counter).next(c.drone_id)
             plan_ = make_plan(c.drone_id, c.plan_id, seq, c.station_id, list(Plan.load(self.out).poses), c.speed_mps,
@@ -270,7 +279,8 @@ class Mission:
             if (st := self.drone.status()) is not None and st.flight_id == c.plan_id:
                 return taken(st)
             raise MissionError(f"the drone refused the plan: {reply.reason}")
-        return {"accepted": True, "reason": reply.reason, "signed": self.plan_key is not None, "plan_seq": seq}
+        return {"accepted": True, "reason": reply.reason, "signed": self.plan_key is not None, "plan_seq": seq,
+                "accepted_at": round(time.time(), 3), "drone_holding": held}
 
     def _exports(self) -> dict:
         res = {}

@@ -124,13 +124,25 @@ def flight_warnings(rec: dict) -> list[str]:
     return out
 
 
+def flight_figures(rec: dict) -> dict:
+    """How the mission was flown: ``flights`` (1 when the drone held in the air for its plan),
+    seconds from the survey's end to the plan accepted, hover seconds, landings before the plan
+    and the battery left after the captures (None where a record predates them)."""
+    f1, send, f2 = rec.get("flight_I", {}), rec.get("send", {}), rec.get("flight_II", {})
+    held = send.get("drone_holding")
+    gap = (round(send["accepted_at"] - f1["ended_at"], 1) if "accepted_at" in send and "ended_at" in f1 else None)
+    return {"flights": None if held is None else 1 if held else 2, "survey_end_to_plan_s": gap,
+            "landings_before_plan": None if held is None else 0 if held else 1,
+            "hover_s": gap if held else 0.0 if held is not None else None, "battery_left_pct": f2.get("battery_pct")}
+
+
 def write_report(out: Path, cfg, records: dict[str, dict], sections: list[ReportSection] = ()) -> dict:
     """``report.html`` and ``report.json`` in mission folder ``out`` from its artifacts and
     stage ``records``; returns the report's path and its key numbers (the result line)."""
     out = Path(out)
     rec = records
     numbers = {"scene": None, "seed": cfg.seed, "n_survey_images": rec["flight_I"]["frames"],
-               "n_extra_images": rec["flight_II"]["frames"], "stages": dict(rec)}
+               "n_extra_images": rec["flight_II"]["frames"], **flight_figures(rec), "stages": dict(rec)}
     body = [f"<h1>FlyNeRF mission report</h1><p>{html.escape(str(out.resolve()))}</p>"]
     warnings = flight_warnings(rec)
     if warnings:
@@ -165,6 +177,13 @@ def write_report(out: Path, cfg, records: dict[str, dict], sections: list[Report
     body.append(f"<h2>Quality map and paths</h2><p>a candidate's quality: {what}; below {cfg.threshold:g} it is low."
                 f"</p><img src='{_map_figure(out, cfg)}'>")
     body.append(f"<h2>Point clouds</h2><img src='{_cloud_figure(out)}'>")
+    ff = flight_figures(rec)
+    if ff["flights"] is not None:
+        how = ("one flight: the drone held in the air after its survey and flew the plan on the same battery"
+               if ff["flights"] == 1 else "two flights: the drone landed after its survey and took off again for the plan")
+        hover = f", hovering {ff['hover_s']} s" if ff["flights"] == 1 else ""
+        body.append(f"<h2>Flights</h2><p>{how}; survey end to plan accepted {ff['survey_end_to_plan_s']} s{hover}; "
+                    f"battery after the captures {ff['battery_left_pct']}%.</p>")
     body.append("<h2>Stages</h2><pre>" + html.escape(json.dumps(rec, indent=1)) + "</pre>")
     page = ("<!doctype html><html><head><meta charset='utf-8'><title>FlyNeRF mission report</title>"
             "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}td{vertical-align:top;font-size:12px}"
@@ -172,5 +191,6 @@ def write_report(out: Path, cfg, records: dict[str, dict], sections: list[Report
     (out / "report.html").write_text(page)
     (out / "report.json").write_text(json.dumps(numbers, indent=1))
     keys = [k for k in numbers if k.startswith(("psnr_", "inputs_", "oracle_", "far_error_"))]
-    keys += ["n_survey_images", "n_extra_images", "scene", "seed"] + (["warnings"] if warnings else [])
+    keys += ["n_survey_images", "n_extra_images", "scene", "seed", "flights", "survey_end_to_plan_s",
+             "landings_before_plan", "hover_s", "battery_left_pct"] + (["warnings"] if warnings else [])
     return {"report": str(out / "report.html"), **{k: numbers[k] for k in keys}}

@@ -119,9 +119,11 @@ def legs_for(occupancy: OccupancyMap | None, cfg) -> LegChecker:
     return LegChecker(occupancy, np.array([cfg.geofence_lo, cfg.geofence_hi], float), margin_m=cfg.clearance_m)
 
 
-def plan(qmap: QualityMap, low: LowRegions, occupancy: OccupancyMap | None, start, cameras, cfg) -> Plan:
+def plan(qmap: QualityMap, low: LowRegions, occupancy: OccupancyMap | None, start, cameras, cfg,
+         battery_pct: float = 100.0, airborne: bool = False) -> Plan:
     """The capture plan from ``start`` (the drone's position, (3,)): the low regions' poses
-    that a leg from it reaches, selected, ordered and cut to the budget. ``cameras`` (M, 3):
+    that a leg from it reaches, selected, ordered and cut to the budget (``battery_pct``: the
+    drone's charge, from its telemetry; ``cfg.energy`` says what a route costs). ``cameras`` (M, 3):
     where the survey already took pictures (the selection's farthest point starts from them).
     Raises :class:`PlanError` when nothing is left to capture or no route reaches it."""
     start = np.asarray(start, float)
@@ -135,7 +137,8 @@ def plan(qmap: QualityMap, low: LowRegions, occupancy: OccupancyMap | None, star
                if (low.region > 0).any() else "")
         raise PlanError("no low-quality region survived the filter: nothing to re-capture "
                         f"(the survey may already be good enough, or the threshold too low){why}")
-    budget = Budget(max_poses=cfg.max_extra, speed_mps=cfg.speed_mps, battery_s=cfg.battery_s)
+    budget = Budget(max_poses=cfg.max_extra, speed_mps=cfg.speed_mps, energy=cfg.energy, battery_pct=battery_pct,
+                    airborne=airborne)
     poses = [cands.poses[i] for i in sel]
     probs = qmap.quality[sel]
     route = plan_route(start, poses, probs, legs, budget, order=cfg.order)

@@ -21,9 +21,10 @@
 * **Order**: nearest neighbour from the drone's position, then 2-opt over the open path
   (``order="2opt"``); ``order="subsequent"`` keeps the candidates' own order (the paper's
   ordering, kept to compare against).
-* **Budget**: at most ``max_poses`` captures, ``max_path_m`` of path, and the flight time
-  (path / speed + dwell per capture + climb and descent) within ``battery_fraction`` of the
-  flight time left on the battery; over budget, the highest-probability poses are dropped.
+* **Budget**: at most ``max_poses`` captures, ``max_path_m`` of path, and the battery the route
+  costs (:class:`~flynerf.shared.energy.EnergyModel`: its flight time — path / speed, dwell per
+  capture, climb and descent — and its path) within the charge left above the reserve, from
+  the drone's telemetry; over budget, the highest-probability poses are dropped.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ import numpy as np
 from scipy import ndimage, sparse
 from scipy.sparse.csgraph import dijkstra
 
+from flynerf.shared.energy import EnergyModel, plan_cost
 from flynerf.shared.messages import CapturePose
 
 from .occupancy import OccupancyMap
@@ -49,9 +51,15 @@ class Budget:
     max_path_m: float = 600.0
     speed_mps: float = 3.0
     dwell_s: float = 2.0
-    battery_s: float = 900.0  #: flight time left on the battery
-    battery_fraction: float = 0.7
+    energy: EnergyModel = EnergyModel()
+    battery_pct: float = 100.0  #: the drone's charge when the route is planned (its telemetry)
+    airborne: bool = False  #: it hovers already: no take-off to pay for
     climb_mps: float = 2.0
+
+    def fits(self, path_m: float, flight_s: float) -> bool:
+        """Whether a route fits the battery, 1% short of the drone's own limit (the two estimate
+        the same plan from starts that may differ by their minimum altitudes)."""
+        return self.energy.pct(flight_s, path_m) <= self.energy.available_pct(self.battery_pct) - 1.0
 
 
 @dataclass
@@ -295,18 +303,16 @@ def _two_opt(start, pts, order, cost) -> list[int]:
 
 
 def _build(start, poses: list[CapturePose], order: list[int], legs: LegChecker, budget: Budget):
-    out, path, cur = [], 0.0, np.asarray(start, float)
+    out, cur = [], np.asarray(start, float)
     for i in order:
         p = np.asarray(poses[i].position_m, float)
         wps = legs.path(cur, p)
-        pts = [cur] + wps
-        path += float(sum(np.linalg.norm(pts[k + 1] - pts[k]) for k in range(len(pts) - 1)))
         for w in wps[:-1]:
             out.append(CapturePose(tuple(float(x) for x in w), poses[i].yaw_deg, 0.0, capture=False))
         out.append(poses[i])
         cur = p
-    climb = 2 * max(0.0, float(np.asarray(poses[order[0]].position_m)[2] if order else 0.0))
-    flight_s = path / budget.speed_mps + budget.dwell_s * len(order) + climb / budget.climb_mps
+    path, flight_s = plan_cost(start, [p.position_m for p in out], len(order), budget.speed_mps, budget.dwell_s,
+                               budget.climb_mps, budget.airborne)  # the drone checks the plan it is sent with the same sum
     return out, path, flight_s
 
 
@@ -340,7 +346,7 @@ def plan_route(start, poses: list[CapturePose], probs: np.ndarray, legs: LegChec
             dropped["no clear leg"] = dropped.get("no clear leg", 0) + len(keep) - len(seq)
         chosen = [keep[k] for k in seq]
         plan, path, flight_s = _build(start, poses, chosen, legs, budget)
-        if not chosen or (path <= budget.max_path_m and flight_s <= budget.battery_s * budget.battery_fraction):
+        if not chosen or (path <= budget.max_path_m and budget.fits(path, flight_s)):
             return Route(plan, chosen, path, flight_s, dropped)
         worst = max(chosen, key=lambda i: probs[i])  # drop the best-quality pose first
         keep = [i for i in chosen if i != worst]

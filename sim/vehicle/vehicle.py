@@ -64,7 +64,9 @@ class VehicleConfig:
     takeoff_alt_m: float = 2.5
     geofence_ned_min: tuple[float, float, float] = (-100.0, -100.0, -60.0)
     geofence_ned_max: tuple[float, float, float] = (100.0, 100.0, 1.0)
-    battery_s: float = 1200.0  # flight time on a full battery
+    battery_s: float = 1200.0  #: hover time on a full battery (shared.energy.EnergyModel.full_s)
+    battery_s_per_m: float = 0.2  #: each metre flown costs this many seconds of hover on top
+    battery_start: float = 1.0  #: the charge at power-on (0..1)
     wind_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
     pose_noise_m: float = 0.0
     rate_hz: float = 50.0
@@ -112,6 +114,7 @@ class SimVehicle:
                                                source_component=1, dialect="common")
         self.s = _State()
         self.s.pos = np.array(cfg.start_ned, dtype=float)
+        self.s.battery = float(cfg.battery_start)
         self.sim_time_s = 0.0
         self.params = {"MIS_TAKEOFF_ALT": float(cfg.takeoff_alt_m)}
         self.last_setpoint_s = -1e9
@@ -219,8 +222,14 @@ class SimVehicle:
 
     def _physics(self, dt: float) -> None:
         s, c = self.s, self.cfg
-        if s.armed and not s.landed:
-            s.battery = max(0.0, s.battery - dt / c.battery_s)
+        before = s.pos.copy()
+        self._move(dt)
+        if s.armed and not s.landed:  # shared.energy.EnergyModel: hover time, and the metres flown on top
+            moved = float(np.linalg.norm(s.pos - before))
+            s.battery = max(0.0, s.battery - (dt + c.battery_s_per_m * moved) / c.battery_s)
+
+    def _move(self, dt: float) -> None:
+        s, c = self.s, self.cfg
         if s.mode == "OFFBOARD":
             if self.sim_time_s - self.last_setpoint_s > 0.5:
                 s.mode, s.target = "HOLD", s.pos.copy()  # PX4's offboard failsafe

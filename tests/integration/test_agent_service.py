@@ -76,6 +76,10 @@ def test_survey_then_plans_refused_and_flown(procs, tmp_path):
             "outside the geofence": make_plan("d1", "plan1", 1, "ground1",
                                               [CapturePose((30.0, 0.0, 4.0), 0.0, 0.0)], 3.0, key=KEY),
             "too low": make_plan("d1", "plan1", 1, "ground1", [CapturePose((10.0, 0.0, 0.2), 0.0, 0.0)], 3.0, key=KEY),
+            # back and forth across the geofence: about 4 km, more than the battery holds
+            "over the battery": make_plan("d1", "plan1", 1, "ground1",
+                                          [CapturePose((15.0 * (-1) ** i, 0.0, 5.0), 0.0, 0.0) for i in range(140)],
+                                          3.0, key=KEY),
         }
         for why, plan in cases.items():
             r = ask(plan)

@@ -1,5 +1,7 @@
-"""The whole two-flight mission in loopback simulation, as the demo runs it (tiny settings):
-sim vehicle, MAVSDK, onboard agent and ground mission in separate processes over Zenoh."""
+"""The whole mission in loopback simulation, as the demo runs it (tiny settings): sim vehicle,
+MAVSDK, onboard agent and ground mission in separate processes over Zenoh. It is flown as one
+flight (the drone holds in the air after its survey and takes its plan there); the station
+test flies the two-flight mission."""
 
 import importlib.util
 import json
@@ -21,8 +23,8 @@ TINY = ["--quality", "quick", "--survey-poses", "12", "--downscale", "24",
 def test_demo_mission_end_to_end_then_rerun_skips(procs, tmp_path):
     out = tmp_path / "demo"
     live = tmp_path / "live.rrd"
-    demo = procs.flynerf("demo", "--scene", "courtyard", "--out", str(out), "--json", "--rerun", str(live), *TINY,
-                         name="demo")
+    demo = procs.flynerf("demo", "--scene", "courtyard", "--out", str(out), "--json", "--rerun", str(live), "--flights", "1",
+                         *TINY, name="demo")
     wait_for(lambda: demo.poll() is not None, 400, "the demo to finish", poll_s=1)
     log = demo.log_path.read_text(errors="replace")
     assert demo.returncode == 0, log[-3000:]
@@ -34,6 +36,11 @@ def test_demo_mission_end_to_end_then_rerun_skips(procs, tmp_path):
     assert result["psnr_q10_lead_farthest"] == pytest.approx(result["psnr_q10_II"] - result["psnr_q10_farthest"], abs=2e-3)
     assert result["n_survey_images"] == 12 and 1 <= result["n_extra_images"] <= 4
     assert result["scene"] == "courtyard" and result["seed"] == 0
+    # one flight: no landing between the survey and the captures, the figures of how it was flown
+    assert result["flights"] == 1 and result["landings_before_plan"] == 0, result
+    assert 0 < result["survey_end_to_plan_s"] == result["hover_s"] < 300 and 0 < result["battery_left_pct"] < 100
+    agent_log = (out / "logs" / "agent.log").read_text()
+    assert agent_log.count("state takeoff") == 1 and "state holding" in agent_log
     m = out / "mission"
     stages = json.loads((m / "report.json").read_text())["stages"]
     assert stages["send"]["accepted"] and stages["send"]["signed"]

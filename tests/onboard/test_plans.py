@@ -118,3 +118,20 @@ def test_the_agent_does_not_start_without_a_trusted_key_unless_told_it_is_insecu
     with pytest.raises(SystemExit, match="trusted key .*bad.pub: not 64 hex digits"):
         main(["agent", "--store", str(tmp_path / "store"), "--trust", str(tmp_path / "bad.pub")])
     assert not (tmp_path / "store").exists()  # refused before anything was made
+
+
+def test_a_plan_that_does_not_fit_the_battery_is_refused_with_what_it_needs():
+    from flynerf.shared.energy import EnergyModel, plan_cost
+
+    gate = PlanGate(PlanPolicy(geofence_lo=(-50.0, -50.0, 1.0), geofence_hi=(50.0, 50.0, 40.0)))
+    poses = tuple(CapturePose((40.0 * (-1) ** i, 0.0, 5.0), 0.0, 0.0) for i in range(10))  # ~760 m
+    plan = CapturePlan("d1", "p1", 1, 1000.0, "ground1", poses, 3.0)
+    path, flight_s = plan_cost((0.0, 0.0, 1.0), [p.position_m for p in poses], 10, 3.0)
+    need = EnergyModel().pct(flight_s, path)
+    assert 25 < need < 60
+    assert gate.check(plan, (0.0, 0.0, 0.0), now_s=1000.0, battery_pct=100.0) == ""
+    reason = gate.check(plan, (0.0, 0.0, 0.0), now_s=1000.0, battery_pct=need + 20)  # under the 25% reserve
+    assert reason.startswith("over the battery") and f"needs {need:.0f}%" in reason and "25% kept" in reason
+    assert gate.check(plan, (0.0, 0.0, 0.0), now_s=1000.0, battery_pct=need + 26) == ""
+    unchecked = PlanGate(PlanPolicy(geofence_lo=(-50.0, -50.0, 1.0), geofence_hi=(50.0, 50.0, 40.0), energy=None))
+    assert unchecked.check(plan, (0.0, 0.0, 0.0), now_s=1000.0, battery_pct=1.0) == ""

@@ -131,3 +131,25 @@ def test_an_approach_ends_on_the_target_itself_and_stays_there():
         assert not np.array_equal(s.pos, s.target)  # wind: no snapping onto the target
     finally:
         windy.stop()
+
+
+def test_the_battery_drains_with_flight_time_and_distance_by_the_energy_model():
+    from flynerf.shared.energy import EnergyModel
+
+    e = EnergyModel()
+    v = SimVehicle(udp_port(), VehicleConfig(battery_s=e.full_s, battery_s_per_m=e.s_per_m, battery_start=0.9))
+    s = v.s
+    assert s.battery == 0.9
+    s.armed, s.landed, s.mode = True, False, "HOLD"
+    s.pos = np.array([0.0, 0.0, -5.0])
+    s.target, s.target_yaw = s.pos.copy(), 0.0
+    for _ in range(500):  # 10 s of hover
+        v._physics(0.02)
+    hover = 0.9 - s.battery
+    assert hover == pytest.approx(e.pct(10.0, 0.0) / 100, rel=1e-6)
+    start, before = s.pos.copy(), s.battery
+    s.target = np.array([200.0, 0.0, -5.0])
+    for _ in range(500):  # 10 s of flight
+        v._physics(0.02)
+    moved = float(np.linalg.norm(s.pos - start))
+    assert moved > 30 and (before - s.battery) == pytest.approx(e.pct(10.0, moved) / 100, rel=1e-3)

@@ -261,8 +261,12 @@ def test_budget_and_geofence_drop_poses():
     assert set(r.captures) == {0, 1, 2, 3}  # the lowest-probability ones
     r = plan_route((8, 0, 3), poses, probs, legs, Budget(max_poses=10, max_path_m=20))
     assert r.path_m <= 20 and r.dropped["over the path/battery budget"] > 0
-    r = plan_route((8, 0, 3), poses, probs, legs, Budget(max_poses=10, battery_s=10))
+    r = plan_route((8, 0, 3), poses, probs, legs, Budget(max_poses=10, battery_pct=26))  # 1% above the reserve
     assert r.captures == [] and r.dropped["over the path/battery budget"] == 10
+    full = plan_route((8, 0, 3), poses, probs, legs, Budget(max_poses=10))
+    low = plan_route((8, 0, 3), poses, probs, legs, Budget(max_poses=10, battery_pct=29))
+    assert len(full.captures) == 10 and 0 < len(low.captures) < 10
+    assert Budget().energy.pct(low.flight_s, low.path_m) <= 4.0  # within the 4% above the reserve
 
 
 def test_qgc_plan_structure():

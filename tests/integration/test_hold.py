@@ -1,0 +1,97 @@
+"""The drone holds and asks (one-flight mission): after its survey the agent hovers where the
+survey ended and waits for a plan. A plan taken while hovering is flown from the air, with no
+landing between survey and captures; no plan in time, or the station's plan refused (here: it
+does not fit the battery), and the drone returns and lands, saying why in its status. Real
+processes: the sim vehicle, the agent, MAVSDK and Zenoh."""
+
+import json
+
+import pytest
+
+from flynerf.ground.ingest import Ingest
+from flynerf.ground.plansend import make_plan, send_plan
+from flynerf.shared.messages import CapturePose
+from flynerf.shared.survey import rectangle_survey, save_poses
+from flynerf.shared.zconfig import ZenohSettings, open_session
+from flynerf.shared.signing import public_key_of
+
+from ..conftest import free_port, wait_for
+from ..onboard.test_flight import udp_port
+from .test_agent_service import KEY, SCENE
+
+
+def _start(procs, tmp_path, hold_s, battery_pct=100.0):
+    vport, tport, zport = udp_port(), udp_port(), free_port()
+    (tmp_path / "ground1.pub").write_text(public_key_of(KEY).hex())
+    save_poses(tmp_path / "survey.json", rectangle_survey((-7, -9), (7, 7), 7.0, (0, 0, 1.2), margin_m=2.0, n_poses=3))
+    procs.flynerf("sim", "vehicle", "--port", str(vport), "--truth-port", str(tport), "--scene", SCENE,
+                  "--battery-start", str(battery_pct), name="vehicle")
+    agent = procs.flynerf(
+        "onboard", "agent", "--drone", "d1", "--store", str(tmp_path / "store"), "--mavsdk", f"udpin://127.0.0.1:{vport}",
+        "--sim-scene", SCENE, "--sim-truth", f"127.0.0.1:{tport}", "--downscale", "24", "--survey",
+        str(tmp_path / "survey.json"), "--survey-speed", "4", "--trust", str(tmp_path / "ground1.pub"),
+        "--geofence=-16,-16,0,16,16,14", "--hold-for-plan", str(hold_s), "--listen", f"tcp/127.0.0.1:{zport}",
+        "--no-multicast-scouting", name="agent")
+    return zport, agent
+
+
+def _holding(ing, agent):
+    def st():
+        assert agent.poll() is None, agent.log_path.read_text(errors="replace")[-2000:]
+        return ing.statuses.get("d1")
+
+    wait_for(lambda: st() and st().state == "holding", 120, "the drone to hold after its survey")
+    wait_for(lambda: "d1" in ing.telemetry and ing.telemetry["d1"].in_air, 10, "telemetry: in the air")
+    return st
+
+
+@pytest.mark.timeout(240)
+def test_a_plan_taken_while_holding_is_flown_without_landing(procs, tmp_path):
+    zport, agent = _start(procs, tmp_path, hold_s=60)
+    poses = [CapturePose((8.0, y, 5.0), -90.0, -15.0) for y in (-3.0, 3.0)]
+    with open_session(ZenohSettings.loopback(zport, listen=False)) as s, Ingest(s, tmp_path / "ground") as ing:
+        st = _holding(ing, agent)
+        assert st().flight_id == "survey" and "holding for a plan" in st().message and "of 60 s" in st().message
+        wait_for(lambda: ing.frames("d1", "survey") == 3 and not ing.missing(), 20, "the survey's frames")
+        r = send_plan(s, make_plan("d1", "plan1", 1, "ground1", poses, 3.0, key=KEY), timeout_s=10)
+        assert r.accepted, r.reason
+        wait_for(lambda: st().flight_id == "plan1" and st().state == "waiting_plan", 90, "the plan flight")
+        wait_for(lambda: ing.frames("d1", "plan1") == 2 and not ing.missing(), 20, "the plan's frames")
+        wait_for(lambda: not ing.telemetry["d1"].armed, 30, "telemetry: landed and disarmed")
+    states = [ln.split("state ", 1)[1].split(":")[0] for ln in agent.log_path.read_text().splitlines()
+              if "flynerf.onboard.agent INFO state " in ln]
+    i = states.index("holding")
+    assert states.count("takeoff") == 1 and "landing" not in states[:i + 1], states  # one take-off, no landing before the plan
+    assert states[i + 1:] == ["capturing", "landing", "done", "waiting_plan"], states
+    print("FAULT", json.dumps({"test": "plan taken while holding", "take_offs": 1, "landings_before_plan": 0,
+                               "plan_frames": 2, "final": "landed, disarmed"}))
+
+
+@pytest.mark.timeout(240)
+def test_a_plan_that_does_not_fit_the_battery_ends_the_hold_and_the_drone_lands(procs, tmp_path):
+    zport, agent = _start(procs, tmp_path, hold_s=60, battery_pct=32.0)
+    far = [CapturePose((14.0 * (-1) ** i, 0.0, 5.0), 0.0, 0.0) for i in range(20)]  # ~540 m: more than 7% holds
+    with open_session(ZenohSettings.loopback(zport, listen=False)) as s, Ingest(s, tmp_path / "ground") as ing:
+        st = _holding(ing, agent)
+        r = send_plan(s, make_plan("d1", "plan1", 1, "ground1", far, 3.0, key=KEY), timeout_s=10)
+        assert not r.accepted and r.reason.startswith("over the battery"), r.reason
+        wait_for(lambda: st().state == "waiting_plan" and "returned and landed" in st().message, 90,
+                 "the drone to return and land")
+        assert st().message.startswith("the plan was refused (over the battery")
+        wait_for(lambda: not ing.telemetry["d1"].armed, 10, "telemetry: disarmed")
+        battery = ing.telemetry["d1"].battery_pct
+    print("FAULT", json.dumps({"test": "plan over the battery while holding", "reply": r.reason[:60],
+                               "decision": "returned and landed", "battery_left_pct": round(battery, 1)}))
+
+
+@pytest.mark.timeout(180)
+def test_no_plan_in_time_and_the_drone_returns_and_lands(procs, tmp_path):
+    zport, agent = _start(procs, tmp_path, hold_s=6)
+    with open_session(ZenohSettings.loopback(zport, listen=False)) as s, Ingest(s, tmp_path / "ground") as ing:
+        st = _holding(ing, agent)  # no station sends anything: as if it stopped mid-survey
+        wait_for(lambda: st().state == "waiting_plan", 60, "the drone to give up and land")
+        assert st().message == "no plan within 6 s: returned and landed"
+        wait_for(lambda: not ing.telemetry["d1"].armed and not ing.telemetry["d1"].in_air, 10, "telemetry: disarmed")
+        mode = ing.telemetry["d1"].flight_mode
+    print("FAULT", json.dumps({"test": "no plan while holding", "hold_s": 6, "decision": "returned and landed",
+                               "final_mode": mode}))
