@@ -149,6 +149,7 @@ class AgentService:
     async def _fly(self, flight_id: str, poses: list[CapturePose], state: str, speed: float, alt: float | None,
                    takeoff: bool = True, land: bool = True):
         self.streamer.flight_id = flight_id
+        self.streamer.planned = sum(p.capture for p in poses)
         alt_m = alt if alt is not None else float(poses[0].position_m[2])
         rep = await self.agent.fly_and_capture(poses, alt_m, state=state, speed_mps=speed, takeoff=takeoff, land=land)
         if rep.error:

@@ -39,6 +39,7 @@ class FrameStreamer:
         self.skip_publish = frozenset(skip_publish)
         self.state = DroneState.IDLE
         self.message = ""
+        self.planned = 0  #: captures the current flight plans (the status carries it)
         self.published = 0
         self._stop = threading.Event()
         self._status_thread = None
@@ -88,6 +89,7 @@ class FrameStreamer:
             frames_stored=len(seqs),
             message=self.message,
             link_errors=sum(self.link.errors.values()) if self.link is not None else 0,
+            planned=self.planned,
         )
 
     def publish_status(self) -> None:

@@ -457,6 +457,7 @@ class Status(_Message):
     frames_stored: int = 0
     message: str = ""
     link_errors: int = 0  #: queries the drone's link failed to answer since it started (any payload, any bug)
+    planned: int = 0  #: captures the current flight plans (0: not known), so a station can pace its work
 
     def __post_init__(self):
         object.__setattr__(self, "state", _state({"state": self.state}))
@@ -478,6 +479,7 @@ class Status(_Message):
             frames_stored=_int(d, "frames_stored", lo=0, hi=MAX_SEQ + 1),
             message=_str(d, "message", max_len=1024),
             link_errors=_int({"link_errors": d.get("link_errors", 0)}, "link_errors", lo=0, hi=2**53),
+            planned=_int({"planned": d.get("planned", 0)}, "planned", lo=0, hi=MAX_SEQ),
         )
 
 

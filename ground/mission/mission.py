@@ -13,6 +13,8 @@ stages while the drone flies the plan and after flight II, and a section to the 
 
 from __future__ import annotations
 
+import contextlib
+import shutil
 import threading
 import time
 from pathlib import Path
@@ -22,14 +24,14 @@ import numpy as np
 
 from flynerf.ground.nerf.data import load_dataset
 from flynerf.ground.nerf.export import mesh, point_cloud, write_mesh, write_point_cloud
-from flynerf.ground.nerf.trainer import load_run, resolve_device
+from flynerf.ground.nerf.trainer import Trainer, load_run, resolve_device, save_run
 from flynerf.ground.planner import (CandidateConfig, Candidates, LowRegions, OccupancyMap, Plan, PlanError,
                                     QualityMap, candidate_grid, low_regions, nerf_density_fn, plan,
                                     score_candidates, write_qgc_plan)
 from flynerf.ground.planner.coverage import CoverageConfig, ViewCoverage
 from flynerf.ground.plansend import PlanCounter, make_plan, send_plan
 from flynerf.ground.plansend import PlanError as SendError
-from flynerf.shared.states import DroneState
+from flynerf.shared.states import FLIGHT_ENDED, DroneState
 
 from . import datasets
 from .config import MissionConfig, keep_out_boxes
@@ -96,7 +98,10 @@ class Mission:
     def run(self) -> dict:
         c = self.cfg
         resolve_device(c.nerf.device)  # a station told to train on a GPU it lacks says so before the flight
-        self.stage("flight_I", lambda: self.drone.wait_flight(c.survey_flight, c.flight_timeout_s), drone=True)
+        if c.flights == 1 and c.train_during_survey and self.roi() is not None:
+            self.stage("flight_I", self._survey_and_train, drone=True)
+        else:
+            self.stage("flight_I", lambda: self.drone.wait_flight(c.survey_flight, c.flight_timeout_s), drone=True)
         self.stage("train_I", lambda: self._train("I", self.training_set("I", [c.survey_flight]), c.train_s_I, c.steps_I),
                    checkpoints=True)
         self.stage("candidates", self._candidates)
@@ -183,6 +188,63 @@ class Mission:
         return QualityMap.load(self.out / "quality")
 
     # -- the stages
+
+    def _survey_and_train(self) -> dict:
+        """Flight I with its NeRF trained as the frames arrive (``train_during_survey``): each
+        ``grow_every_frames`` new frames grow the running trainer; it spends ``survey_share`` of
+        its budget paced by the frames in over the survey's planned captures. When the survey
+        has ended and every frame is in, the run is saved as ``runs/I`` and train_I goes on from
+        it, on every frame, to the whole budget."""
+        c, ing, did = self.cfg, self.ingest, self.cfg.drone_id
+        self.drone.need("waiting for the survey")
+        run = self.out / "runs" / "I"
+        if run.exists():  # a stop mid-survey: the growth starts over (train_I resumes only a whole-survey run)
+            shutil.rmtree(run)
+        tc = train_config(c, self.open_sky())
+        lock = self.stage.compute_lock or contextlib.nullcontext()
+        tr, trained, grows, t0, broken = None, 0, 0, time.monotonic(), False
+        while True:
+            if self.stop.is_set():
+                raise MissionStopped("stopped while waiting for the survey")
+            if time.monotonic() - t0 > c.flight_timeout_s:
+                raise MissionError(f"flight {c.survey_flight} did not finish within {c.flight_timeout_s:.0f} s")
+            st = self.drone.status()
+            n = ing.frames(did, c.survey_flight)
+            ended = (st is not None and st.flight_id == c.survey_flight and st.state in FLIGHT_ENDED
+                     and n == st.last_seq + 1 and not ing.missing().get((did, c.survey_flight)))
+            if not broken and n > trained and (ended or tr is None or n - trained >= c.grow_every_frames) and n >= 2:
+                ing.flush()
+                ds = load_dataset(self.training_set("I", [c.survey_flight]), holdout_every=0)
+                with lock:
+                    if tr is None:
+                        tr = Trainer(ds, tc, log=lambda m: None)
+                    else:
+                        try:
+                            grows += int(tr.grow(ds) > 0)
+                        except ValueError as e:  # the input filter changed its mind on an earlier frame
+                            self.say(f"  the running NeRF cannot take the new training set ({e}): "
+                                     "flight I's NeRF trains after the survey")
+                            tr, broken = None, True
+                trained = n
+            if ended:
+                break
+            planned = st.planned if st is not None and st.flight_id == c.survey_flight else 0
+            share = c.survey_share * (min(1.0, n / planned) if planned else 1.0)  # what the frames in have earned
+            steps = c.steps_I if c.steps_I is not None else 10**9
+            if tr is not None and tr.step < steps * share and tr.elapsed_s < c.train_s_I * share:
+                def paced(share=share):
+                    return (tr.step >= steps * share or tr.elapsed_s >= c.train_s_I * share or self.stop.is_set()
+                            or ing.frames(did, c.survey_flight) - trained >= c.grow_every_frames)
+
+                with lock:  # a chunk of steps, until the pace is met or new frames are due
+                    tr.fit(seconds=c.train_s_I, steps=c.steps_I, progress=False, should_stop=paced)
+            else:
+                time.sleep(0.2)
+        if tr is not None:
+            save_run(run, tr)
+        rec = self.drone.wait_flight(c.survey_flight, 30)
+        return {**rec, "trained_during_survey": {"steps": tr.step if tr else 0, "images": len(tr.ds.train_idx) if tr else 0,
+                                                 "grows": grows, "train_s": round(tr.elapsed_s, 1) if tr else 0.0}}
 
     def _candidates(self) -> dict:
         c = self.cfg

@@ -318,8 +318,41 @@ class Trainer:
         m = self.model
         self.opt_grid = GridAdam(m.field, self.cfg.lr_grid, self.cfg.lr_colour,
                                  tv_density=self.cfg.tv_density, tv_colour=self.cfg.tv_colour)
+        self._make_small_optim()
+
+    def _make_small_optim(self) -> None:
+        m = self.model
         self.opt_small = torch.optim.Adam([m.env, m.sky, m.appearance, *m.ground], lr=self.cfg.lr_small)
         self.opt_pose = torch.optim.Adam([m.pose_delta], lr=self.cfg.lr_pose)
+
+    def grow(self, ds: NerfDataset) -> int:
+        """Go on training on ``ds``: the images trained on so far, in the same order, and new ones
+        after them (a survey's frames as they arrive). The scene's frame stays (it must come from
+        a declared scene box, not the cameras); the grid and its optimiser's moments go on; the
+        new images' per-image terms start at zero and the small optimisers start over with the
+        grown tensors. Returns the number of images added."""
+        old = [self.ds.names[i] for i in self.ds.train_idx] if self.ds.names else []
+        new = [ds.names[i] for i in ds.train_idx] if ds.names else []
+        if not old or new[: len(old)] != old:
+            raise ValueError("a grown dataset must hold the images trained on so far, first and in the same order")
+        if ds.scene_box is None:
+            raise ValueError("growing needs a declared scene box: a frame from the cameras would move as they arrive")
+        if self.cfg.carve and ds.background is not None:
+            raise ValueError("growing a carved (object) run is not supported: carve once, on every view")
+        added = len(new) - len(old)
+        if added == 0:
+            return 0
+        self.ds = ds
+        self._rays()
+        m = self.model
+        with torch.no_grad():
+            for name in ("appearance", "pose_delta"):
+                t = getattr(m, name)
+                grown = torch.zeros((len(new), *t.shape[1:]), device=t.device, dtype=t.dtype)
+                grown[: len(old)] = t.detach()
+                setattr(m, name, torch.nn.Parameter(grown))
+        self._make_small_optim()
+        return added
 
     def _carve(self, previous: torch.Tensor | None = None) -> None:
         """Carve at the field's resolution; with the coarser ``previous`` carving, only the

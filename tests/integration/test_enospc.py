@@ -70,7 +70,7 @@ def test_a_full_ground_disk_writes_nothing_half_and_every_frame_arrives_once_spa
     with open(filler, "wb") as f:  # leave room for a few frames only
         f.write(bytes(shutil.disk_usage(out).free - 160 * 1024))
     store, port, n = tmp_path / "store", free_port(), 40
-    drone = procs.flynerf(*onboard_args(store, port, n, 10, "--wait-ground", "15", "--linger", "90"), name="drone")
+    procs.flynerf(*onboard_args(store, port, n, 10, "--wait-ground", "15", "--linger", "90"), name="drone")
     with open_session(ZenohSettings.loopback(port, listen=False)) as s, Ingest(s, out, ("drone1",)) as ing:
         wait_for(lambda: CaptureStore(store).count("f1") == n, 60, "the drone to store every frame")
         wait_for(lambda: sum(ing.stats.thread_errors.values()) > 0, 20, "the ground's disk to be full")
@@ -83,7 +83,7 @@ def test_a_full_ground_disk_writes_nothing_half_and_every_frame_arrives_once_spa
         assert _leftovers(out) == []  # no temporary holds the space it failed to fill
         errors = dict(ing.stats.thread_errors)
         filler.unlink()  # space is back: what failed is fetched again from the drone's store
-        wait_for(lambda: ing.frames("drone1", "f1") == n and not ing.missing(), 60, f"every frame once space is back {ing.frames('drone1', 'f1')} {ing.missing()} {ing.stats.to_dict()} {shutil.disk_usage(out)}")
+        wait_for(lambda: ing.frames("drone1", "f1") == n and not ing.missing(), 60, "every frame once space is back")
         ing.flush()
     assert_identical(store, out, n)
     assert ing.stats.written == n and _leftovers(out) == []

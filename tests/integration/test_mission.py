@@ -16,7 +16,7 @@ from ..conftest import wait_for
 TINY = ["--quality", "quick", "--survey-poses", "12", "--downscale", "24",
         "--set", "train_s_I=12", "--set", "train_s_II=6", "--set", "candidate_increment_m=8",
         "--set", "max_extra=4", "--set", "eval_poses=6", "--set", "candidate_eval_max=6",
-        "--set", "oracle_baseline=true"]
+        "--set", "oracle_baseline=true", "--set", "train_during_survey=true"]
 
 
 @pytest.mark.timeout(420)
@@ -39,6 +39,8 @@ def test_demo_mission_end_to_end_then_rerun_skips(procs, tmp_path):
     # one flight: no landing between the survey and the captures, the figures of how it was flown
     assert result["flights"] == 1 and result["landings_before_plan"] == 0, result
     assert 0 < result["survey_end_to_plan_s"] == result["hover_s"] < 300 and 0 < result["battery_left_pct"] < 100
+    grown = json.loads((out / "mission" / "report.json").read_text())["stages"]["flight_I"]["trained_during_survey"]
+    assert grown["images"] == 12 and grown["grows"] >= 1 and grown["steps"] > 0, grown  # flight I's NeRF grew with the survey
     agent_log = (out / "logs" / "agent.log").read_text()
     assert agent_log.count("state takeoff") == 1 and "state holding" in agent_log
     m = out / "mission"
