@@ -1,8 +1,8 @@
 """The drone holds and asks (one-flight mission): after its survey the agent hovers where the
 survey ended and waits for a plan. A plan taken while hovering is flown from the air, with no
-landing between survey and captures; no plan in time, or the station's plan refused (here: it
-does not fit the battery), and the drone returns and lands, saying why in its status. Real
-processes: the sim vehicle, the agent, MAVSDK and Zenoh."""
+landing between survey and captures; no plan in time (the station's link cut mid-hover), or
+the station's plan refused (here: it does not fit the battery), and the drone returns and
+lands, saying why in its status. Real processes: the sim vehicle, the agent, MAVSDK and Zenoh."""
 
 import json
 
@@ -84,14 +84,28 @@ def test_a_plan_that_does_not_fit_the_battery_ends_the_hold_and_the_drone_lands(
                                "decision": "returned and landed", "battery_left_pct": round(battery, 1)}))
 
 
-@pytest.mark.timeout(180)
-def test_no_plan_in_time_and_the_drone_returns_and_lands(procs, tmp_path):
-    zport, agent = _start(procs, tmp_path, hold_s=6)
-    with open_session(ZenohSettings.loopback(zport, listen=False)) as s, Ingest(s, tmp_path / "ground") as ing:
-        st = _holding(ing, agent)  # no station sends anything: as if it stopped mid-survey
-        wait_for(lambda: st().state == "waiting_plan", 60, "the drone to give up and land")
-        assert st().message == "no plan within 6 s: returned and landed"
-        wait_for(lambda: not ing.telemetry["d1"].armed and not ing.telemetry["d1"].in_air, 10, "telemetry: disarmed")
-        mode = ing.telemetry["d1"].flight_mode
-    print("FAULT", json.dumps({"test": "no plan while holding", "hold_s": 6, "decision": "returned and landed",
+@pytest.mark.timeout(240)
+def test_the_link_cut_while_holding_and_the_drone_returns_and_lands_on_its_own(procs, tmp_path):
+    """No plan in time, whether the station stopped or its link is gone: the wait runs out on
+    the drone's own clock, it returns and lands, and says so once the link is back."""
+    from .test_link_cut import Relay
+
+    zport, agent = _start(procs, tmp_path, hold_s=20)
+    relay_port = free_port()
+    relay = Relay(relay_port, zport)
+    try:
+        with open_session(ZenohSettings.loopback(relay_port, listen=False)) as s, Ingest(s, tmp_path / "ground") as ing:
+            st = _holding(ing, agent)
+            relay.cut()  # the station's link gone mid-hover: nothing crosses, new connections refused
+            log = agent.log_path
+            wait_for(lambda: "no plan within 20 s: returned and landed" in log.read_text(errors="replace"), 90,
+                     "the drone to give up on its own and land", poll_s=0.5)
+            relay.restore()
+            wait_for(lambda: st().state == "waiting_plan" and st().message == "no plan within 20 s: returned and landed",
+                     60, "the drone's status once the link is back")
+            wait_for(lambda: not ing.telemetry["d1"].armed and not ing.telemetry["d1"].in_air, 20, "telemetry: landed")
+            mode = ing.telemetry["d1"].flight_mode
+    finally:
+        relay.close()
+    print("FAULT", json.dumps({"test": "link cut while holding", "hold_s": 20, "decision": "returned and landed",
                                "final_mode": mode}))
