@@ -28,8 +28,12 @@ if [ $SYSTEM = 1 ]; then
   chgrp -R flynerf "$CONF"
   install -m 0644 README.md /opt/flynerf/README.md
   install -m 0644 deploy/systemd/flynerf-ground.service /etc/systemd/system/flynerf-ground.service
+  if [ -n "${FLYNERF_ROUTER:-}" ]; then  # the fleet's router on this machine
+    install -m 0644 deploy/systemd/flynerf-router.service /etc/systemd/system/flynerf-router.service
+  fi
   systemctl daemon-reload
   systemctl enable flynerf-ground.service
+  [ -z "${FLYNERF_ROUTER:-}" ] || systemctl enable flynerf-router.service
   echo "  systemctl start flynerf-ground   (logs: /var/log/flynerf/, status: /var/lib/flynerf/station/station.json)"
 else
   echo "  $VENV/bin/flynerf ground run --config $CONF/station.json5"

@@ -14,6 +14,7 @@ from ..conftest import REPO
 
 UNIT = REPO / "deploy" / "systemd" / "flynerf-agent.service"
 GROUND_UNIT = REPO / "deploy" / "systemd" / "flynerf-ground.service"
+ROUTER_UNIT = REPO / "deploy" / "systemd" / "flynerf-router.service"
 
 
 def unit(path=UNIT):
@@ -24,7 +25,7 @@ def unit(path=UNIT):
 
 
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="needs systemd-analyze (Debian's systemd)")
-@pytest.mark.parametrize("path", [UNIT, GROUND_UNIT], ids=["agent", "ground"])
+@pytest.mark.parametrize("path", [UNIT, GROUND_UNIT, ROUTER_UNIT], ids=["agent", "ground", "router"])
 def test_unit_verifies(tmp_path, path):
     # the unit names the installed venv; verify a copy whose ExecStart is this machine's flynerf
     exe = shutil.which("flynerf")
@@ -62,3 +63,11 @@ def test_notify_protocol(tmp_path, monkeypatch):
         assert s.recv(256) == b"READY=1\nSTATUS=survey"
     monkeypatch.setenv("WATCHDOG_USEC", "30000000")
     assert sdnotify.watchdog_period_s() == pytest.approx(10.0)
+
+
+def test_router_unit_runs_the_fleet_router_unprivileged_from_the_installed_config():
+    s = unit(ROUTER_UNIT)["Service"]
+    assert s["ExecStart"] == "/opt/flynerf/venv/bin/flynerf fleet router --config /etc/flynerf/router/zenoh.json5"
+    assert s["User"] == "flynerf" and s["CapabilityBoundingSet"] == "" and s["NoNewPrivileges"] == "yes"
+    ground = (REPO / "deploy" / "install-ground.sh").read_text()
+    assert "flynerf-router.service" in ground and "FLYNERF_ROUTER" in ground
