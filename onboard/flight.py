@@ -286,28 +286,28 @@ class Flight:
             raise
         return errors
 
-    async def hold(self) -> None:
-        """Hover where the vehicle is (offboard stopped, the autopilot's hold mode)."""
+    async def _offboard_off(self) -> None:
+        """Stop offboard control if it is on, so that a mode command is not overridden; never raises."""
         with contextlib.suppress(Exception):
             if await self.offboard.is_active():
-                await self.offboard.stop()
+                await asyncio.wait_for(self.offboard.stop(), 3.0)
+
+    async def hold(self) -> None:
+        """Hover where the vehicle is (offboard stopped, the autopilot's hold mode)."""
+        await self._offboard_off()
         await self._call("hold", self.action.hold())
         await self._wait("hold", lambda: self.state.flight_mode == "HOLD", 5.0)
 
     async def return_home(self) -> None:
         """Return to launch and land there, until disarmed on the ground."""
-        with contextlib.suppress(Exception):
-            if await self.offboard.is_active():
-                await self.offboard.stop()
+        await self._offboard_off()
         await self._call("return", self.action.return_to_launch())
         far = float(np.linalg.norm(self.state.position_m[:2])) if self.state.position_m is not None else 0.0
         await self._wait("return and land", lambda: not self.state.armed,
                          self.cfg.land_timeout_s + far / max(self.cfg.speed_mps, 0.5) + 10.0)
 
     async def land(self) -> None:
-        with contextlib.suppress(Exception):
-            if await self.offboard.is_active():
-                await self.offboard.stop()
+        await self._offboard_off()
         await self._call("land", self.action.land())
         await self._wait("land", lambda: not self.state.armed, self.cfg.land_timeout_s)
 
@@ -323,9 +323,7 @@ class Flight:
                 mode = "DISARMED" if not self.state.armed else self.state.flight_mode
                 log.warning("flight aborted: the vehicle is in %s", mode)
                 return mode
-            with contextlib.suppress(Exception):
-                if await self.offboard.is_active():
-                    await asyncio.wait_for(self.offboard.stop(), 3.0)
+            await self._offboard_off()
             try:
                 await asyncio.wait_for(call(), 3.0)
                 deadline = time.monotonic() + confirm_s  # not _wait: a low battery or a lost link must not stop this

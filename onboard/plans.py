@@ -75,6 +75,9 @@ class PlanGate:
     state_path: Path | None = None
     last_seq: int = -1
     refused: dict = field(default_factory=dict)
+    last_refusal_authentic: bool = False
+    """whether the plan last checked passed the origin checks (its station's, signed, fresh, new):
+    a refusal then is of the station's own plan, not of a forgery or a replay"""
 
     def __post_init__(self):
         if self.state_path is not None and Path(self.state_path).is_file():
@@ -85,7 +88,9 @@ class PlanGate:
         """'' when the plan may be flown, else the reason it may not (``battery_pct``: the
         vehicle's charge now, None: the battery is not checked; ``airborne``: it hovers, no
         take-off to pay for)."""
-        reason = self._check(plan, start_m, time.time() if now_s is None else now_s)
+        origin = self._origin(plan, time.time() if now_s is None else now_s)
+        self.last_refusal_authentic = not origin
+        reason = origin or self._content(plan, start_m)
         if not reason and battery_pct is not None and self.policy.energy is not None and start_m is not None:
             reason = self._battery(plan, start_m, battery_pct, airborne)
         if reason:
@@ -110,7 +115,8 @@ class PlanGate:
                     f"{battery_pct:.0f}% left with {e.reserve_pct:g}% kept to return and land")
         return ""
 
-    def _check(self, plan: CapturePlan, start_m, now: float) -> str:
+    def _origin(self, plan: CapturePlan, now: float) -> str:
+        """Whether the plan is its station's, now, and new: '' or why not."""
         pol = self.policy
         if plan.station_id != pol.station_id:
             return f"unknown station: {shown(plan.station_id)} is not this drone's ground station"
@@ -126,6 +132,11 @@ class PlanGate:
             return f"from the future: issued {-age:.0f} s ahead of this drone's clock"
         if plan.plan_seq <= self.last_seq:
             return f"replayed: plan_seq {plan.plan_seq} is not above the last accepted {self.last_seq}"
+        return ""
+
+    def _content(self, plan: CapturePlan, start_m) -> str:
+        """Whether the station's plan is safe to fly: '' or why not."""
+        pol = self.policy
         if len(plan.poses) > pol.max_poses:
             return f"too many poses: {len(plan.poses)} > {pol.max_poses}"
         if plan.speed_mps > pol.max_speed_mps:

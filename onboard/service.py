@@ -40,9 +40,6 @@ from .stream import FrameStreamer
 
 __all__ = ["ServiceConfig", "AgentService"]
 
-#: refusals of a plan this drone cannot take as its station's (a holding drone waits on past them)
-UNAUTHENTIC = ("unknown station", "unsigned", "bad signature", "stale", "from the future", "replayed")
-
 log = logging.getLogger(__name__)
 
 
@@ -96,7 +93,7 @@ class AgentService:
             reason = self.gate.check(plan, start_m=v.position_m, battery_pct=v.battery_pct, airborne=bool(v.in_air))
             if reason:
                 log.warning("plan %s refused: %s", plan.plan_id, reason)
-                if self._holding and not reason.startswith(UNAUTHENTIC):  # the station's own plan: no use waiting
+                if self._holding and self.gate.last_refusal_authentic:  # the station's own plan: no use waiting
                     self._refused_while_holding = reason
                 return PlanReply(self.cfg.drone_id, plan.plan_id, False, reason)
             self.gate.accept(plan)

@@ -43,8 +43,8 @@ class DroneLink:
             st = ing.statuses.get(did)
             if st is not None and st.flight_id == flight_id and st.state in FLIGHT_ENDED:
                 ended_at = ended_at or time.time()
-                n = ing.frames(did, flight_id)
-                if n == st.last_seq + 1 and not ing.missing().get((did, flight_id)):
+                if self.flight_over(flight_id):
+                    n = ing.frames(did, flight_id)
                     ing.flush()
                     if st.state == DroneState.ABORTED:
                         self.say(f"flight {flight_id} aborted on the drone: {st.message}")
@@ -61,6 +61,13 @@ class DroneLink:
                 last_note = time.monotonic()
             time.sleep(0.2)
         raise MissionError(f"flight {flight_id} did not finish within {timeout_s:.0f} s")
+
+    def flight_over(self, flight_id: str) -> bool:
+        """Whether the drone says flight ``flight_id`` ended and every one of its frames is in."""
+        st = self.status()
+        return (st is not None and st.flight_id == flight_id and st.state in FLIGHT_ENDED
+                and self.ingest.frames(self.drone_id, flight_id) == st.last_seq + 1
+                and not self.ingest.missing().get((self.drone_id, flight_id)))
 
     def status(self):
         """The drone's latest Status (None: not heard yet, or no link)."""

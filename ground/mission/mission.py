@@ -31,7 +31,7 @@ from flynerf.ground.planner import (CandidateConfig, Candidates, LowRegions, Occ
 from flynerf.ground.planner.coverage import CoverageConfig, ViewCoverage
 from flynerf.ground.plansend import PlanCounter, make_plan, send_plan
 from flynerf.ground.plansend import PlanError as SendError
-from flynerf.shared.states import FLIGHT_ENDED, DroneState
+from flynerf.shared.states import DroneState
 
 from . import datasets
 from .config import MissionConfig, keep_out_boxes
@@ -210,8 +210,7 @@ class Mission:
                 raise MissionError(f"flight {c.survey_flight} did not finish within {c.flight_timeout_s:.0f} s")
             st = self.drone.status()
             n = ing.frames(did, c.survey_flight)
-            ended = (st is not None and st.flight_id == c.survey_flight and st.state in FLIGHT_ENDED
-                     and n == st.last_seq + 1 and not ing.missing().get((did, c.survey_flight)))
+            ended = self.drone.flight_over(c.survey_flight)
             if not broken and n > trained and (ended or tr is None or n - trained >= c.grow_every_frames) and n >= 2:
                 ing.flush()
                 ds = load_dataset(self.training_set("I", [c.survey_flight]), holdout_every=0)

@@ -142,7 +142,7 @@ def write_report(out: Path, cfg, records: dict[str, dict], sections: list[Report
     out = Path(out)
     rec = records
     numbers = {"scene": None, "seed": cfg.seed, "n_survey_images": rec["flight_I"]["frames"],
-               "n_extra_images": rec["flight_II"]["frames"], **flight_figures(rec), "stages": dict(rec)}
+               "n_extra_images": rec["flight_II"]["frames"], **(ff := flight_figures(rec)), "stages": dict(rec)}
     body = [f"<h1>FlyNeRF mission report</h1><p>{html.escape(str(out.resolve()))}</p>"]
     warnings = flight_warnings(rec)
     if warnings:
@@ -177,7 +177,6 @@ def write_report(out: Path, cfg, records: dict[str, dict], sections: list[Report
     body.append(f"<h2>Quality map and paths</h2><p>a candidate's quality: {what}; below {cfg.threshold:g} it is low."
                 f"</p><img src='{_map_figure(out, cfg)}'>")
     body.append(f"<h2>Point clouds</h2><img src='{_cloud_figure(out)}'>")
-    ff = flight_figures(rec)
     if ff["flights"] is not None:
         how = ("one flight: the drone held in the air after its survey and flew the plan on the same battery"
                if ff["flights"] == 1 else "two flights: the drone landed after its survey and took off again for the plan")

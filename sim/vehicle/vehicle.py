@@ -29,6 +29,7 @@ os.environ.setdefault("MAVLINK20", "1")  # ODOMETRY and extension fields need MA
 import numpy as np
 from pymavlink import mavutil
 
+from flynerf.shared.energy import EnergyModel
 from flynerf.shared.geodesy import global_to_ned, ned_to_global
 
 __all__ = ["VehicleConfig", "SimVehicle", "PX4_MODES", "body2world_from_ned_yaw", "config_for_volume"]
@@ -115,6 +116,7 @@ class SimVehicle:
         self.s = _State()
         self.s.pos = np.array(cfg.start_ned, dtype=float)
         self.s.battery = float(cfg.battery_start)
+        self.energy = EnergyModel(cfg.battery_s, cfg.battery_s_per_m, reserve_pct=0.0)
         self.sim_time_s = 0.0
         self.params = {"MIS_TAKEOFF_ALT": float(cfg.takeoff_alt_m)}
         self.last_setpoint_s = -1e9
@@ -221,12 +223,11 @@ class SimVehicle:
         return not any(c.wind_mps) and float(np.linalg.norm(s.target - s.pos)) <= 2.0 * c.max_accel_mps2 * dt * dt
 
     def _physics(self, dt: float) -> None:
-        s, c = self.s, self.cfg
+        s = self.s
         before = s.pos.copy()
         self._move(dt)
-        if s.armed and not s.landed:  # shared.energy.EnergyModel: hover time, and the metres flown on top
-            moved = float(np.linalg.norm(s.pos - before))
-            s.battery = max(0.0, s.battery - (dt + c.battery_s_per_m * moved) / c.battery_s)
+        if s.armed and not s.landed:  # the station's and the drone's model: hover time, and the metres flown on top
+            s.battery = max(0.0, s.battery - self.energy.pct(dt, float(np.linalg.norm(s.pos - before))) / 100.0)
 
     def _move(self, dt: float) -> None:
         s, c = self.s, self.cfg
