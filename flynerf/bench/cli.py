@@ -10,6 +10,7 @@ BENCHES = {
     "nerf": "flynerf.bench.nerf",
     "survey": "flynerf.bench.survey",
     "evaluator": "flynerf.bench.evaluator",
+    "mission": "flynerf.bench.mission",
 }
 
 

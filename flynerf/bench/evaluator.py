@@ -32,17 +32,145 @@ __all__ = ["main"]
 CEILING_SIGMAS = ((0.5, 0.02), (1.0, 0.03), (2.0, 0.07))
 
 
+#: the simple signals compared with the models: a row's ``signals`` key, and the sign that makes
+#: a larger value a better render
+SIGNALS = {"coverage": ("coverage", 1.0), "reprojection_error": ("err", -1.0),
+           "nearest_distance": ("nearest_m", -1.0), "nearest_angle": ("nearest_deg", -1.0)}
+
+
+def _model_figures(scorer, root: Path, rows: list[dict], y, psnrs) -> tuple[dict, np.ndarray]:
+    """A model's figures on the rows, and its scores; ``scored_per_s`` is onnxruntime batch
+    scoring with preprocessing, best of three passes (the evidence maps already made)."""
+    from flynerf.ground.evaluator.cli import _load_inputs, metrics
+
+    x = _load_inputs(root, rows, scorer.prep)
+    best = float("inf")
+    for _ in range(3):
+        t = time.perf_counter()
+        score = scorer.score(x)
+        best = min(best, time.perf_counter() - t)
+    m = metrics(score, y, psnrs)
+    return {"accuracy": m["accuracy"], "roc_auc": m["roc_auc"], "spearman_psnr": m["spearman_psnr"], "ece": m["ece"],
+            "scored_per_s": round(len(rows) / best, 1), "confusion": m["confusion"]}, score
+
+
+def _other_models(shipped: Path, paper: Path | None):
+    """(kind, Scorer) of the package's other models than ``shipped``: the paper's CNN."""
+    from flynerf.ground.evaluator.onnx_io import Scorer, model_path
+
+    paper = paper or model_path("paper")
+    if paper.is_file() and paper.resolve() != shipped.resolve():
+        yield "paper", Scorer(paper)
+
+
+def _rank_figures(x, y, psnrs) -> dict:
+    from scipy.stats import spearmanr
+
+    from flynerf.ground.evaluator.labels import roc_auc
+
+    return {"roc_auc": round(roc_auc(x, y), 4), "spearman_psnr": round(float(spearmanr(x, psnrs).statistic), 4)}
+
+
+def _platt(x, y):
+    """(a, b) of the logistic P(high) = sigmoid(a x + b) that fits (x, y) best."""
+    from scipy.optimize import minimize
+
+    mu, sd = float(np.mean(x)), float(np.std(x)) or 1.0
+    z = (x - mu) / sd
+
+    def nll(ab):
+        t = ab[0] * z + ab[1]
+        return float(np.sum(np.logaddexp(0, t) - y * t))
+
+    a, b = minimize(nll, np.zeros(2), method="Nelder-Mead").x
+    return a / sd, b - a * mu / sd
+
+
+def _calibrated_figures(x, y, scenes) -> dict:
+    """A signal's accuracy and ECE once made a probability by a logistic fit on the *other*
+    held-out scenes (leave one scene out: no render is scored by a fit that saw its scene)."""
+    from flynerf.ground.evaluator.cli import ece
+
+    p = np.full(len(x), np.nan)
+    for s in np.unique(scenes):
+        mine = scenes == s
+        if len(np.unique(y[~mine])) < 2:
+            continue
+        a, b = _platt(x[~mine], y[~mine])
+        p[mine] = 1 / (1 + np.exp(-(a * x[mine] + b)))
+    ok = np.isfinite(p)
+    if not ok.any():
+        return {"accuracy": None, "ece": None}
+    return {"accuracy": round(float(((p[ok] >= 0.5) == (y[ok] == 1)).mean()), 4), "ece": round(ece(p[ok], y[ok]), 4)}
+
+
+#: the mission's blend of a probability with view coverage, at these weights (MissionConfig.coverage_weight)
+BLEND_WEIGHTS = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+
+def mission_figures(mission: Path, scorers: dict) -> dict:
+    """How each scorer and signal ranks the renders of a mission's flight-I NeRF at its held-out
+    and candidate poses (a folder of ``flynerf experiment mission`` or ``flynerf demo``, whose
+    ``eval/`` holds their true PSNR and SSIM): Spearman with the PSNR and ROC AUC of the label,
+    the references the survey's own images, and the mission's blends of each model with view
+    coverage."""
+    from scipy.stats import spearmanr
+
+    from flynerf.ground.evaluator.labels import LabelRule, roc_auc
+    from flynerf.ground.evaluator.runscore import render_evidence, run_references, score_inputs
+    from flynerf.ground.mission import MissionConfig
+    from flynerf.ground.nerf.data import cameras_from_transforms
+    from flynerf.ground.nerf.trainer import load_run
+    from flynerf.ground.planner.coverage import CoverageConfig, ViewCoverage
+    from flynerf.shared.geometry import cam2world_from_yaw_pitch
+    from flynerf.shared.survey import load_poses
+
+    mission = Path(mission)
+    model, body = load_run(mission / "runs" / "I")
+    refs = run_references(model, body, mission / "train" / "I")
+    k = cameras_from_transforms(mission / "train" / "I" / "transforms.json")[0][1]
+    cov = ViewCoverage(refs.coverage.cams, refs.coverage.intrinsics, refs.coverage.depths,
+                       CoverageConfig(max_angle_deg=MissionConfig().coverage_max_angle_deg))
+    cams, truth = [], []
+    for poses, views in (("heldout_poses.json", "views_heldout_I.json"), ("candidate_poses.json", "views_candidates_I.json")):
+        ps = load_poses(mission / "eval" / poses)
+        vs = json.loads((mission / "eval" / views).read_text())
+        if len(ps) != len(vs):
+            raise ValueError(f"{mission}/eval: {len(ps)} poses in {poses}, {len(vs)} views in {views}")
+        cams += [(cam2world_from_yaw_pitch(q.position_m, q.yaw_deg, q.pitch_deg), k) for q in ps]
+        truth += vs
+    width = max(s.prep.size[1] for s in scorers.values())
+    rgbs, stacks, signals = render_evidence(model, cams, refs, width, coverage=cov)
+    psnrs = np.array([v["psnr"] for v in truth])
+    y = np.array([LabelRule()(v["psnr"], v["ssim"]) for v in truth])
+    scores = {name: score_inputs(sc, rgbs, stacks) for name, sc in scorers.items()}
+    vc = np.array([sg["view_coverage"] for sg in signals])
+    for name in list(scores):
+        for w in BLEND_WEIGHTS[1:-1]:
+            scores[f"{name}+coverage{w:g}"] = (1 - w) * scores[name] + w * vc
+    scores["view_coverage"] = vc
+    for name, (key, sign) in SIGNALS.items():
+        scores[name] = sign * np.array([sg[key] for sg in signals])
+    figs = {n: {"spearman_psnr": round(float(spearmanr(x, psnrs).statistic), 4), "roc_auc": round(roc_auc(x, y), 4)}
+            for n, x in scores.items()}
+    return {"mission": str(mission), "n": len(truth), "low": int((y == 0).sum()), "figures": figs}
+
+
 def main(argv: list[str]) -> int:
     from flynerf.ground.evaluator import Scorer, default_model_path
-    from flynerf.ground.evaluator.cli import _load_images, metrics
     from flynerf.ground.evaluator.dataset import generate, load_rows, plan_heldout_variants, plan_variants
     from flynerf.ground.evaluator.labels import label_ceiling
 
     p = argparse.ArgumentParser(prog="flynerf bench evaluator", description=__doc__.split("\n\n")[0])
     p.add_argument("--model", type=Path, default=None, help="ONNX model (default: the shipped one)")
+    p.add_argument("--paper-model", type=Path, default=None,
+                   help="the paper's CNN to compare with (default: the package's, models/paper/)")
     p.add_argument("--data", type=Path, default=None,
                    help="held-out renders (default: a cache folder, generated once; one per kind of sky)")
     p.add_argument("--nerfs-per-scene", type=int, default=4)
+    p.add_argument("--missions", type=Path, nargs="+", default=None, metavar="DIR",
+                   help="also: mission folders (with eval/, runs/I, train/I): how each model and signal ranks their "
+                        "flight-I renders at the held-out and candidate poses, and the blends with view coverage")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
     path = a.model or default_model_path()
@@ -72,22 +200,43 @@ def main(argv: list[str]) -> int:
             variants = [dataclasses.replace(v, inner_share=share) for v in variants]
         generate(a.data, variants, progress=lambda m: print(m, file=sys.stderr, flush=True))
         rows = [r for r in load_rows(a.data) if r["scene"] in test_scenes and not r.get("truth")]
-    scorer = Scorer(path)
-    images = _load_images(a.data, rows)
-    best = float("inf")
-    for _ in range(3):
-        t = time.perf_counter()
-        score = scorer.score(images)
-        best = min(best, time.perf_counter() - t)
     y = np.array([r["label"] for r in rows])
-    m = metrics(score, y, np.array([r["psnr"] for r in rows]))
+    psnrs = np.array([r["psnr"] for r in rows])
+    scorer = Scorer(path)
+    out, score = _model_figures(scorer, a.data, rows, y, psnrs)
     import onnx
 
-    params = sum(int(np.prod(t.dims)) for t in onnx.load(str(path)).graph.initializer)
-    out = {"accuracy": m["accuracy"], "roc_auc": m["roc_auc"], "n_test": len(rows), "n_test_scenes": len(test_scenes),
-           "test_scenes": test_scenes, "spearman_psnr": m["spearman_psnr"], "scored_per_s": round(len(rows) / best, 1),
-           "params": params, "model_mb": round(path.stat().st_size / 1e6, 2), "confusion": m["confusion"],
-           "low_fraction": round(float((y == 0).mean()), 3)}
+    out = {**out, "n_test": len(rows), "n_test_scenes": len(test_scenes), "test_scenes": test_scenes,
+           "kind": "evidence" if scorer.needs_evidence else "paper",
+           "params": sum(int(np.prod(t.dims)) for t in onnx.load(str(path)).graph.initializer),
+           "model_mb": round(path.stat().st_size / 1e6, 2), "low_fraction": round(float((y == 0).mean()), 3)}
+    if any("evidence_ms" in r for r in rows):  # the evidence maps' own cost, measured as the dataset made them
+        out["evidence_ms_per_view"] = round(float(np.median([r["evidence_ms"] for r in rows if "evidence_ms" in r])), 1)
+    compared = {}
+    for kind, other in _other_models(path, a.paper_model):
+        if other.needs_evidence and not all("evidence" in r for r in rows):
+            compared[kind] = "not scored: the held-out renders have no evidence maps"
+            continue
+        compared[kind] = _model_figures(other, a.data, rows, y, psnrs)[0]
+    if all("signals" in r for r in rows):
+        scenes = np.array([r["scene"] for r in rows])
+        for name, (key, sign) in SIGNALS.items():
+            x = sign * np.array([r["signals"][key] for r in rows], float)
+            compared[name] = {**_rank_figures(x, y, psnrs), **_calibrated_figures(x, y, scenes)}
+    else:
+        compared["signals"] = "not measured: the held-out renders were made before the dataset recorded evidence"
+    out["compared"] = compared
+    simple = [v for k, v in compared.items() if k in SIGNALS and isinstance(v, dict)]
+    if simple:  # the issue's bar: the shipped model above every simple signal, in ranking and in correlation
+        out["beats_simple_signals"] = all(out["roc_auc"] > v["roc_auc"] and out["spearman_psnr"] > v["spearman_psnr"]
+                                          for v in simple)
+    if a.missions:
+        scorers = {out["kind"]: scorer, **{kind: other for kind, other in _other_models(path, a.paper_model)}}
+        per = [mission_figures(m, scorers) for m in a.missions]
+        names = list(per[0]["figures"])
+        out["missions"] = {"per_mission": per, "mean": {
+            n: {f: round(float(np.nanmean([m["figures"][n][f] for m in per])), 4) for f in ("spearman_psnr", "roc_auc")}
+            for n in names}}
     # what these labels allow a scorer without the reference: one that knew PSNR and SSIM this well
     out["label_ceiling"] = [label_ceiling([r["psnr"] for r in rows], [r["ssim"] for r in rows], sd, ss)
                             for sd, ss in CEILING_SIGMAS]

@@ -22,6 +22,36 @@ def _load_images(root: Path, rows: list[dict]) -> np.ndarray:
     return np.stack([np.asarray(Image.open(root / r["path"]).convert("RGB")) for r in rows])
 
 
+def _load_inputs(root: Path, rows: list[dict], prep) -> np.ndarray:
+    """What a model of ``prep`` scores for dataset rows: the renders, or the renders and their
+    evidence maps (:func:`~flynerf.ground.evaluator.evidence.model_input`)."""
+    if not prep.needs_evidence:
+        return _load_images(root, rows)
+    from PIL import Image
+
+    from .evidence import model_input
+
+    _check_evidence(root, rows)
+    stacks = np.stack([np.asarray(Image.open(root / r["evidence"])) for r in rows])
+    return model_input(_load_images(root, rows), stacks)
+
+
+def _check_evidence(root: Path, rows: list[dict]) -> None:
+    missing = [r["path"] for r in rows if "evidence" not in r]
+    if missing:
+        raise SystemExit(f"{root}: {len(missing)} renders have no evidence maps (first: {missing[0]}), made before "
+                         f"the dataset wrote them: make the dataset again ('flynerf evaluator dataset')")
+
+
+def ece(p: np.ndarray, y: np.ndarray, bins: int = 10) -> float:
+    """Expected calibration error: over ``bins`` equal-width bins of the score, the mean gap
+    between the score and the share actually high, weighted by the bin's renders."""
+    p, y = np.asarray(p, float), np.asarray(y, float)
+    idx = np.minimum((p * bins).astype(int), bins - 1)
+    return float(sum(abs(p[idx == b].mean() - y[idx == b].mean()) * (idx == b).sum() for b in range(bins)
+                     if (idx == b).any()) / len(p))
+
+
 def metrics(p: np.ndarray, y: np.ndarray, psnrs: np.ndarray) -> dict:
     """Accuracy, ROC AUC (Mann-Whitney), confusion matrix, a 5-bin reliability table, and the
     Spearman correlation of the score with PSNR."""
@@ -39,7 +69,7 @@ def metrics(p: np.ndarray, y: np.ndarray, psnrs: np.ndarray) -> dict:
         if m.any():
             rel.append({"bin": [round(lo, 1), round(hi, 1)], "n": int(m.sum()), "mean_score": round(float(p[m].mean()), 3),
                         "frac_high": round(float(y[m].mean()), 3)})
-    return {"accuracy": round(float((pred == y).mean()), 4), "roc_auc": round(auc, 4),
+    return {"accuracy": round(float((pred == y).mean()), 4), "roc_auc": round(auc, 4), "ece": round(ece(p, y), 4),
             "confusion": {"tn": int(((pred == 0) & neg).sum()), "fp": int(((pred == 1) & neg).sum()),
                           "fn": int(((pred == 0) & pos).sum()), "tp": int(((pred == 1) & pos).sum())},
             "reliability": rel, "spearman_psnr": round(float(spearmanr(p, psnrs).statistic), 4), "n": int(len(y))}
@@ -129,12 +159,18 @@ def cmd_train(argv) -> int:
     import torch
 
     from .dataset import balanced, load_rows
-    from .model import EvaluatorConfig, count_params
+    from .model import EvaluatorCNN, EvaluatorConfig, EvidenceCNN, EvidenceConfig, count_params
     from .preprocess import Preprocess
-    from .train import train_evaluator
+    from .train import fit_calibration, train_evaluator
 
     p = argparse.ArgumentParser(prog="flynerf evaluator train", description="train the CNN, split by scene")
     p.add_argument("data", type=Path)
+    p.add_argument("--kind", choices=("paper", "evidence"), default="paper",
+                   help="paper: the paper's CNN on the render alone; evidence: the small network on the render and "
+                        "its evidence maps (reprojected training images), calibrated on --calibrate-scenes")
+    p.add_argument("--calibrate-scenes", nargs="+", default=None,
+                   help="evidence: scenes of DATA kept out of fitting, on which its calibration is fitted (default: "
+                        "the last two of DATA's training scenes)")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--test-scenes", nargs="+", default=None,
                    help="held-out scenes of DATA (default: the last one; not with --test-data)")
@@ -145,6 +181,9 @@ def cmd_train(argv) -> int:
                    help="a diagnostic, not a model to ship: hold out this fraction of DATA's NeRFs (seeded) and "
                         "train on the rest of the *same* scenes, to tell how much of the held-out scenes' "
                         "shortfall is their novelty (not with --test-scenes or --test-data)")
+    p.add_argument("--test-renders", type=float, default=None, metavar="FRACTION",
+                   help="the paper's protocol, not a model to ship: hold out this fraction of DATA's renders drawn at "
+                        "random (seeded), NeRFs and scenes shared with the training renders")
     p.add_argument("--epochs", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--colour-jitter", type=float, default=0.0,
@@ -161,12 +200,26 @@ def cmd_train(argv) -> int:
     test_rows_of = lambda rs: [r for r in rs if not r.get("truth")]  # noqa: E731  (held-out: NeRF renders only)
     if not rows:
         raise SystemExit(f"flynerf evaluator train: no rows in {a.data}/rows")
+    if a.kind == "evidence":  # before any split: what is missing is missing everywhere
+        _check_evidence(a.data, rows)
     scenes = sorted({r["scene"] for r in rows})
     try:
         check_split(scenes, "train", "the evaluator's training data")
     except ValueError as e:
         raise SystemExit(f"flynerf evaluator train: {e}") from None
-    if a.test_nerfs is not None:
+    if a.test_renders is not None:
+        if a.test_scenes or a.test_data is not None or a.test_nerfs is not None:
+            raise SystemExit("flynerf evaluator train: --test-renders splits DATA's renders, not with --test-scenes, "
+                             "--test-nerfs or --test-data")
+        k = round(a.test_renders * len(rows)) if 0 < a.test_renders < 1 else 0
+        if not 1 <= k < len(rows):
+            raise SystemExit(f"flynerf evaluator train: --test-renders takes a fraction in (0, 1) of DATA's {len(rows)} "
+                             f"renders that holds out at least one and keeps one, got {a.test_renders}")
+        pick = set(np.random.default_rng(a.seed).choice(len(rows), size=k, replace=False).tolist())
+        test = set()
+        train_rows = balanced([r for i, r in enumerate(rows) if i not in pick], a.seed)
+        test_rows = test_rows_of([r for i, r in enumerate(rows) if i in pick])
+    elif a.test_nerfs is not None:
         if a.test_scenes or a.test_data is not None:
             raise SystemExit("flynerf evaluator train: --test-nerfs splits DATA's NeRFs, not with --test-scenes or "
                              "--test-data")
@@ -196,27 +249,51 @@ def cmd_train(argv) -> int:
         train_rows = balanced([r for r in rows if r["scene"] not in test], a.seed)
         test_rows = test_rows_of([r for r in rows if r["scene"] in test])
     test_root = a.test_data if a.test_data is not None else a.data
+    calib_rows = []
+    if a.kind == "evidence":  # its calibration is fitted on scenes it was not fitted on
+        left = sorted({r["scene"] for r in train_rows})
+        calib = set(a.calibrate_scenes or left[-2:])
+        if not calib < set(left):
+            raise SystemExit(f"flynerf evaluator train: --calibrate-scenes must be some, not all, of {left}")
+        calib_rows = [r for r in rows if r["scene"] in calib and not r.get("truth")]
+        train_rows = [r for r in train_rows if r["scene"] not in calib]
+    elif a.calibrate_scenes:
+        raise SystemExit("flynerf evaluator train: --calibrate-scenes is for --kind evidence (the paper's CNN is not "
+                         "calibrated)")
     if not train_rows:
         raise SystemExit("no balanced training data (one class is missing)")
-    cfg = EvaluatorConfig()
-    prep = Preprocess(size=cfg.input_hw)
-    model, losses = train_evaluator(_load_images(a.data, train_rows), [r["label"] for r in train_rows], cfg, prep,
-                                    epochs=a.epochs, seed=a.seed, log=lambda m: print(m, file=sys.stderr),
-                                    colour_jitter=a.colour_jitter, shift_px=a.shift, weight_decay=a.weight_decay)
+    if a.kind == "evidence":
+        cfg = EvidenceConfig()
+        prep = Preprocess(size=cfg.input_hw, mean=(0.5,) * 3 + (0.5,) * 4, std=(0.25,) * 3 + (0.5,) * 4,
+                          inputs=("rgb", "err", "spread", "seen", "acc"))
+        net = EvidenceCNN(cfg)
+    else:
+        cfg = EvaluatorConfig()
+        prep = Preprocess(size=cfg.input_hw)
+        net = EvaluatorCNN(cfg)
+    model, losses = train_evaluator(_load_inputs(a.data, train_rows, prep), [r["label"] for r in train_rows], None,
+                                    prep, epochs=a.epochs, seed=a.seed, log=lambda m: print(m, file=sys.stderr),
+                                    colour_jitter=a.colour_jitter, shift_px=a.shift, weight_decay=a.weight_decay,
+                                    model=net)
+    calibration = None
+    if calib_rows:
+        calibration = fit_calibration(model, prep(_load_inputs(a.data, calib_rows, prep)),
+                                      [r["label"] for r in calib_rows])
     with torch.no_grad():
-        x = torch.from_numpy(prep(_load_images(test_root, test_rows)))
+        x = torch.from_numpy(prep(_load_inputs(test_root, test_rows, prep)))
         score = torch.cat([model(x[i : i + 64]) for i in range(0, len(x), 64)]).numpy()
     report = metrics(score, np.array([r["label"] for r in test_rows]), np.array([r["psnr"] for r in test_rows]))
     report.update(test_scenes=sorted(test), n_train=len(train_rows), params=count_params(model), losses=losses,
                   augment={"flip": True, "colour_jitter": a.colour_jitter, "shift": a.shift,
                            "weight_decay": a.weight_decay},
                   test_data=None if a.test_data is None else str(a.test_data),
-                  split="nerf" if a.test_nerfs is not None else "scene",
-                  **({"test_nerfs": sorted(held)} if a.test_nerfs is not None else {}))
+                  split="render" if a.test_renders is not None else "nerf" if a.test_nerfs is not None else "scene",
+                  **({"test_nerfs": sorted(held)} if a.test_nerfs is not None else {}),
+                  **({"calibration": {"scenes": sorted({r["scene"] for r in calib_rows}), "n": len(calib_rows),
+                                      "scale_bias": [round(c, 5) for c in calibration]}} if calib_rows else {}))
     a.out.mkdir(parents=True, exist_ok=True)
     torch.save(model.state_dict(), a.out / "model.pt")
-    (a.out / "config.json").write_text(json.dumps({"model": {"input_hw": cfg.input_hw, "channels": cfg.channels,
-                                                             "fc": cfg.fc, "dropout": cfg.dropout},
+    (a.out / "config.json").write_text(json.dumps({"kind": a.kind, "model": dataclasses.asdict(cfg),
                                                    "preprocess": json.loads(prep.to_json()), "report": report}, indent=1))
     print(json.dumps({k: v for k, v in report.items() if k != "losses"}))
     return 0
@@ -225,7 +302,7 @@ def cmd_train(argv) -> int:
 def cmd_export(argv) -> int:
     import torch
 
-    from .model import EvaluatorCNN, EvaluatorConfig
+    from .model import build
     from .onnx_io import export_onnx
     from .preprocess import Preprocess
 
@@ -234,8 +311,7 @@ def cmd_export(argv) -> int:
     p.add_argument("--out", type=Path, required=True)
     a = p.parse_args(argv)
     body = json.loads((a.model / "config.json").read_text())
-    m = body["model"]
-    model = EvaluatorCNN(EvaluatorConfig(tuple(m["input_hw"]), tuple(m["channels"]), tuple(m["fc"]), m["dropout"]))
+    model = build(body.get("kind", "paper"), body["model"])
     model.load_state_dict(torch.load(a.model / "model.pt", weights_only=True))
     print(export_onnx(model, Preprocess.from_json(json.dumps(body["preprocess"])), a.out))
     return 0
@@ -244,13 +320,42 @@ def cmd_export(argv) -> int:
 def cmd_score(argv) -> int:
     from PIL import Image
 
+    from flynerf.shared.cliargs import image_size
+
     from .onnx_io import Scorer, default_model_path
 
-    p = argparse.ArgumentParser(prog="flynerf evaluator score", description="score images with an ONNX evaluator")
-    p.add_argument("images", nargs="+", type=Path)
+    p = argparse.ArgumentParser(prog="flynerf evaluator score",
+                                description="score images, or what a trained run renders at given poses, with an "
+                                            "ONNX evaluator")
+    p.add_argument("images", nargs="*", type=Path, help="renders to score (not with --run)")
+    p.add_argument("--run", type=Path, default=None,
+                   help="a trained run: render it at --poses and score the renders, the run's own training images "
+                        "as the references")
+    p.add_argument("--poses", type=Path, default=None,
+                   help="with --run: a transforms.json (poses and intrinsics) or a JSON list of "
+                        "{position_m, yaw_deg, pitch_deg}, as 'flynerf render' takes")
+    p.add_argument("--data", type=Path, default=None,
+                   help="with --run: the run's dataset folder, where it is no longer where the run was trained from")
+    p.add_argument("--size", type=image_size, default=None,
+                   help="with --run: the image size of a pose list (default 320x180; its aspect is what counts, "
+                        "renders are made at the evaluator's input width)")
+    p.add_argument("--fov-deg", type=float, default=69.4, help="with --run: horizontal field of view of a pose list")
     p.add_argument("--model", type=Path, default=None, help="ONNX model (default: the shipped one)")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
+    try:
+        scorer = Scorer(a.model or default_model_path())
+    except (OSError, ValueError) as e:
+        raise SystemExit(f"flynerf evaluator score: {e}") from None
+    if a.run is not None:
+        return _score_run(a, scorer)
+    if a.poses is not None or a.data is not None:
+        raise SystemExit("flynerf evaluator score: --poses and --data go with --run")
+    if not a.images:
+        raise SystemExit("flynerf evaluator score: give images to score, or --run RUN --poses POSES")
+    if scorer.needs_evidence:
+        raise SystemExit(f"flynerf evaluator score: {a.model or default_model_path()} takes evidence maps beside the "
+                         f"render: score a run's renders with --run RUN --poses POSES")
     imgs = []
     for path in a.images:
         try:
@@ -259,9 +364,39 @@ def cmd_score(argv) -> int:
             raise SystemExit(f"flynerf evaluator score: cannot read {path}: {e}") from None
     if len({im.shape for im in imgs}) != 1:
         raise SystemExit("flynerf evaluator score: images must share one size")
-    probs = Scorer(a.model or default_model_path()).score(np.stack(imgs))
+    probs = scorer.score(np.stack(imgs))
     out = [{"image": str(p_), "probability": round(float(s), 5)} for p_, s in zip(a.images, probs)]
     print(json.dumps(out) if a.json else "\n".join(f"{o['probability']:.3f}  {o['image']}" for o in out))
+    return 0
+
+
+def _score_run(a, scorer) -> int:
+    from flynerf.ground.nerf.cli import cameras_of
+    from flynerf.ground.nerf.trainer import load_run
+
+    from .runscore import run_references, score_views
+
+    if a.images:
+        raise SystemExit("flynerf evaluator score: images or --run, not both")
+    if a.poses is None:
+        raise SystemExit("flynerf evaluator score: --run needs --poses (a transforms.json or a pose list)")
+    try:
+        model, body = load_run(a.run)
+        cams = cameras_of(a.poses, a.size, a.fov_deg)
+        refs = run_references(model, body, a.data)
+    except (OSError, ValueError) as e:
+        raise SystemExit(f"flynerf evaluator score: {e}") from None
+    say = lambda i, n: print(f"\rscored {i}/{n}", end="", file=sys.stderr, flush=True)  # noqa: E731
+    probs, signals = score_views(model, scorer, cams, refs, progress=say)
+    print(file=sys.stderr)
+    if a.json:
+        print(json.dumps({"run": str(a.run), "poses": str(a.poses), "model": str(a.model or "shipped"),
+                          "kind": "evidence" if scorer.needs_evidence else "paper",
+                          "probability": [round(float(x), 5) for x in probs],
+                          "signals": [{k: round(v, 5) for k, v in sg.items()} for sg in signals]}))
+    else:
+        for i, (x, sg) in enumerate(zip(probs, signals)):
+            print(f"{i:5d}  {x:.3f}  coverage {sg['coverage']:.2f}  err {sg['err']:.3f}  nearest {sg['nearest_m']:.2f} m")
     return 0
 
 
@@ -282,8 +417,9 @@ def cmd_ship(argv) -> int:
     body = json.loads((a.model / "config.json").read_text())
     rep = body["report"]
     if rep.get("split", "scene") != "scene":
-        raise SystemExit(f"flynerf evaluator ship: {a.model} was judged on held-out NeRFs of its training scenes "
-                         f"(--test-nerfs), not on unseen scenes; ship a model trained with a scene split")
+        what = {"nerf": "NeRFs", "render": "renders"}[rep["split"]]
+        raise SystemExit(f"flynerf evaluator ship: {a.model} was judged on held-out {what} of its training "
+                         f"scenes (--test-{what.lower()}), not on unseen scenes; ship a model trained with a scene split")
     dest = a.dest
     dest.mkdir(exist_ok=True)
     onnx_path = dest / "evaluator.onnx"
@@ -299,7 +435,8 @@ def cmd_ship(argv) -> int:
     grounds = {r["settings"].get("far_ground_m") for r in rows}
     shares = {r["settings"].get("inner_share") or 0.5 for r in rows}  # rows without one: the engine's default
     profiles = {r["settings"].get("sky_profile") or 0 for r in rows}  # rows without one: none, the engine's default
-    card = {"nerf": json.loads(recipes.pop()) if len(recipes) == 1 else None,
+    kind = body.get("kind", "paper")
+    card = {"kind": kind, "nerf": json.loads(recipes.pop()) if len(recipes) == 1 else None,
             "open_sky_margin_deg": skies.pop() if len(skies) == 1 else None,
             "far_ground_m": grounds.pop() if len(grounds) == 1 else None,
             "inner_share": shares.pop() if len(shares) == 1 else None,
@@ -307,12 +444,22 @@ def cmd_ship(argv) -> int:
             "test_scenes": rep["test_scenes"], "train_scenes": sorted(set(per_scene) - set(rep["test_scenes"])),
             "renders": len(rows), "nerfs": nerfs, "low_fraction": round(sum(lows.values()) / max(1, len(rows)), 3),
             "n_train_balanced": rep["n_train"], "params": rep["params"], "model": body["model"],
-            "preprocess": body["preprocess"], "held_out": {k: rep[k] for k in ("accuracy", "roc_auc", "confusion",
-                                                                              "spearman_psnr", "n", "reliability")}}
+            "preprocess": body["preprocess"], "held_out": {k: rep[k] for k in ("accuracy", "roc_auc", "ece", "confusion",
+                                                                              "spearman_psnr", "n", "reliability")
+                                                           if k in rep},
+            **({"calibration": rep["calibration"]} if "calibration" in rep else {})}
     (dest / "model.json").write_text(json.dumps(card, indent=1))
-    lines = ["# FlyNeRF evaluator — model card", "",
-             "The paper's CNN (three 3x3 convolutions 32/64/128 with ReLU and 2x2 max-pooling, two fully connected",
-             "layers with ReLU and dropout 0.5, a sigmoid output), binary cross-entropy, 20 epochs (augmentation below).",
+    about = (["The paper's CNN (three 3x3 convolutions 32/64/128 with ReLU and 2x2 max-pooling, two fully connected",
+              "layers with ReLU and dropout 0.5, a sigmoid output), binary cross-entropy, 20 epochs (augmentation below)."]
+             if kind == "paper" else
+             ["The evidence model: a small CNN (three 3x3 convolutions 16/32/64 with ReLU and 2x2 max-pooling, mean- and",
+              "max-pooled, beside each input's mean; one hidden layer of 32) on the render *and* its evidence maps —",
+              "the NeRF's training images reprojected into it through its depth (`flynerf.ground.evaluator.evidence`:",
+              "error against them, their disagreement, how many saw each pixel, the opacity) — binary cross-entropy,",
+              "then Platt-calibrated on training scenes it was not fitted on"
+              + (f" ({', '.join(rep['calibration']['scenes'])}: scale, bias {rep['calibration']['scale_bias']})."
+                 if "calibration" in rep else ".")])
+    lines = ["# FlyNeRF evaluator — model card", "", *about,
              "It scores a NeRF render: the probability that it is *high* quality (not SSIM < 0.7 and PSNR < 20 dB).", "",
              "## Data", "",
              f"{len(rows)} renders of {nerfs} NeRFs, 128x96, each compared with",
@@ -341,14 +488,16 @@ def cmd_ship(argv) -> int:
     for sc in sorted(per_scene):
         role = "held out (never trained on)" if sc in rep["test_scenes"] else "training"
         lines.append(f"| {sc} | {per_scene[sc]} | {lows[sc]} | {role} |")
-    lines += ["", f"Training used a 50/50 class balance of the training scenes: {rep['n_train']} renders.", "",
+    lines += ["", f"Training used a 50/50 class balance of the training scenes: {rep['n_train']} renders"
+              + (f" ({rep['calibration']['n']} more, of {', '.join(rep['calibration']['scenes'])}, fitted the calibration)."
+                 if "calibration" in rep else "."), "",
               "## Settings", "", f"- network: {json.dumps(body['model'])}, {rep['params']:,} parameters",
               f"- preprocessing (carried in the ONNX metadata): {json.dumps(body['preprocess'])}",
               f"- training augmentation: {json.dumps(rep.get('augment', {'flip': True}))}",
               f"- file: `evaluator.onnx`, {onnx_path.stat().st_size / 1e6:.1f} MB, float32", "",
               "## Held-out metrics (scenes never seen in training)", "",
               f"- accuracy {rep['accuracy']}, ROC AUC {rep['roc_auc']}, Spearman(score, PSNR) {rep['spearman_psnr']},"
-              f" n = {rep['n']}", f"- confusion (threshold 0.5): {json.dumps(rep['confusion'])}",
+              f" ECE {rep.get('ece', '—')}, n = {rep['n']}", f"- confusion (threshold 0.5): {json.dumps(rep['confusion'])}",
               "- reliability (score bin -> fraction actually high):"]
     lines += [f"  - {r['bin']}: n = {r['n']}, mean score {r['mean_score']}, high {r['frac_high']}" for r in rep["reliability"]]
     lines += ["", "## How it was made", "", "```", a.commands or "(see the closing note)", "```", ""]

@@ -28,8 +28,13 @@ with the open sky) the mission's sky profile: a learned sky colour by elevation 
 variant's :meth:`NerfVariant.recipe` is the engine's config these give; each row records it, and a
 shipped model's card the one its NeRFs shared (``MissionConfig.nerf`` is the mission's).
 
+Every render also has its evidence (:mod:`.evidence`: the NeRF's training images reprojected
+into it through its depth), as the ground station would compute it: the maps in
+``OUT/evidence/<nerf>_<k>.png`` (RGBA: error, spread, views, opacity) and their summary, with the
+nearest training camera, in the row's ``signals``.
+
 Layout: ``OUT/renders/<nerf>_<k>.png``, ``OUT/rows/<nerf>.jsonl`` (one row per render: scene,
-scene seed, NeRF settings, pose, PSNR, SSIM, label, path) and ``OUT/manifest.csv`` rebuilt from
+scene seed, NeRF settings, pose, PSNR, SSIM, label, path, evidence) and ``OUT/manifest.csv`` rebuilt from
 the rows. A NeRF counts as done once its rows file exists (written atomically after its
 renders), so a run stopped anywhere continues where it was. ``balanced.csv`` lists a 50/50
 subset of the classes, as the paper trained on.
@@ -250,6 +255,8 @@ def _one(v: NerfVariant, out: Path, eval_views: int, size: tuple[int, int], rule
     from flynerf.sim.dataset import render_dataset
     from flynerf.sim.world import render
 
+    from .evidence import ReferenceViews, nearest_camera
+
     scene = _scene_of(dataclasses.asdict(v))
     w, h = size
     f = 0.5 * w / math.tan(math.radians(69.4) / 2)
@@ -273,17 +280,28 @@ def _one(v: NerfVariant, out: Path, eval_views: int, size: tuple[int, int], rule
         ds = load_dataset(tmp, holdout_every=0)
         tr = Trainer(ds, v.recipe(), log=lambda m: None)
         tr.fit(steps=v.train_steps, progress=False)
+        refs = ReferenceViews.from_model(tr.model, ds.cam2world, ds.intrinsics, ds.images)  # what the station holds
     rows = []
+    (out / "evidence").mkdir(exist_ok=True)
     for k, pose in enumerate(eval_poses):
         c2w = geometry.cam2world_from_yaw_pitch(pose.position_m, pose.yaw_deg, pose.pitch_deg)
-        pred = render_view(tr.model, c2w, intr).rgb
+        view = render_view(tr.model, c2w, intr)
+        pred = view.rgb
         gt = render(scene, c2w, intr).rgb
         p, s = psnr(pred, gt), ssim(pred, gt)
         rel = f"renders/{v.name}_{k:03d}.png"
         Image.fromarray((pred * 255 + 0.5).astype(np.uint8)).save(out / rel)
+        t_ev = time.perf_counter()
+        ev = refs.evidence(c2w, intr, view.rgb, view.depth, view.acc)
+        ev_ms = 1000 * (time.perf_counter() - t_ev)
+        ev_rel = f"evidence/{v.name}_{k:03d}.png"
+        Image.fromarray(ev.stack(), "RGBA").save(out / ev_rel)
+        dist, angle = nearest_camera(c2w, ds.cam2world)
         rows.append({"path": rel, "scene": v.scene, "nerf": v.name, "settings": dataclasses.asdict(v), "recipe": recipe(v.recipe()),
                      "pose": CapturePose.to_dict(pose), "psnr": round(p, 4), "ssim": round(s, 5),
-                     "label": rule(p, s)})
+                     "label": rule(p, s), "evidence": ev_rel, "evidence_ms": round(ev_ms, 2),
+                     "signals": {**{k_: round(x, 5) for k_, x in ev.summary().items()},
+                                 "nearest_m": round(dist, 4), "nearest_deg": round(angle, 3)}})
     return rows
 
 

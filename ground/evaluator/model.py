@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-__all__ = ["EvaluatorConfig", "EvaluatorCNN", "count_params"]
+__all__ = ["EvaluatorConfig", "EvaluatorCNN", "EvidenceConfig", "EvidenceCNN", "build", "count_params"]
 
 
 @dataclass(frozen=True)
@@ -56,6 +56,63 @@ class EvaluatorCNN(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.sigmoid(self.logits(x))
+
+
+@dataclass(frozen=True)
+class EvidenceConfig:
+    """The evidence model: small, as its inputs already say where the render disagrees with
+    the cameras; the network has to weigh that, not find it."""
+
+    input_hw: tuple[int, int] = (96, 128)
+    in_channels: int = 7  #: the render's RGB and the four evidence maps
+    channels: tuple[int, int, int] = (16, 32, 64)
+    fc: int = 32
+    dropout: float = 0.2
+
+
+class EvidenceCNN(nn.Module):
+    """(N, 7, H, W) render and evidence maps -> (N,) probability that the render is high quality.
+
+    Three 3x3 convolutions with ReLU and 2x2 max-pooling; the last one's features pooled over
+    the image both by mean and by maximum (a small bad region is as telling as a broad one),
+    beside each input channel's mean; one hidden layer. The output passes a calibration
+    (``scale * logit + bias``, fitted after training on scenes the network was not fitted
+    on) before the sigmoid."""
+
+    def __init__(self, cfg: EvidenceConfig = EvidenceConfig()):
+        super().__init__()
+        self.cfg = cfg
+        layers, c_in = [], cfg.in_channels
+        for c in cfg.channels:
+            layers += [nn.Conv2d(c_in, c, 3, padding=1), nn.ReLU(inplace=True), nn.MaxPool2d(2)]
+            c_in = c
+        self.features = nn.Sequential(*layers)
+        self.head = nn.Sequential(nn.Linear(2 * c_in + cfg.in_channels, cfg.fc), nn.ReLU(inplace=True),
+                                  nn.Dropout(cfg.dropout), nn.Linear(cfg.fc, 1))
+        self.register_buffer("calibration", torch.tensor([1.0, 0.0]))
+
+    def raw_logits(self, x: torch.Tensor) -> torch.Tensor:
+        f = self.features(x)
+        pooled = torch.cat([f.mean((2, 3)), f.amax((2, 3)), x.mean((2, 3))], 1)
+        return self.head(pooled)[:, 0]
+
+    def logits(self, x: torch.Tensor) -> torch.Tensor:
+        return self.calibration[0] * self.raw_logits(x) + self.calibration[1]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.sigmoid(self.logits(x))
+
+
+def build(kind: str, body: dict) -> nn.Module:
+    """A network of ``kind`` ("paper" or "evidence") from its config's fields (as a trained
+    model's ``config.json`` records them)."""
+    if kind == "paper":
+        return EvaluatorCNN(EvaluatorConfig(tuple(body["input_hw"]), tuple(body["channels"]), tuple(body["fc"]),
+                                            body["dropout"]))
+    if kind == "evidence":
+        return EvidenceCNN(EvidenceConfig(tuple(body["input_hw"]), body["in_channels"], tuple(body["channels"]),
+                                          body["fc"], body["dropout"]))
+    raise ValueError(f"unknown evaluator kind {kind!r}: paper or evidence")
 
 
 def count_params(m: nn.Module) -> int:

@@ -14,7 +14,7 @@ import numpy as np
 
 from .preprocess import Preprocess
 
-__all__ = ["export_onnx", "flush_subnormals", "Scorer", "METADATA_KEY"]
+__all__ = ["export_onnx", "flush_subnormals", "Scorer", "METADATA_KEY", "default_model_path", "model_path"]
 
 METADATA_KEY = "flynerf.preprocess"
 
@@ -47,7 +47,7 @@ def export_onnx(model, prep: Preprocess, path: Path, check: bool = True, atol: f
     model = model.eval()
     flush_subnormals(model)
     h, w = prep.size
-    dummy = torch.zeros(2, 3, h, w)
+    dummy = torch.zeros(2, prep.channels, h, w)
     torch.onnx.export(model, (dummy,), str(path), input_names=["image"], output_names=["prob"],
                       dynamic_axes={"image": {0: "batch"}, "prob": {0: "batch"}}, dynamo=False)
     m = onnx.load(str(path))
@@ -55,7 +55,7 @@ def export_onnx(model, prep: Preprocess, path: Path, check: bool = True, atol: f
     entry.key, entry.value = METADATA_KEY, prep.to_json()
     onnx.save(m, str(path))
     if check:
-        x = torch.from_numpy(np.random.default_rng(0).normal(size=(5, 3, h, w)).astype(np.float32))
+        x = torch.from_numpy(np.random.default_rng(0).normal(size=(5, prep.channels, h, w)).astype(np.float32))
         with torch.no_grad():
             ref = model(x).numpy()
         got = Scorer(path).session.run(None, {"image": x.numpy()})[0]
@@ -91,8 +91,15 @@ class Scorer:
         ``TrainConfig`` (its card's ``nerf``; None: mixed, or no card says)."""
         return self.card.get("nerf")
 
+    @property
+    def needs_evidence(self) -> bool:
+        """True for a model that takes the evidence maps beside the render (see :mod:`.evidence`)."""
+        return self.prep.needs_evidence
+
     def score(self, images, batch_size: int = 64) -> np.ndarray:
-        """Probabilities (N,) that each image (N, H, W, 3; uint8 or float in [0, 1]) is high quality."""
+        """Probabilities (N,) that each image (N, H, W, 3; uint8 or float in [0, 1]) is high
+        quality; for an evidence model, each input (N, H, W, 7) of
+        :func:`~flynerf.ground.evaluator.evidence.model_input`."""
         x = self.prep(images)
         out = [self.session.run(None, {"image": x[i : i + batch_size]})[0] for i in range(0, len(x), batch_size)]
         return np.concatenate(out).reshape(-1)
@@ -104,4 +111,18 @@ def default_model_path() -> Path:
     if not p.is_file():
         raise FileNotFoundError(f"no shipped evaluator at {p}: train and export one "
                                 "('flynerf evaluator dataset|train|export') and pass --evaluator")
+    return p
+
+
+def model_path(kind: str | None = None) -> Path:
+    """The package's evaluator of ``kind`` ("paper" or "evidence"; None: the shipped default,
+    ``models/evaluator.onnx``); the others live in ``models/<kind>/``. A path that may not
+    exist, for a kind the package does not ship."""
+    if kind is None:
+        return default_model_path()
+    root = Path(__file__).parent / "models"
+    p = root / kind / "evaluator.onnx"
+    card = root / "model.json"
+    if not p.is_file() and card.is_file() and json.loads(card.read_text()).get("kind", "paper") == kind:
+        return root / "evaluator.onnx"
     return p

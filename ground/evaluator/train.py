@@ -8,7 +8,7 @@ import torch
 from .model import EvaluatorCNN, EvaluatorConfig
 from .preprocess import Preprocess
 
-__all__ = ["train_evaluator"]
+__all__ = ["train_evaluator", "fit_calibration"]
 
 
 def _jitter(xb: torch.Tensor, gen: torch.Generator, prep: Preprocess, colour: float, shift: int) -> torch.Tensor:
@@ -20,12 +20,12 @@ def _jitter(xb: torch.Tensor, gen: torch.Generator, prep: Preprocess, colour: fl
     if colour > 0:
         mean = torch.tensor(prep.mean, dtype=xb.dtype).view(1, 3, 1, 1)
         std = torch.tensor(prep.std, dtype=xb.dtype).view(1, 3, 1, 1)
-        rgb = xb * std + mean
+        rgb = xb[:, :3] * std + mean
         gain = 1 + colour * (2 * torch.rand(n, 1, 1, 1, generator=gen) - 1)
         contrast = 1 + colour * (2 * torch.rand(n, 1, 1, 1, generator=gen) - 1)
         mu = rgb.mean((1, 2, 3), keepdim=True)
         rgb = ((rgb - mu) * contrast + mu) * gain
-        xb = (rgb.clamp(0, 1) - mean) / std
+        xb = torch.cat([(rgb.clamp(0, 1) - mean) / std, xb[:, 3:]], 1)
     if shift > 0:
         h, w = xb.shape[-2:]
         padded = torch.nn.functional.pad(xb, (shift, shift, shift, shift), mode="replicate")
@@ -36,12 +36,14 @@ def _jitter(xb: torch.Tensor, gen: torch.Generator, prep: Preprocess, colour: fl
 
 def train_evaluator(images, labels, cfg: EvaluatorConfig = EvaluatorConfig(), prep: Preprocess | None = None,
                     epochs: int = 20, batch_size: int = 32, lr: float = 1e-3, seed: int = 0, log=None,
-                    flip: bool = True, colour_jitter: float = 0.0, shift_px: int = 0, weight_decay: float = 0.0):
+                    flip: bool = True, colour_jitter: float = 0.0, shift_px: int = 0, weight_decay: float = 0.0,
+                    model: torch.nn.Module | None = None):
     """Fit a CNN to ``images`` (N, H, W, 3) and 0/1 ``labels``; returns (model, per-epoch losses).
     ``flip``: mirror a random half of every batch left-right (a mirrored render is as good or
     as bad as the render; measured to generalise better to unseen scenes). ``colour_jitter``
     and ``shift_px``: see :func:`_jitter` (off by default); ``weight_decay``: Adam's L2
-    penalty."""
+    penalty. ``model``: another network to fit (the evidence model; ``images`` then holds its
+    inputs, as ``prep`` reads them) instead of the paper's CNN of ``cfg``."""
     prep = prep or Preprocess(size=cfg.input_hw)
     y = np.asarray(labels, dtype=np.float32)
     if set(np.unique(y)) - {0.0, 1.0}:
@@ -52,7 +54,7 @@ def train_evaluator(images, labels, cfg: EvaluatorConfig = EvaluatorConfig(), pr
         raise ValueError(f"{len(x)} images but {len(y)} labels")
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
-    model = EvaluatorCNN(cfg)
+    model = EvaluatorCNN(cfg) if model is None else model
     opt = torch.optim.Adam(model.parameters(), lr=lr, weight_decay=weight_decay)
     loss_fn = torch.nn.BCEWithLogitsLoss()
     losses = []
@@ -77,3 +79,28 @@ def train_evaluator(images, labels, cfg: EvaluatorConfig = EvaluatorConfig(), pr
         if log is not None:
             log(f"epoch {epoch + 1}/{epochs} loss {losses[-1]:.4f}")
     return model.eval(), losses
+
+
+def fit_calibration(model, x: np.ndarray, labels) -> tuple[float, float]:
+    """Platt scaling: the (scale, bias) of the model's logits that best predict ``labels`` on
+    preprocessed inputs ``x`` (renders the network was not fitted on), set in the model's
+    ``calibration`` buffer and returned."""
+    y = torch.as_tensor(np.asarray(labels, np.float32))
+    model.eval()
+    with torch.no_grad():
+        z = torch.cat([model.raw_logits(torch.from_numpy(x[i : i + 256])) for i in range(0, len(x), 256)])
+    ab = torch.tensor([1.0, 0.0], requires_grad=True)
+    opt = torch.optim.LBFGS([ab], max_iter=200, line_search_fn="strong_wolfe")
+    loss_fn = torch.nn.BCEWithLogitsLoss()
+
+    def closure():
+        opt.zero_grad()
+        loss = loss_fn(ab[0] * z + ab[1], y)
+        loss.backward()
+        return loss
+
+    opt.step(closure)
+    ab = ab.detach()
+    with torch.no_grad():
+        model.calibration.copy_(ab)
+    return float(ab[0]), float(ab[1])

@@ -28,6 +28,7 @@ from flynerf.ground.nerf.trainer import Trainer, load_run, resolve_device, save_
 from flynerf.ground.planner import (CandidateConfig, Candidates, LowRegions, OccupancyMap, Plan, PlanError,
                                     QualityMap, candidate_grid, low_regions, nerf_density_fn, plan,
                                     score_candidates, write_qgc_plan)
+from flynerf.ground.evaluator.evidence import ReferenceViews
 from flynerf.ground.planner.coverage import CoverageConfig, ViewCoverage
 from flynerf.ground.plansend import PlanCounter, make_plan, send_plan
 from flynerf.ground.plansend import PlanError as SendError
@@ -268,14 +269,16 @@ class Mission:
         t = time.perf_counter()
         w = self.cfg.coverage_weight
         model = self.model("I")
-        coverage = None
-        if w > 0:
+        coverage = refs = None
+        if w > 0 or self.scorer.needs_evidence:
             ds = load_dataset(self.out / "train" / "I", holdout_every=0)
             coverage = ViewCoverage.from_model(model, ds.cam2world, ds.intrinsics,
                                                CoverageConfig(max_angle_deg=self.cfg.coverage_max_angle_deg))
+            if self.scorer.needs_evidence:  # the survey's own images, reprojected into each candidate
+                refs = ReferenceViews.from_coverage(coverage, ds.images)
         q = score_candidates(model, self.scorer, Candidates.load(self.out), self.intrinsics(), self.out / "quality",
                              progress=lambda i, n: self.say(f"  rendered {i}/{n} candidates") if i % 50 == 0 else None,
-                             coverage=coverage, coverage_weight=w)
+                             coverage=coverage if w > 0 else None, coverage_weight=w, references=refs)
         notes = evaluator_notes(recipe(train_config(self.cfg, self.open_sky())), getattr(self.scorer, "recipe", None),
                                 self.roi() is not None)
         for line in notes:

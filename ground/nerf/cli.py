@@ -136,6 +136,37 @@ def cmd_train(argv) -> int:
     return 0
 
 
+def cameras_of(path: Path, size: tuple[int, int] | None = None, fov_deg: float = 69.4):
+    """The cameras (OpenCV camera-to-world, intrinsics) of a ``transforms.json`` (its frames'
+    poses and intrinsics; ``size`` for frames with no w/h and no image beside them) or of a
+    JSON pose list ({position_m, yaw_deg, pitch_deg}; ``size``, default 320x180, and
+    ``fov_deg`` horizontally). Raises ValueError (or OSError) saying what is wrong with the file."""
+    import math
+
+    from flynerf.shared import geometry
+    from flynerf.shared.messages import Intrinsics
+
+    from .data import cameras_from_transforms
+
+    path = Path(path)
+    try:
+        body = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: not JSON ({e})") from None
+    if isinstance(body, dict) and "frames" in body:
+        return cameras_from_transforms(path, size)
+    from flynerf.shared.survey import load_poses
+
+    w, h = size or (320, 180)
+    f = 0.5 * w / math.tan(math.radians(fov_deg) / 2)
+    k = Intrinsics(w, h, f, f, w / 2, h / 2)
+    try:
+        poses = load_poses(path)
+    except (ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"{path}: not a transforms file or a pose list ({e})") from None
+    return [(geometry.cam2world_from_yaw_pitch(q.position_m, q.yaw_deg, q.pitch_deg), k) for q in poses]
+
+
 def cmd_render(argv) -> int:
     p = argparse.ArgumentParser(prog="flynerf render", description="render a trained run at given poses")
     p.add_argument("run", type=Path)
@@ -149,41 +180,20 @@ def cmd_render(argv) -> int:
     p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
     a = p.parse_args(argv)
     _setup(a.device)
-    import math
 
     import numpy as np
     from PIL import Image
 
-    from flynerf.shared import geometry
     from flynerf.shared.codec import encode_depth_png
-    from flynerf.shared.messages import Intrinsics
 
     from .render import render_view
     from .trainer import load_run
 
-    from .data import DatasetError, cameras_from_transforms
-
     try:
         model, _ = load_run(a.run, a.device)
-        body = json.loads(a.poses.read_text())
+        cams = cameras_of(a.poses, a.size, a.fov_deg)
     except (OSError, ValueError) as e:
         raise SystemExit(f"flynerf render: {e}") from None
-    if isinstance(body, dict) and "frames" in body:
-        try:
-            cams = cameras_from_transforms(a.poses, a.size)
-        except DatasetError as e:
-            raise SystemExit(f"flynerf render: {e}") from None
-    else:
-        from flynerf.shared.survey import load_poses
-
-        w, h = a.size or (320, 180)
-        f = 0.5 * w / math.tan(math.radians(a.fov_deg) / 2)
-        k = Intrinsics(w, h, f, f, w / 2, h / 2)
-        try:
-            poses = load_poses(a.poses)
-        except (ValueError, KeyError, TypeError) as e:
-            raise SystemExit(f"flynerf render: {a.poses}: not a transforms file or a pose list ({e})") from None
-        cams = [(geometry.cam2world_from_yaw_pitch(q.position_m, q.yaw_deg, q.pitch_deg), k) for q in poses]
     a.out.mkdir(parents=True, exist_ok=True)
     for i, (c2w, k) in enumerate(cams):
         v = render_view(model, c2w, k)

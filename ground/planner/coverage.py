@@ -88,10 +88,10 @@ class ViewCoverage:
                   for c, k in zip(cam2worlds, ks)]
         return cls(cam2worlds, ks, depths, cfg)
 
-    def views_seeing(self, points: np.ndarray, distance: np.ndarray, origin=None) -> np.ndarray:
-        """How many training views see each world point (P, 3), ``distance`` (P,) being how far
-        the candidate is from it; with ``cfg.max_angle_deg``, the candidate's centre ``origin``
-        (3,) gives its rays' directions."""
+    def visible(self, points: np.ndarray, distance: np.ndarray, origin=None):
+        """Per training view, which world points (P, 3) it sees: yields (view index, seen mask
+        (P,), u, v) — the points' pixel coordinates in that view — for every view; ``distance``
+        and ``origin`` as :meth:`views_seeing` takes them."""
         points = np.asarray(points, float).reshape(-1, 3)
         distance = np.asarray(distance, float).reshape(-1)
         c = self.cfg
@@ -100,8 +100,7 @@ class ViewCoverage:
                 raise ValueError("max_angle_deg needs the candidate's centre (origin) to compare directions")
             mine = _unit(points - np.asarray(origin, float).reshape(1, 3))
             cos_max = np.cos(np.radians(c.max_angle_deg))
-        n = np.zeros(len(points), np.int32)
-        for c2w, k, depth in zip(self.cams, self.intrinsics, self.depths):
+        for i, (c2w, k, depth) in enumerate(zip(self.cams, self.intrinsics, self.depths)):
             u, v, r, z = project(points, c2w, k)
             inside = (z > 1e-3) & (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
             ui = np.clip(u, 0, k.width - 1).astype(np.int64)
@@ -109,6 +108,14 @@ class ViewCoverage:
             seen = inside & (np.abs(depth[vi, ui] - r) <= c.depth_tol * r) & (r <= c.max_distance_ratio * distance)
             if c.max_angle_deg is not None:  # the view's ray to each point is (points - centre) / r
                 seen &= np.einsum("ij,ij->i", mine, points - c2w[:3, 3]) >= cos_max * r
+            yield i, seen, u, v
+
+    def views_seeing(self, points: np.ndarray, distance: np.ndarray, origin=None) -> np.ndarray:
+        """How many training views see each world point (P, 3), ``distance`` (P,) being how far
+        the candidate is from it; with ``cfg.max_angle_deg``, the candidate's centre ``origin``
+        (3,) gives its rays' directions."""
+        n = np.zeros(np.asarray(points).reshape(-1, 3).shape[0], np.int32)
+        for _, seen, _, _ in self.visible(points, distance, origin):
             n += seen
         return n
 

@@ -72,8 +72,14 @@ class QualityMap:
 
 
 def score_candidates(model, scorer, cands: Candidates, intr: Intrinsics, out: Path, progress=None,
-                     coverage: ViewCoverage | None = None, coverage_weight: float = 0.0) -> QualityMap:
-    """Render and score every candidate (the renders go to ``out/renders``); returns the map."""
+                     coverage: ViewCoverage | None = None, coverage_weight: float = 0.0,
+                     references=None) -> QualityMap:
+    """Render and score every candidate (the renders go to ``out/renders``); returns the map.
+    An evaluator that takes evidence (``scorer.needs_evidence``) needs the training views as
+    ``references`` (:class:`~flynerf.ground.evaluator.evidence.ReferenceViews`): each render is
+    scored beside its evidence maps."""
+    if scorer.needs_evidence and references is None:
+        raise ValueError("this evaluator takes evidence maps: the quality map needs the training views as references")
     if not 0.0 <= coverage_weight <= 1.0:
         raise ValueError(f"coverage_weight must lie in [0, 1], got {coverage_weight}")
     if coverage_weight > 0 and coverage is None:
@@ -82,19 +88,28 @@ def score_candidates(model, scorer, cands: Candidates, intr: Intrinsics, out: Pa
 
     out = Path(out)
     (out / "renders").mkdir(parents=True, exist_ok=True)
-    names, images, covered = [], [], []
+    names, images, covered, stacks = [], [], [], []
     for i, pose in enumerate(cands.poses):
         c2w = cam2world_from_yaw_pitch(pose.position_m, pose.yaw_deg, pose.pitch_deg)
         view = render_view(model, c2w, intr)
         if coverage is not None:
             covered.append(coverage.fraction(c2w, intr, view.depth))
+        if scorer.needs_evidence:
+            stacks.append(references.evidence(c2w, intr, view.rgb, view.depth, view.acc).stack())
         u8 = (np.clip(view.rgb, 0, 1) * 255 + 0.5).astype(np.uint8)
         names.append(f"renders/cand_{i:04d}.png")
         Image.fromarray(u8).save(out / names[-1])
         images.append(u8)
         if progress:
             progress(i + 1, len(cands))
-    probs = scorer.score(np.stack(images)) if images else np.zeros(0)
+    if not images:
+        probs = np.zeros(0)
+    elif scorer.needs_evidence:
+        from flynerf.ground.evaluator.evidence import model_input
+
+        probs = scorer.score(model_input(np.stack(images), np.stack(stacks)))
+    else:
+        probs = scorer.score(np.stack(images))
     cov = np.array(covered) if coverage is not None else None
     quality = probs if cov is None else (1 - coverage_weight) * probs + coverage_weight * cov  # (in probs' dtype)
     qmap = QualityMap(cands, np.asarray(probs, float), np.asarray(quality, float), tuple(names), cov, coverage_weight)

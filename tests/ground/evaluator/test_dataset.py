@@ -254,6 +254,15 @@ def test_train_on_held_out_nerfs_of_seen_scenes_is_a_diagnostic_that_is_not_ship
     # a scene split says so too
     assert cmd_train([str(tmp_path / "d"), "--out", str(tmp_path / "m3"), "--epochs", "1"]) == 0
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["split"] == "scene"
+    # the paper's protocol: renders drawn at random, their NeRFs and scenes shared with training; not shipped
+    assert cmd_train([str(tmp_path / "d"), "--out", str(tmp_path / "m4"), "--epochs", "1", "--test-renders", "0.25"]) == 0
+    rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rep["split"] == "render" and rep["n"] == 6 and rep["test_scenes"] == []
+    with pytest.raises(SystemExit, match="held-out renders of its training scenes"):
+        cmd_ship([str(tmp_path / "m4"), "--data", str(tmp_path / "d"), "--dest", str(tmp_path / "ship")])
+    # the evidence model needs the maps the dataset writes beside each render
+    with pytest.raises(SystemExit, match="have no evidence maps"):
+        cmd_train([str(tmp_path / "d"), "--out", str(tmp_path / "m5"), "--epochs", "1", "--kind", "evidence"])
 
 
 def test_ship_records_the_sky_its_nerfs_were_trained_with(tmp_path):

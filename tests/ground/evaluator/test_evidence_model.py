@@ -1,0 +1,122 @@
+"""The evidence model learns from its evidence channels, is calibrated, exports to one ONNX file
+that says what it takes, and scores what a trained run renders with the run's own images."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from flynerf.ground.evaluator.cli import ece, main as evaluator_main
+from flynerf.ground.evaluator.evidence import MODEL_INPUTS, model_input
+from flynerf.ground.evaluator.model import EvidenceCNN, EvidenceConfig
+from flynerf.ground.evaluator.onnx_io import Scorer, export_onnx
+from flynerf.ground.evaluator.preprocess import Preprocess
+from flynerf.ground.evaluator.train import fit_calibration, train_evaluator
+
+SMALL = EvidenceConfig(input_hw=(24, 32), channels=(8, 8, 8), fc=8, dropout=0.0)
+PREP = Preprocess(size=(24, 32), mean=(0.5,) * 7, std=(0.25,) * 7, inputs=MODEL_INPUTS)
+
+
+def inputs(n, seed):
+    """Renders of random colour whose quality only the evidence tells: high when the error map
+    is low. The label flips for a tenth of them, so a calibrated model is not certain."""
+    rng = np.random.default_rng(seed)
+    rgb = rng.integers(0, 256, (n, 24, 32, 3), dtype=np.uint8)
+    err = rng.uniform(0, 0.25, n)
+    stacks = np.zeros((n, 24, 32, 4), np.uint8)
+    stacks[..., 0] = (err[:, None, None] * 255).astype(np.uint8)
+    stacks[..., 2] = 3
+    stacks[..., 3] = 255
+    y = (err < 0.125).astype(int)
+    flip = rng.random(n) < 0.1
+    return model_input(rgb, stacks), np.where(flip, 1 - y, y), err
+
+
+def test_it_learns_from_the_evidence_and_its_calibration_is_honest(tmp_path):
+    torch.manual_seed(0)
+    x, y, _ = inputs(256, 0)
+    model, losses = train_evaluator(x, y, None, PREP, epochs=15, seed=0, model=EvidenceCNN(SMALL))
+    assert losses[-1] < losses[0]
+    xc, yc, _ = inputs(256, 1)
+    scale, bias = fit_calibration(model, PREP(xc), yc)
+    assert scale > 0
+    xt, yt, err = inputs(256, 2)
+    with torch.no_grad():
+        p = model(torch.from_numpy(PREP(xt))).numpy()
+    assert np.mean((p >= 0.5) == (err < 0.125)) > 0.9  # it ranks by the evidence, not the colours
+    assert ece(p, yt) < 0.1  # a tenth of the labels are coin flips: it must not claim certainty
+    path = export_onnx(model, PREP, tmp_path / "ev.onnx")
+    s = Scorer(path)
+    assert s.needs_evidence and s.prep.inputs == MODEL_INPUTS
+    assert np.allclose(s.score(xt), p, atol=1e-4)
+    with pytest.raises(ValueError, match=r"\(N, H, W, 7\)"):
+        s.score(xt[..., :3])  # a render alone is not what it takes
+
+
+def test_ece_is_zero_for_a_calibrated_score_and_large_for_an_overconfident_one():
+    rng = np.random.default_rng(0)
+    p = rng.uniform(0, 1, 20000)
+    y = (rng.uniform(0, 1, 20000) < p).astype(int)
+    assert ece(p, y) < 0.02
+    assert ece(np.where(p > 0.5, 1.0, 0.0), y) > 0.2
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """A tiny NeRF run of the totem object, and a small untrained evidence model."""
+    from flynerf.ground.nerf.data import load_dataset
+    from flynerf.ground.nerf.field import FieldConfig
+    from flynerf.ground.nerf.model import ModelConfig
+    from flynerf.ground.nerf.trainer import TrainConfig, Trainer, save_run
+    from flynerf.sim.blender import render_blender_dataset
+
+    root = tmp_path_factory.mktemp("evrun")
+    render_blender_dataset("totem", root / "data", size=32, n_train=24, n_val=0, n_test=4, seed=3)
+    cfg = TrainConfig(rays_per_step=1024, model=ModelConfig(field=FieldConfig(res_schedule=(24,), upsample_at=())))
+    tr = Trainer(load_dataset(root / "data"), cfg, log=lambda m: None)
+    tr.fit(steps=150, progress=False)
+    save_run(root / "run", tr)
+    torch.manual_seed(0)
+    export_onnx(EvidenceCNN(SMALL), PREP, root / "ev.onnx")
+    return root
+
+
+def score(args, capsys):
+    assert evaluator_main(["score", *args]) == 0
+    return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+
+
+def test_score_a_run_at_poses_with_its_own_images(run, capsys):
+    out = score(["--run", str(run / "run"), "--poses", str(run / "data" / "transforms_test.json"),
+                 "--model", str(run / "ev.onnx"), "--json"], capsys)
+    assert out["kind"] == "evidence" and len(out["probability"]) == 4 == len(out["signals"])
+    assert all(0 <= p <= 1 for p in out["probability"])
+    # a training camera's own pose: its references agree with the render, and it sits on a camera
+    train = json.loads((run / "data" / "transforms_train.json").read_text())
+    one = {**train, "frames": train["frames"][:1]}
+    (run / "one.json").write_text(json.dumps(one))
+    shutil.copytree(run / "data" / "train", run / "train", dirs_exist_ok=True)
+    seen = score(["--run", str(run / "run"), "--poses", str(run / "one.json"), "--model", str(run / "ev.onnx"),
+                  "--json"], capsys)["signals"][0]
+    assert seen["nearest_m"] < 1e-6 and seen["coverage"] > 0.3  # the object: the white around it is empty space
+    assert seen["err"] < min(s["err"] for s in out["signals"])  # its own image agrees best
+    # the paper's model scores the same renders from the pixels alone, in the order given
+    paper = score(["--run", str(run / "run"), "--poses", str(run / "data" / "transforms_test.json"), "--json"], capsys)
+    assert paper["kind"] == "paper" and len(paper["probability"]) == 4
+
+
+def test_score_says_what_is_missing_in_one_line(run, tmp_path, capsys):
+    poses = str(run / "data" / "transforms_test.json")
+    ev = str(run / "ev.onnx")
+    cases = [(["--run", str(run / "run"), "--model", ev], "--run needs --poses"),
+             (["--poses", poses, "--model", ev], "--poses and --data go with --run"),
+             ([str(run / "data" / "test" / "r_0.png"), "--model", ev], "takes evidence maps"),
+             (["--run", str(run / "run"), "--poses", poses, "--model", ev, "--data", str(tmp_path / "gone")],
+              "is not there: pass the dataset's folder"),
+             (["--run", str(tmp_path), "--poses", poses, "--model", ev], "not a training run")]
+    for args, says in cases:
+        with pytest.raises(SystemExit) as e:
+            evaluator_main(["score", *args])
+        assert says in str(e.value) and "\n" not in str(e.value), (args, e.value)
