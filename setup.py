@@ -23,5 +23,5 @@ for name, folder in FOLDERS.items():
 setup(
     packages=packages,
     package_dir=FOLDERS,
-    package_data={"flynerf.ground": ["evaluator/models/*"]},
+    package_data={"flynerf.ground": ["evaluator/models/*", "evaluator/models/*/*"]},
 )

@@ -59,7 +59,8 @@ def test_the_wheel_holds_every_source_file(tmp_path):
     missing = sorted(src for inside, src in expected.items() if inside not in names)
     assert not missing, f"source files the wheel leaves out: {missing}"
     # the evaluator a fresh install scores with, and the NeRF engine, are there
-    for must in ("flynerf/ground/evaluator/models/evaluator.onnx", "flynerf/ground/nerf/__init__.py",
+    for must in ("flynerf/ground/evaluator/models/evaluator.onnx", "flynerf/ground/evaluator/models/paper/evaluator.onnx",
+                 "flynerf/ground/nerf/__init__.py",
                  "flynerf/ground/nerf/trainer.py"):
         assert must in names
     shipped = {n for n in names if n.startswith("flynerf/") and not n.endswith("/")}

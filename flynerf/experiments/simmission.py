@@ -19,6 +19,7 @@ from PIL import Image
 
 from flynerf.ground.mission import Mission
 from flynerf.ground.mission.report import ReportSection, img
+from flynerf.shared.geometry import cam2world_from_yaw_pitch
 from flynerf.shared.survey import load_poses
 from flynerf.sim.groundtruth import SimTruth
 
@@ -164,14 +165,14 @@ class SimEvaluation:
         # before/after (Table I): GT, I, II, with predicted quality
         renders = out / "eval" / "renders"
         cells = []
+        preds = self._table_scores(m, 6)
         for k in range(6):
             names = ["gt", "I", "II"]
             paths = [renders / f"heldout_{k}_{n}.png" for n in names]
             if not all(p.is_file() for p in paths):
                 break
 
-            imgs = np.stack([np.asarray(Image.open(p).convert("RGB")) for p in paths[1:]])
-            pred = m.scorer.score(imgs) if m.scorer is not None else [np.nan, np.nan]
+            pred = preds(k, paths[1:])
             rI, rII = ev["views"]["heldout/I"][k], ev["views"]["heldout/II"][k]
             cells.append(f"<tr><td><img src='{img(paths[0])}' width=200></td>"
                          f"<td><img src='{img(paths[1])}' width=200><br>evaluator {pred[0]:.2f}, {rI['psnr']:.1f} dB, "
@@ -180,3 +181,22 @@ class SimEvaluation:
         body.append("<h2>Before / after (the paper's Table I)</h2><table border=1><tr><th>ground truth</th>"
                     "<th>flight I</th><th>flight II</th></tr>" + "".join(cells) + "</table>")
         return ReportSection(numbers, tuple(body))
+
+    @staticmethod
+    def _table_scores(m, n: int):
+        """A function (k, [render paths of I and II]) -> the evaluator's two scores of held-out
+        view k: from the saved renders, or, for an evaluator that takes evidence, from each
+        arm's NeRF rendered there again beside its own training images."""
+        if m.scorer is None:
+            return lambda k, paths: [np.nan, np.nan]
+        if not m.scorer.needs_evidence:
+            return lambda k, paths: m.scorer.score(np.stack([np.asarray(Image.open(p).convert("RGB")) for p in paths]))
+        from flynerf.ground.evaluator.runscore import dataset_references, score_views
+
+        poses = load_poses(m.out / "eval" / "heldout_poses.json")[:n]
+        cams = [(cam2world_from_yaw_pitch(q.position_m, q.yaw_deg, q.pitch_deg), m.intrinsics()) for q in poses]
+        scores = []
+        for arm in ("I", "II"):
+            model = m.model(arm)
+            scores.append(score_views(model, m.scorer, cams, dataset_references(model, m.out / "train" / arm))[0])
+        return lambda k, paths: [scores[0][k], scores[1][k]]

@@ -168,6 +168,9 @@ def cmd_train(argv) -> int:
     p.add_argument("--kind", choices=("paper", "evidence"), default="paper",
                    help="paper: the paper's CNN on the render alone; evidence: the small network on the render and "
                         "its evidence maps (reprojected training images), calibrated on --calibrate-scenes")
+    p.add_argument("--balance", choices=("yes", "no"), default=None,
+                   help="train on a 50/50 class balance (the paper's; default for --kind paper) or on every render "
+                        "(default for --kind evidence, whose calibration then sees the classes as they come)")
     p.add_argument("--calibrate-scenes", nargs="+", default=None,
                    help="evidence: scenes of DATA kept out of fitting, on which its calibration is fitted (default: "
                         "the last two of DATA's training scenes)")
@@ -202,6 +205,7 @@ def cmd_train(argv) -> int:
         raise SystemExit(f"flynerf evaluator train: no rows in {a.data}/rows")
     if a.kind == "evidence":  # before any split: what is missing is missing everywhere
         _check_evidence(a.data, rows)
+    take = balanced if (a.balance or ("yes" if a.kind == "paper" else "no")) == "yes" else (lambda rs, seed: list(rs))
     scenes = sorted({r["scene"] for r in rows})
     try:
         check_split(scenes, "train", "the evaluator's training data")
@@ -217,7 +221,7 @@ def cmd_train(argv) -> int:
                              f"renders that holds out at least one and keeps one, got {a.test_renders}")
         pick = set(np.random.default_rng(a.seed).choice(len(rows), size=k, replace=False).tolist())
         test = set()
-        train_rows = balanced([r for i, r in enumerate(rows) if i not in pick], a.seed)
+        train_rows = take([r for i, r in enumerate(rows) if i not in pick], a.seed)
         test_rows = test_rows_of([r for i, r in enumerate(rows) if i in pick])
     elif a.test_nerfs is not None:
         if a.test_scenes or a.test_data is not None:
@@ -230,7 +234,7 @@ def cmd_train(argv) -> int:
                              f"one of DATA's {len(nerfs)} NeRFs and keeps one, got {a.test_nerfs}")
         held = set(np.random.default_rng(a.seed).choice(nerfs, size=k, replace=False).tolist())
         test = set()  # no scene is unseen
-        train_rows = balanced([r for r in rows if r["nerf"] not in held], a.seed)
+        train_rows = take([r for r in rows if r["nerf"] not in held], a.seed)
         test_rows = test_rows_of([r for r in rows if r["nerf"] in held])
     elif a.test_data is not None:
         if a.test_scenes:
@@ -241,12 +245,12 @@ def cmd_train(argv) -> int:
         test = {r["scene"] for r in test_rows}
         if test & set(scenes):
             raise SystemExit(f"flynerf evaluator train: {sorted(test & set(scenes))} in both DATA and --test-data")
-        train_rows = balanced(rows, a.seed)
+        train_rows = take(rows, a.seed)
     else:
         test = set(a.test_scenes or scenes[-1:])
         if not test < set(scenes):
             raise SystemExit(f"--test-scenes must be some, not all, of {scenes}")
-        train_rows = balanced([r for r in rows if r["scene"] not in test], a.seed)
+        train_rows = take([r for r in rows if r["scene"] not in test], a.seed)
         test_rows = test_rows_of([r for r in rows if r["scene"] in test])
     test_root = a.test_data if a.test_data is not None else a.data
     calib_rows = []
@@ -284,7 +288,7 @@ def cmd_train(argv) -> int:
         score = torch.cat([model(x[i : i + 64]) for i in range(0, len(x), 64)]).numpy()
     report = metrics(score, np.array([r["label"] for r in test_rows]), np.array([r["psnr"] for r in test_rows]))
     report.update(test_scenes=sorted(test), n_train=len(train_rows), params=count_params(model), losses=losses,
-                  augment={"flip": True, "colour_jitter": a.colour_jitter, "shift": a.shift,
+                  balanced=take is balanced, augment={"flip": True, "colour_jitter": a.colour_jitter, "shift": a.shift,
                            "weight_decay": a.weight_decay},
                   test_data=None if a.test_data is None else str(a.test_data),
                   split="render" if a.test_renders is not None else "nerf" if a.test_nerfs is not None else "scene",
@@ -483,12 +487,16 @@ def cmd_ship(argv) -> int:
                if card["nerf"] is not None else ["", "The NeRFs' recipes differ (`model.json`'s `nerf` is null)."]),
              *([f"The held-out scenes' renders are a dataset of their own (`{Path(rep['test_data']).name}/`, made by",
                 "`flynerf evaluator dataset --heldout`): the simulator's test scenes, the ones the mission is",
-                "demonstrated on; every training scene was trained on."] if rep.get("test_data") else []), "",
+                "demonstrated on; every training scene was trained on"
+                + (", but those the calibration was fitted on." if "calibration" in rep else ".")]
+               if rep.get("test_data") else []), "",
              "| scene | renders | low quality | role |", "|---|---|---|---|"]
     for sc in sorted(per_scene):
-        role = "held out (never trained on)" if sc in rep["test_scenes"] else "training"
+        role = ("held out (never trained on)" if sc in rep["test_scenes"]
+                else "calibration (not fitted on)" if sc in rep.get("calibration", {}).get("scenes", []) else "training")
         lines.append(f"| {sc} | {per_scene[sc]} | {lows[sc]} | {role} |")
-    lines += ["", f"Training used a 50/50 class balance of the training scenes: {rep['n_train']} renders"
+    lines += ["", (f"Training used a 50/50 class balance of the training scenes: {rep['n_train']} renders"
+                   if rep.get("balanced", True) else f"Training used every render of the training scenes: {rep['n_train']}")
               + (f" ({rep['calibration']['n']} more, of {', '.join(rep['calibration']['scenes'])}, fitted the calibration)."
                  if "calibration" in rep else "."), "",
               "## Settings", "", f"- network: {json.dumps(body['model'])}, {rep['params']:,} parameters",

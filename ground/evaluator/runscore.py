@@ -17,7 +17,7 @@ from flynerf.shared.messages import Intrinsics
 
 from .evidence import ReferenceViews, model_input, nearest_camera
 
-__all__ = ["run_references", "render_evidence", "score_inputs", "score_views"]
+__all__ = ["run_references", "dataset_references", "render_evidence", "score_inputs", "score_views"]
 
 
 def run_references(model, body: dict, data: Path | None = None) -> ReferenceViews:
@@ -41,6 +41,15 @@ def run_references(model, body: dict, data: Path | None = None) -> ReferenceView
         raise ValueError(f"{root}: training image {first} is {mine[first]!r}, the run's is {names[first]!r}: "
                          f"not the run's dataset")
     return ReferenceViews.from_model(model, train.cam2world, train.intrinsics, train.images)
+
+
+def dataset_references(model, root: Path) -> ReferenceViews:
+    """The references of a model trained on every image of the dataset at ``root`` (a
+    mission's ``train/<arm>``)."""
+    from flynerf.ground.nerf.data import load_dataset
+
+    ds = load_dataset(root, holdout_every=0)
+    return ReferenceViews.from_model(model, ds.cam2world, ds.intrinsics, ds.images)
 
 
 def _at_width(k: Intrinsics, width: int) -> Intrinsics:

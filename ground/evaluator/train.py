@@ -18,8 +18,8 @@ def _jitter(xb: torch.Tensor, gen: torch.Generator, prep: Preprocess, colour: fl
     render from a slightly turned camera)."""
     n = len(xb)
     if colour > 0:
-        mean = torch.tensor(prep.mean, dtype=xb.dtype).view(1, 3, 1, 1)
-        std = torch.tensor(prep.std, dtype=xb.dtype).view(1, 3, 1, 1)
+        mean = torch.tensor(prep.mean[:3], dtype=xb.dtype).view(1, 3, 1, 1)
+        std = torch.tensor(prep.std[:3], dtype=xb.dtype).view(1, 3, 1, 1)
         rgb = xb[:, :3] * std + mean
         gain = 1 + colour * (2 * torch.rand(n, 1, 1, 1, generator=gen) - 1)
         contrast = 1 + colour * (2 * torch.rand(n, 1, 1, 1, generator=gen) - 1)

@@ -29,6 +29,10 @@ def _whole(name: str, v, lo: int, hi: int | None = None, what: str = "") -> None
         raise ValueError(f"{name} must be a whole number{what}, got {v!r}")
 
 
+#: the coverage weight by the evaluator's kind, where MissionConfig.coverage_weight leaves it to the evaluator
+COVERAGE_WEIGHT = {"paper": 0.75, "evidence": 0.0}
+
+
 def _within(name: str, v, lo: float, hi: float, what: str, open_lo=False, open_hi=False) -> None:
     if not ((lo < v if open_lo else lo <= v) and (v < hi if open_hi else v <= hi)):
         raise ValueError(f"{name} must lie in {'(' if open_lo else '['}{lo:g}, {hi:g}{')' if open_hi else ']'}"
@@ -78,9 +82,11 @@ class MissionConfig:
     occupancy_cell_m: float = 0.5
     occupancy_alpha: float = 0.5  #: a cell is an obstacle where a step through it is this opaque
     occupancy_margin_m: float = 1.0  #: obstacles are looked for in the region of interest grown by this
-    coverage_weight: float = 0.75
-    """quality = (1 - w) x the evaluator's probability + w x view coverage (0: the paper's map);
-    the evaluator alone misreads scenes unlike its training data"""
+    coverage_weight: float | None = None
+    """quality = (1 - w) x the evaluator's probability + w x view coverage (0: the evaluator alone,
+    the paper's map); None: by the evaluator, 0.75 for the paper's CNN (which alone misreads
+    scenes unlike its training data, docs/experiments/coverage-weight.md) and 0 for the evidence
+    model (already the better ranking, docs/experiments/evidence-evaluator.md)"""
     coverage_max_angle_deg: float | None = None
     """view coverage counts a view only within this angle of the candidate's direction (None: any);
     a better map, no better plan"""
@@ -132,7 +138,9 @@ class MissionConfig:
         for name in ("train_s_I", "train_s_II"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be a positive number of seconds, got {getattr(self, name)!r}")
-        _within("coverage_weight", self.coverage_weight, 0.0, 1.0, " (0 = the evaluator alone)")
+        if self.coverage_weight is not None:
+            _within("coverage_weight", self.coverage_weight, 0.0, 1.0, " (0 = the evaluator alone), or None for the "
+                    "evaluator's own")
         if self.selection not in WITHIN:
             raise ValueError(f"selection must be one of {', '.join(map(repr, WITHIN))}, got {self.selection!r}")
         if self.order not in ("2opt", "subsequent"):

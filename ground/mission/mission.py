@@ -35,7 +35,7 @@ from flynerf.ground.plansend import PlanError as SendError
 from flynerf.shared.states import DroneState
 
 from . import datasets
-from .config import MissionConfig, keep_out_boxes
+from .config import COVERAGE_WEIGHT, MissionConfig, keep_out_boxes
 from .nerf import evaluator_notes, recipe, train_config, train_run
 from .report import ReportSection, write_report
 from .drone import DroneLink
@@ -167,6 +167,12 @@ class Mission:
         self.arms.append(stage)
         return self.stage(stage, fn, checkpoints=True)
 
+    def coverage_weight(self) -> float:
+        """The quality map's weight of view coverage: the config's, or the evaluator's kind's."""
+        if self.cfg.coverage_weight is not None:
+            return self.cfg.coverage_weight
+        return COVERAGE_WEIGHT["evidence" if self.scorer is not None and self.scorer.needs_evidence else "paper"]
+
     def model(self, name: str):
         return load_run(self.out / "runs" / name, self.cfg.nerf.device)[0]
 
@@ -267,7 +273,7 @@ class Mission:
         if self.scorer is None:
             raise MissionError("the quality map needs an evaluator model (Scorer)")
         t = time.perf_counter()
-        w = self.cfg.coverage_weight
+        w = self.coverage_weight()
         model = self.model("I")
         coverage = refs = None
         if w > 0 or self.scorer.needs_evidence:

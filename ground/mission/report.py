@@ -170,7 +170,8 @@ def write_report(out: Path, cfg, records: dict[str, dict], sections: list[Report
                     "cellpadding=4><tr><th>model</th><th>images trained on</th><th>training steps</th><th>rejected</th>"
                     "<th>why</th></tr>"
                     + "".join(rows) + "</table>")
-    w = cfg.coverage_weight
+    qfile = out / "quality" / "quality.json"  # the weight the map was made with (the config's may leave it to the evaluator)
+    w = json.loads(qfile.read_text()).get("coverage_weight", 0.0) if qfile.is_file() else (cfg.coverage_weight or 0.0)
     what = ("the evaluator's probability" if w == 0 else
             f"{1 - w:g} x the evaluator's probability + {w:g} x the view coverage (the fraction of the candidate's "
             "render that at least two of flight I's views saw)")

@@ -147,6 +147,7 @@ def test_the_mission_notes_where_the_evaluators_recipe_differs_from_its_own():
     """The evaluator's card holds the recipe of the NeRFs it learned from; the mission's notes
     are the diff of the two configs, each with the --set that would render what it learned."""
     from flynerf.ground.evaluator import Scorer, default_model_path
+    from flynerf.ground.evaluator.onnx_io import model_path
     from flynerf.ground.mission.config import MissionConfig
     from flynerf.ground.mission.nerf import evaluator_notes, recipe, train_config
     from flynerf.ground.settings import replaced
@@ -159,8 +160,10 @@ def test_the_mission_notes_where_the_evaluators_recipe_differs_from_its_own():
     assert "nerf.inner_share=0.5" in line and "have 0.85" in line and "--set nerf.inner_share=0.5 renders" in line
     (line,) = evaluator_notes(mine, {**mine, "model.sky_profile": 0}, True)
     assert "--set nerf.model.sky_profile=0" in line
-    # the shipped card: the engine's recipe (fog, share 0.5); what the open sky holds is not compared
-    shipped = Scorer(default_model_path()).recipe
+    # the shipped evidence model learned from the mission's own recipe: nothing to note
+    assert evaluator_notes(mine, Scorer(default_model_path()).recipe, True) == []
+    # the paper's CNN's card: the engine's recipe (fog, share 0.5); what the open sky holds is not compared
+    shipped = Scorer(model_path("paper")).recipe
     sky, share = evaluator_notes(mine, shipped, True)
     assert "nerf.model.sampler.open_sky=False" in sky and "have True" in sky and "nerf.inner_share=0.5" in share
     fog = recipe(train_config(replaced(MissionConfig(), {"nerf": {"inner_share": 0.5}}), False))

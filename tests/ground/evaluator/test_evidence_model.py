@@ -11,7 +11,7 @@ import torch
 from flynerf.ground.evaluator.cli import ece, main as evaluator_main
 from flynerf.ground.evaluator.evidence import MODEL_INPUTS, model_input
 from flynerf.ground.evaluator.model import EvidenceCNN, EvidenceConfig
-from flynerf.ground.evaluator.onnx_io import Scorer, export_onnx
+from flynerf.ground.evaluator.onnx_io import Scorer, export_onnx, model_path
 from flynerf.ground.evaluator.preprocess import Preprocess
 from flynerf.ground.evaluator.train import fit_calibration, train_evaluator
 
@@ -103,7 +103,8 @@ def test_score_a_run_at_poses_with_its_own_images(run, capsys):
     assert seen["nearest_m"] < 1e-6 and seen["coverage"] > 0.3  # the object: the white around it is empty space
     assert seen["err"] < min(s["err"] for s in out["signals"])  # its own image agrees best
     # the paper's model scores the same renders from the pixels alone, in the order given
-    paper = score(["--run", str(run / "run"), "--poses", str(run / "data" / "transforms_test.json"), "--json"], capsys)
+    paper = score(["--run", str(run / "run"), "--poses", str(run / "data" / "transforms_test.json"), "--json",
+                   "--model", str(model_path("paper"))], capsys)
     assert paper["kind"] == "paper" and len(paper["probability"]) == 4
 
 
@@ -113,6 +114,7 @@ def test_score_says_what_is_missing_in_one_line(run, tmp_path, capsys):
     cases = [(["--run", str(run / "run"), "--model", ev], "--run needs --poses"),
              (["--poses", poses, "--model", ev], "--poses and --data go with --run"),
              ([str(run / "data" / "test" / "r_0.png"), "--model", ev], "takes evidence maps"),
+             ([str(run / "data" / "test" / "r_0.png")], "takes evidence maps"),  # the shipped one does too
              (["--run", str(run / "run"), "--poses", poses, "--model", ev, "--data", str(tmp_path / "gone")],
               "is not there: pass the dataset's folder"),
              (["--run", str(tmp_path), "--poses", poses, "--model", ev], "not a training run")]

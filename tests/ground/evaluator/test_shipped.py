@@ -1,7 +1,8 @@
-"""The shipped evaluator loads (onnxruntime, no training) and scores a known good NeRF render
-of a held-out scene above a known bad one (both from the data it was validated on, the
-simulator's test scenes, never trained on: see ``tests/data/heldout_nerf_renders.json`` for
-their PSNR/SSIM)."""
+"""The package's evaluators load (onnxruntime, no training): the paper's CNN scores a known good
+NeRF render of a held-out scene above a known bad one (both from the data it was validated on,
+the simulator's test scenes, never trained on: see ``tests/data/heldout_nerf_renders.json`` for
+their PSNR/SSIM); the shipped evidence model, scoring a render beside its evidence, puts a
+render that agrees with the cameras above one that does not."""
 
 import json
 
@@ -9,14 +10,16 @@ import numpy as np
 from PIL import Image
 
 from flynerf.ground.evaluator import Scorer, default_model_path
+from flynerf.ground.evaluator.evidence import Evidence, model_input
+from flynerf.ground.evaluator.onnx_io import model_path
 
 from ...conftest import REPO
 
 DATA = REPO / "tests" / "data"
 
 
-def test_shipped_model_scores_good_above_bad():
-    path = default_model_path()
+def test_paper_model_scores_good_above_bad():
+    path = model_path("paper")
     assert path.stat().st_size <= 20e6
     card = json.loads((path.parent / "model.json").read_text())
     from flynerf.sim.world import SPLITS
@@ -30,6 +33,29 @@ def test_shipped_model_scores_good_above_bad():
     dark = (good * 0.35).astype(np.uint8)  # the good render, badly exposed
     s = Scorer(path).score(np.stack([good, bad, dark]))
     assert s[0] > 0.7 > s[1] and s[0] > s[2], s
+
+
+def test_shipped_evidence_model_believes_the_cameras():
+    path = default_model_path()
+    card = json.loads((path.parent / "model.json").read_text())
+    from flynerf.sim.world import SPLITS
+
+    assert card["kind"] == "evidence" and set(card["test_scenes"]) == set(SPLITS["test"])
+    assert not set(card["train_scenes"]) & set(SPLITS["test"])
+    s = Scorer(path)
+    assert s.needs_evidence and path.stat().st_size <= 1e6
+    meta = json.loads((DATA / "heldout_evidence.json").read_text())
+    assert meta["good"]["label"] == 1 and meta["bad"]["label"] == 0
+    load = lambda name: np.asarray(Image.open(DATA / name))  # noqa: E731
+    rgb = np.stack([load(f"heldout_evidence_{k}_render.png")[..., :3] for k in ("good", "bad")])
+    maps = np.stack([load(f"heldout_evidence_{k}_maps.png") for k in ("good", "bad")])
+    p = s.score(model_input(rgb, maps))
+    assert p[0] > 0.7 and p[0] > p[1] + 0.2, p
+    # the same good render, its evidence saying no camera saw any of it: no longer believed
+    unseen = Evidence(np.zeros(maps.shape[1:3]), np.zeros(maps.shape[1:3]), np.zeros(maps.shape[1:3], int),
+                      maps[0, ..., 3] / 255).stack()
+    assert s.score(model_input(rgb[:1], unseen[None]))[0] < p[0] - 0.2
+    assert s.card["calibration"]["scenes"] and not set(s.card["calibration"]["scenes"]) & set(SPLITS["test"])
 
 
 def test_bench_evaluator_prints_the_issue_keys(tmp_path, capsys):
@@ -47,7 +73,7 @@ def test_bench_evaluator_prints_the_issue_keys(tmp_path, capsys):
         row = {"path": m["path"], "scene": m["nerf"].split("-")[0], "nerf": m["nerf"], "psnr": m["psnr"],
                "ssim": m["ssim"], "label": m["label"]}
         (tmp_path / "rows" / f"{m['nerf']}.jsonl").write_text(json.dumps(row) + "\n")
-    assert main(["--data", str(tmp_path), "--json"]) == 0
+    assert main(["--data", str(tmp_path), "--json", "--model", str(model_path("paper"))]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     for k in ("accuracy", "roc_auc", "n_test", "n_test_scenes", "spearman_psnr", "scored_per_s", "params", "model_mb"):
         assert k in out, k

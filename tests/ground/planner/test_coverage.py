@@ -112,10 +112,12 @@ def test_bad_input_is_refused():
 
 
 def test_quality_map_blends_coverage_into_the_evaluators_probability(tmp_path):
-    """score_candidates with a real (untrained) NeRF and the shipped evaluator through
-    onnxruntime: quality = (1 - w) * probability + w * coverage, every column on disk."""
+    """score_candidates with a real (untrained) NeRF and the package's evaluators through
+    onnxruntime: quality = (1 - w) * probability + w * coverage, every column on disk; the
+    evidence model scores beside the training views' evidence, and needs them."""
     from flynerf.ground.evaluator import Scorer
-    from flynerf.ground.evaluator.onnx_io import default_model_path
+    from flynerf.ground.evaluator.evidence import ReferenceViews
+    from flynerf.ground.evaluator.onnx_io import default_model_path, model_path
     from flynerf.ground.nerf.model import ModelConfig, NerfModel, SceneNorm
     from flynerf.ground.planner import CandidateConfig, candidate_grid
     from flynerf.ground.planner.quality import QualityMap, score_candidates
@@ -125,7 +127,7 @@ def test_quality_map_blends_coverage_into_the_evaluators_probability(tmp_path):
     k = Intrinsics(32, 24, 24.0, 24.0, 16.0, 12.0)
     cams = [down(x, 0.0, 9.0) for x in (-3.0, 3.0)]
     cov = ViewCoverage.from_model(model, cams, [k, k])
-    scorer = Scorer(default_model_path())
+    scorer = Scorer(model_path("paper"))
     with pytest.raises(ValueError, match="needs the training views' coverage"):
         score_candidates(model, scorer, cands, k, tmp_path / "q0", coverage_weight=0.5)
     with pytest.raises(ValueError, match=r"coverage_weight must lie in \[0, 1\]"):
@@ -145,6 +147,14 @@ def test_quality_map_blends_coverage_into_the_evaluators_probability(tmp_path):
     alone = score_candidates(model, scorer, cands, k, tmp_path / "p")  # the paper's map
     assert alone.coverage is None and QualityMap.load(tmp_path / "p").coverage is None
     np.testing.assert_allclose(alone.quality, [r["probability"] for r in rows], atol=1e-5)
+    evidence = Scorer(default_model_path())
+    assert evidence.needs_evidence
+    with pytest.raises(ValueError, match="needs the training views as references"):
+        score_candidates(model, evidence, cands, k, tmp_path / "e0")
+    refs = ReferenceViews.from_coverage(cov, [np.full((24, 32, 3), 0.5, np.float32)] * 2)
+    e = score_candidates(model, evidence, cands, k, tmp_path / "e", references=refs)
+    assert len(e) == len(cands) and np.all((e.probability >= 0) & (e.probability <= 1))
+    np.testing.assert_allclose(e.quality, e.probability)
 
 
 def test_mission_refuses_a_coverage_weight_outside_0_1():
@@ -157,3 +167,4 @@ def test_mission_refuses_a_coverage_weight_outside_0_1():
     with pytest.raises(ValueError, match=r"threshold is a probability"):
         preset("quick", threshold=7)
     assert preset("default", coverage_weight=0.0).coverage_weight == 0.0
+    assert MissionConfig().coverage_weight is None  # the evaluator's own: COVERAGE_WEIGHT
