@@ -30,7 +30,7 @@ def _whole(name: str, v, lo: int, hi: int | None = None, what: str = "") -> None
 
 
 #: the coverage weight by the evaluator's kind, where MissionConfig.coverage_weight leaves it to the evaluator
-COVERAGE_WEIGHT = {"paper": 0.75, "evidence": 0.0}
+COVERAGE_WEIGHT = {"paper": 0.75, "evidence": 0.5}
 
 
 def _within(name: str, v, lo: float, hi: float, what: str, open_lo=False, open_hi=False) -> None:
@@ -85,8 +85,9 @@ class MissionConfig:
     coverage_weight: float | None = None
     """quality = (1 - w) x the evaluator's probability + w x view coverage (0: the evaluator alone,
     the paper's map); None: by the evaluator, 0.75 for the paper's CNN (which alone misreads
-    scenes unlike its training data, docs/experiments/coverage-weight.md) and 0 for the evidence
-    model (already the better ranking, docs/experiments/evidence-evaluator.md)"""
+    scenes unlike its training data, docs/experiments/coverage-weight.md) and 0.5 for the
+    evidence model (alone it ranks better, but its near-0-or-1 map loses its low regions to the
+    filter's jump rule: docs/experiments/evidence-evaluator.md)"""
     coverage_max_angle_deg: float | None = None
     """view coverage counts a view only within this angle of the candidate's direction (None: any);
     a better map, no better plan"""
