@@ -71,32 +71,18 @@ def _rank_figures(x, y, psnrs) -> dict:
     return {"roc_auc": round(roc_auc(x, y), 4), "spearman_psnr": round(float(spearmanr(x, psnrs).statistic), 4)}
 
 
-def _platt(x, y):
-    """(a, b) of the logistic P(high) = sigmoid(a x + b) that fits (x, y) best."""
-    from scipy.optimize import minimize
-
-    mu, sd = float(np.mean(x)), float(np.std(x)) or 1.0
-    z = (x - mu) / sd
-
-    def nll(ab):
-        t = ab[0] * z + ab[1]
-        return float(np.sum(np.logaddexp(0, t) - y * t))
-
-    a, b = minimize(nll, np.zeros(2), method="Nelder-Mead").x
-    return a / sd, b - a * mu / sd
-
-
 def _calibrated_figures(x, y, scenes) -> dict:
     """A signal's accuracy and ECE once made a probability by a logistic fit on the *other*
     held-out scenes (leave one scene out: no render is scored by a fit that saw its scene)."""
     from flynerf.ground.evaluator.cli import ece
+    from flynerf.ground.evaluator.labels import platt
 
     p = np.full(len(x), np.nan)
     for s in np.unique(scenes):
         mine = scenes == s
         if len(np.unique(y[~mine])) < 2:
             continue
-        a, b = _platt(x[~mine], y[~mine])
+        a, b = platt(x[~mine], y[~mine])
         p[mine] = 1 / (1 + np.exp(-(a * x[mine] + b)))
     ok = np.isfinite(p)
     if not ok.any():

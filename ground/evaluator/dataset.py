@@ -255,7 +255,7 @@ def _one(v: NerfVariant, out: Path, eval_views: int, size: tuple[int, int], rule
     from flynerf.sim.dataset import render_dataset
     from flynerf.sim.world import render
 
-    from .evidence import ReferenceViews, nearest_camera
+    from .evidence import ReferenceViews, evidence_signals
 
     scene = _scene_of(dataclasses.asdict(v))
     w, h = size
@@ -296,12 +296,10 @@ def _one(v: NerfVariant, out: Path, eval_views: int, size: tuple[int, int], rule
         ev_ms = 1000 * (time.perf_counter() - t_ev)
         ev_rel = f"evidence/{v.name}_{k:03d}.png"
         Image.fromarray(ev.stack(), "RGBA").save(out / ev_rel)
-        dist, angle = nearest_camera(c2w, ds.cam2world)
         rows.append({"path": rel, "scene": v.scene, "nerf": v.name, "settings": dataclasses.asdict(v), "recipe": recipe(v.recipe()),
                      "pose": CapturePose.to_dict(pose), "psnr": round(p, 4), "ssim": round(s, 5),
                      "label": rule(p, s), "evidence": ev_rel, "evidence_ms": round(ev_ms, 2),
-                     "signals": {**{k_: round(x, 5) for k_, x in ev.summary().items()},
-                                 "nearest_m": round(dist, 4), "nearest_deg": round(angle, 3)}})
+                     "signals": {k_: round(x, 5) for k_, x in evidence_signals(ev, c2w, ds.cam2world).items()}})
     return rows
 
 

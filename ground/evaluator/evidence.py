@@ -27,7 +27,7 @@ from flynerf.ground.nerf.rays import image_rays
 from flynerf.ground.planner.coverage import CoverageConfig, ViewCoverage
 from flynerf.shared.messages import Intrinsics
 
-__all__ = ["EvidenceConfig", "Evidence", "ReferenceViews", "nearest_camera", "CHANNELS", "MODEL_INPUTS", "model_input"]
+__all__ = ["EvidenceConfig", "Evidence", "ReferenceViews", "nearest_camera", "evidence_signals", "CHANNELS", "MODEL_INPUTS", "model_input"]
 
 #: the evidence maps' channels, in the order :meth:`Evidence.stack` and the files hold them
 CHANNELS = ("err", "spread", "seen", "acc")
@@ -97,6 +97,12 @@ def nearest_camera(cam2world: np.ndarray, cams) -> tuple[float, float]:
     i = int(np.argmin(d))
     cos = float(np.clip(cs[i, :3, 2] @ c2w[:3, 2], -1.0, 1.0))
     return float(d[i]), float(np.degrees(np.arccos(cos)))
+
+
+def evidence_signals(ev: Evidence, cam2world: np.ndarray, cams) -> dict:
+    """A render's scalar signals: its evidence summary and its nearest training camera (of ``cams``)."""
+    dist, angle = nearest_camera(cam2world, cams)
+    return {**ev.summary(), "nearest_m": dist, "nearest_deg": angle}
 
 
 def _bilinear(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:

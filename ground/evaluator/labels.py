@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LabelRule", "label", "label_ceiling", "roc_auc"]
+__all__ = ["LabelRule", "label", "label_ceiling", "platt", "roc_auc"]
 
 
 @dataclass(frozen=True)
@@ -39,6 +39,23 @@ def roc_auc(score, y) -> float:
         return float("nan")
     r = rankdata(score)
     return float((r[pos].sum() - pos.sum() * (pos.sum() + 1) / 2) / (pos.sum() * neg.sum()))
+
+
+def platt(x, y) -> tuple[float, float]:
+    """Platt scaling: the (a, b) of the logistic P(high) = sigmoid(a x + b) that best fits the
+    scores ``x`` to the 0/1 labels ``y`` (maximum likelihood, fitted on standardised scores)."""
+    from scipy.optimize import minimize
+
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    mu, sd = float(np.mean(x)), float(np.std(x)) or 1.0
+    z = (x - mu) / sd
+
+    def nll(ab):
+        t = ab[0] * z + ab[1]
+        return float(np.sum(np.logaddexp(0, t) - y * t))
+
+    a, b = minimize(nll, np.array([1.0, 0.0]), method="Nelder-Mead").x
+    return float(a / sd), float(b - a * mu / sd)
 
 
 def label_ceiling(psnr_db, ssim, sigma_db: float, sigma_ssim: float, rule: LabelRule = LabelRule(),

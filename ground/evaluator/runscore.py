@@ -13,9 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flynerf.shared.messages import Intrinsics
-
-from .evidence import ReferenceViews, model_input, nearest_camera
+from .evidence import ReferenceViews, evidence_signals, model_input
 
 __all__ = ["run_references", "dataset_references", "render_evidence", "score_inputs", "score_views"]
 
@@ -52,12 +50,6 @@ def dataset_references(model, root: Path) -> ReferenceViews:
     return ReferenceViews.from_model(model, ds.cam2world, ds.intrinsics, ds.images)
 
 
-def _at_width(k: Intrinsics, width: int) -> Intrinsics:
-    s = width / k.width
-    h = max(1, round(k.height * s))
-    return Intrinsics(width, h, k.fx * s, k.fy * h / k.height, k.cx * s, k.cy * h / k.height, k.distortion)
-
-
 def render_evidence(model, cams, refs: ReferenceViews | None, width: int, progress=None, coverage=None):
     """Render each camera (OpenCV camera-to-world, intrinsics) with ``model`` at ``width``:
     the renders (uint8), and with references each one's evidence stack and signals (its
@@ -67,14 +59,13 @@ def render_evidence(model, cams, refs: ReferenceViews | None, width: int, progre
 
     rgbs, stacks, signals = [], [], []
     for i, (c2w, k) in enumerate(cams):
-        k = _at_width(k, width)
+        k = k.scaled(width / k.width)
         view = render_view(model, np.asarray(c2w, float), k)
         rgbs.append((np.clip(view.rgb, 0, 1) * 255 + 0.5).astype(np.uint8))
         if refs is not None:
             ev = refs.evidence(c2w, k, view.rgb, view.depth, view.acc)
             stacks.append(ev.stack())
-            dist, angle = nearest_camera(c2w, refs.coverage.cams)
-            signals.append({**ev.summary(), "nearest_m": dist, "nearest_deg": angle,
+            signals.append({**evidence_signals(ev, c2w, refs.coverage.cams),
                             **({"view_coverage": coverage.fraction(c2w, k, view.depth)} if coverage is not None else {})})
         if progress:
             progress(i + 1, len(cams))

@@ -85,22 +85,12 @@ def fit_calibration(model, x: np.ndarray, labels) -> tuple[float, float]:
     """Platt scaling: the (scale, bias) of the model's logits that best predict ``labels`` on
     preprocessed inputs ``x`` (renders the network was not fitted on), set in the model's
     ``calibration`` buffer and returned."""
-    y = torch.as_tensor(np.asarray(labels, np.float32))
+    from .labels import platt
+
     model.eval()
     with torch.no_grad():
-        z = torch.cat([model.raw_logits(torch.from_numpy(x[i : i + 256])) for i in range(0, len(x), 256)])
-    ab = torch.tensor([1.0, 0.0], requires_grad=True)
-    opt = torch.optim.LBFGS([ab], max_iter=200, line_search_fn="strong_wolfe")
-    loss_fn = torch.nn.BCEWithLogitsLoss()
-
-    def closure():
-        opt.zero_grad()
-        loss = loss_fn(ab[0] * z + ab[1], y)
-        loss.backward()
-        return loss
-
-    opt.step(closure)
-    ab = ab.detach()
+        z = torch.cat([model.raw_logits(torch.from_numpy(x[i : i + 256])) for i in range(0, len(x), 256)]).numpy()
+    a, b = platt(z, labels)
     with torch.no_grad():
-        model.calibration.copy_(ab)
-    return float(ab[0]), float(ab[1])
+        model.calibration.copy_(torch.tensor([a, b]))
+    return a, b

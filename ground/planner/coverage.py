@@ -54,11 +54,7 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 
 def _scaled(k: Intrinsics, width: int) -> Intrinsics:
-    if k.width <= width:
-        return k
-    s = width / k.width
-    h = max(1, round(k.height * s))
-    return Intrinsics(width, h, k.fx * s, k.fy * h / k.height, k.cx * s, k.cy * h / k.height, k.distortion)
+    return k if k.width <= width else k.scaled(width / k.width)
 
 
 class ViewCoverage:
