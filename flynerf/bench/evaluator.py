@@ -166,11 +166,13 @@ def main(argv: list[str]) -> int:
         raise SystemExit(f"flynerf bench evaluator: {path.parent}/model.json names no held-out scenes")
     sky, ground = card.get("open_sky_margin_deg"), card.get("far_ground_m")
     share = card.get("inner_share")  # None (not recorded, or mixed): the engine's default
+    profile = card.get("sky_profile") if sky is not None else None  # the sky profile is part of the open sky
     share = None if share == 0.5 else share
     if a.data is None:
         a.data = Path.home() / ".cache" / "flynerf" / ("evaluator-heldout" + (f"-o{sky:g}" if sky is not None else "")
                                                       + (f"-f{ground:g}" if sky is not None and ground is not None else "")
-                                                      + (f"-i{share:g}" if share is not None else ""))
+                                                      + (f"-i{share:g}" if share is not None else "")
+                                                      + (f"-k{profile}" if profile else ""))
     rows = [r for r in (load_rows(a.data) if a.data.is_dir() else []) if r["scene"] in test_scenes and not r.get("truth")]
     if not rows:
         print(f"no held-out renders in {a.data}: generating them (once)", file=sys.stderr)
@@ -184,6 +186,8 @@ def main(argv: list[str]) -> int:
             variants = [dataclasses.replace(v, open_sky_margin_deg=sky, far_ground_m=ground) for v in variants]
         if share is not None:
             variants = [dataclasses.replace(v, inner_share=share) for v in variants]
+        if profile:
+            variants = [dataclasses.replace(v, sky_profile=profile) for v in variants]
         generate(a.data, variants, progress=lambda m: print(m, file=sys.stderr, flush=True))
         rows = [r for r in load_rows(a.data) if r["scene"] in test_scenes and not r.get("truth")]
     y = np.array([r["label"] for r in rows])
