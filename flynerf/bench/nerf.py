@@ -1,13 +1,16 @@
 """``flynerf bench nerf``: train for a time budget, then evaluate on the held-out views.
 
-Prints one JSON line: held-out PSNR and SSIM (means), steps, training seconds, rendering
-speed, image size, the number of training and held-out views, the device.
+Prints one JSON line: held-out PSNR and SSIM (means), steps, training seconds and seconds a
+step, samples a training ray, rendering speed, image size, the number of training and held-out
+views, the device, and the process's peak resident memory (``peak_rss_mb``: loading, training
+and rendering together).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import resource
 import sys
 import time
 
@@ -47,7 +50,9 @@ def main(argv: list[str]) -> int:
     out = {**summary(views), "steps": info["steps"], "train_s": info["train_s"], "render_views_per_s": round(vps, 2),
            "width": w, "height": h, "n_train": len(ds.train_idx), "n_test": len(ds.test_idx), "device": a.device,
            "data": a.data, "format": ds.fmt, "grid_res": info["res"], "load_s": round(load_s, 1),
-           "rays_per_step": tr.cfg.rays_per_step, "mixed_precision": tr.amp, "backend": tr.model.field.backend}
+           "rays_per_step": tr.cfg.rays_per_step, "mixed_precision": tr.amp, "backend": tr.model.field.backend,
+           "s_per_step": info["s_per_step"], "samples_per_ray": info["samples_per_ray"],
+           "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)}
     if tr.device.type == "cuda":
         import torch
 

@@ -1,6 +1,10 @@
 """CPU kernels (numba) for the grid engine's hot loops: ray marching with occupancy,
 trilinear grid lookup and its gradient, and Adam over touched rows.
 
+One routine steps a ray through its samples (:func:`_next_sample`, its parameters one
+:class:`March`); the march, rendering and training's fused forward all go through it, and all
+stop a ray where :func:`_opaque` says.
+
 Each has a torch reference (:mod:`.sampler`, :mod:`.grid`, :mod:`.optim`) that runs on any
 device and that tests hold these to. Vertex layout, corner order and contraction are the
 same as there: row = (ix * R + iy) * R + iz, vertices spanning [-bound, bound].
@@ -8,10 +12,12 @@ same as there: row = (ix * R + iy) * R + iz, vertices spanning [-bound, bound].
 
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["march", "grid_forward", "grid_density", "grid_backward", "adam_rows", "render_rays",
+__all__ = ["March", "Rays", "Shading", "Slots", "march", "grid_forward", "grid_density", "grid_backward", "adam_rows", "render_rays",
            "train_forward", "train_backward", "grid_backward_slots"]
 
 
@@ -88,51 +94,119 @@ def _outer_start(o, r, t0, t1, near):
     return max(t1[r] if t1[r] > t0[r] else np.sqrt(o[r, 0] ** 2 + o[r, 1] ** 2 + o[r, 2] ** 2), near)
 
 
+March = namedtuple("March", "step occ cells bound contracted n_outer far sky near inv_ext coarse coarse_cells block")
+March.__doc__ = """How rays are sampled, one structure for every kernel that marches: the inner step (normalised
+units), the occupancy (flat, ``cells``^3 over ``[-bound, bound]``), ``contracted`` (0 for a bounded
+scene, else the inner scale, :func:`_grid_point`), the outer samples' number and far distance, the
+open sky (:func:`_above_sky`), the near distance, 1 / the box's extent per axis, and the occupancy
+max-pooled into ``block``^3-cell blocks (``coarse``, ``coarse_cells``^3) whose empty runs are jumped.
+Built by :func:`.sampler.march_params`."""
+
+Rays = namedtuple("Rays", "o d t0 t1 u")
+Rays.__doc__ = """Normalised rays (origins, unit directions), their box entry and exit, and where in its step each
+ray's inner samples lie (``u``: the training jitter, 0.5 for rendering)."""
+
+Shading = namedtuple("Shading", "res dens col n_sh shift")
+Shading.__doc__ = """The field a march reads: the vertex grid's side, its density and SH colour tables, the SH
+coefficients per channel and the density's shift before the softplus."""
+
+Slots = namedtuple("Slots", "xg sigma delta col trans dsp t")
+Slots.__doc__ = """What :func:`train_forward` keeps of each sample for :func:`train_backward` (ray ``r``'s in slots
+``r * cap ..``): grid point, density, segment length, colour, transmittance in front, the softplus
+slope and the distance along the ray (-1 beyond the box)."""
+
+
+@njit(cache=True, inline="always")
+def _ray_span(r, rays, mp):
+    """Ray ``r``'s inner sample count, where its outer samples start and its sample count in all."""
+    n_inner = 0
+    if rays.t1[r] > rays.t0[r]:
+        n_inner = int(np.ceil((rays.t1[r] - rays.t0[r]) / mp.step))
+    total = n_inner + (mp.n_outer if mp.contracted > 0.0 else 0)
+    return n_inner, _outer_start(rays.o, r, rays.t0, rays.t1, mp.near), total
+
+
+@njit(cache=True, inline="always")
+def _next_sample(r, k, n_inner, te, total, rays, mp):
+    """Ray ``r``'s first occupied sample after index ``k``: ``(k, t, segment, x, y, z)`` with its
+    grid point, or ``k == total`` when none is left. The one sample-stepping routine: the
+    march, rendering and training all step through it.
+
+    Inner samples lie at ``t0 + (k + u) step``. A run of them in an empty block (``coarse``) is
+    jumped, stopping one sample short of the block's far face and never past the last inner
+    sample: every jumped sample lies in that block and would have failed the occupancy test, so
+    the samples found are the same as stepping them all. Outer samples (contracted scenes)
+    are evenly spaced in disparity beyond the box, none in open sky."""
+    o, d, t0, t1 = rays.o, rays.d, rays.t0, rays.t1
+    bound, cells = mp.bound, mp.cells
+    while k + 1 < total:
+        k += 1
+        if k < n_inner:
+            t = t0[r] + (k + rays.u[r]) * mp.step
+            if t >= t1[r]:
+                k = n_inner - 1
+                continue
+            x, y, z = _grid_point(o, d, r, t, mp.inv_ext, mp.contracted)
+            ci, cj, ck = _occ_cell(x, cells, bound), _occ_cell(y, cells, bound), _occ_cell(z, cells, bound)
+            inv_b = 1.0 / mp.block  # (ci + 0.5) / block, floored: ci // block without three integer divisions
+            bi, bj, bk = int((ci + 0.5) * inv_b), int((cj + 0.5) * inv_b), int((ck + 0.5) * inv_b)
+            cc = mp.coarse_cells
+            if not mp.coarse[(bi * cc + bj) * cc + bk]:
+                a_in = _inner_scale(mp.contracted)
+                block_g = mp.block * 2.0 * bound / cells
+                t_out = 1e30
+                for g, dg, b in ((x, d[r, 0] * mp.inv_ext[0] * a_in, bi), (y, d[r, 1] * mp.inv_ext[1] * a_in, bj),
+                                 (z, d[r, 2] * mp.inv_ext[2] * a_in, bk)):
+                    if abs(dg) > 1e-12:
+                        t_out = min(t_out, ((b + (1.0 if dg > 0 else 0.0)) * block_g - bound - g) / dg)
+                k_next = min(int(np.floor((t + t_out - t0[r]) / mp.step - rays.u[r])) - 1, n_inner - 1)
+                if k_next > k:
+                    k = k_next
+                continue
+            if mp.occ[(ci * cells + cj) * cells + ck]:
+                return k, t, mp.step, x, y, z
+        else:
+            t, seg = _outer(te, k - n_inner, mp.n_outer, mp.far)
+            if _above_sky(o, d, r, t, mp.inv_ext, mp.sky):
+                continue
+            x, y, z = _grid_point(o, d, r, t, mp.inv_ext, mp.contracted)
+            if _occupied(x, y, z, mp.occ, cells, bound):
+                return k, t, seg, x, y, z
+    return total, 0.0, 0.0, 0.0, 0.0, 0.0
+
+
+@njit(cache=True, inline="always")
+def _opaque(trans, min_trans):
+    """Whether a ray stops: its transmittance down to ``min_trans``. The samples kept are those
+    with more than ``min_trans`` in front of them, as the torch path's keeps them
+    (``trans > min_transmittance``), in training and in rendering alike."""
+    return trans <= min_trans
+
+
 @njit(cache=True)
-def _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sky, near, inv_ext,
-               p, rid, ts, deltas, xg, write):
+def _march_ray(r, rays, mp, p, rid, ts, deltas, xg, write):
     """Visit ray ``r``'s occupied samples, writing them from index ``p`` when ``write``;
     returns the index after the last one (so a first pass counts, a second fills)."""
-    if t1[r] > t0[r]:
-        k = 0
-        while True:
-            t = t0[r] + (k + u[r]) * step
-            if t >= t1[r]:
-                break
-            x, y, z = _grid_point(o, d, r, t, inv_ext, contracted)
-            if _occupied(x, y, z, occ, cells, bound):
-                if write:
-                    rid[p], ts[p], deltas[p] = r, t, step
-                    xg[p, 0], xg[p, 1], xg[p, 2] = x, y, z
-                p += 1
-            k += 1
-    if contracted > 0.0:
-        te = _outer_start(o, r, t0, t1, near)
-        for m in range(n_outer):
-            t, seg = _outer(te, m, n_outer, far)
-            if _above_sky(o, d, r, t, inv_ext, sky):
-                continue
-            x, y, z = _grid_point(o, d, r, t, inv_ext, contracted)
-            if _occupied(x, y, z, occ, cells, bound):
-                if write:
-                    rid[p], ts[p], deltas[p] = r, t, seg
-                    xg[p, 0], xg[p, 1], xg[p, 2] = x, y, z
-                p += 1
-    return p
+    n_inner, te, total = _ray_span(r, rays, mp)
+    k = -1
+    while True:
+        k, t, seg, x, y, z = _next_sample(r, k, n_inner, te, total, rays, mp)
+        if k >= total:
+            return p
+        if write:
+            rid[p], ts[p], deltas[p] = r, t, seg
+            xg[p, 0], xg[p, 1], xg[p, 2] = x, y, z
+        p += 1
 
 
 @njit(cache=True, parallel=True)
-def march(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sky, near, inv_ext):
-    """Occupied samples along each ray: (ray_id, t, delta, xg) flat, grouped by ray.
-
-    Points are normalised ``o + t d``; grid coordinates are them times ``inv_ext`` per axis,
-    contracted when ``contracted`` > 0 (the inner scale, see :func:`_grid_point`)."""
-    n = o.shape[0]
+def march(rays, mp):
+    """Occupied samples along each ray: (ray_id, t, delta, xg) flat, grouped by ray."""
+    n = rays.o.shape[0]
     counts = np.zeros(n, np.int64)
     no_i, no_f, no_x = np.empty(0, np.int64), np.empty(0, np.float32), np.empty((0, 3), np.float32)
     for r in prange(n):
-        counts[r] = _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sky, near,
-                               inv_ext, 0, no_i, no_f, no_f, no_x, False)
+        counts[r] = _march_ray(r, rays, mp, 0, no_i, no_f, no_f, no_x, False)
     offsets = np.zeros(n + 1, np.int64)
     for r in range(n):
         offsets[r + 1] = offsets[r] + counts[r]
@@ -142,8 +216,7 @@ def march(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sk
     deltas = np.empty(total, np.float32)
     xg = np.empty((total, 3), np.float32)
     for r in prange(n):
-        _march_ray(r, o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sky, near, inv_ext,
-                   offsets[r], rid, ts, deltas, xg, True)
+        _march_ray(r, rays, mp, offsets[r], rid, ts, deltas, xg, True)
     return rid, ts, deltas, xg
 
 
@@ -345,70 +418,32 @@ def _softplus(v):
 
 
 @njit(cache=True, parallel=True)
-def render_rays(o, d, t0, t1, step, occ, cells, bound, contracted, n_outer, far, sky, near, inv_ext,
-                res, dens, col, basis, n_sh, shift, min_trans, out_rgb, out_depth, out_acc,
-                coarse, coarse_cells, block):
-    """Inference: march, shade and composite each ray in one pass, stopping once the ray is
-    opaque (transmittance < ``min_trans``). Same samples and formulas as training; inside the
-    box of interest, runs of samples in empty ``block``^3-cell blocks (``coarse``) are jumped."""
-    n = o.shape[0]
-    cell_g = 2.0 * bound / cells
-    block_g = cell_g * block
-    a_in = _inner_scale(contracted)
+def render_rays(rays, mp, sh, basis, min_trans, out_rgb, out_depth, out_acc):
+    """Inference: march, shade and composite each ray in one pass (:func:`_next_sample`),
+    stopping once it is opaque (:func:`_opaque`); the same samples and formulas as training."""
+    n = rays.o.shape[0]
     for r in prange(n):
         trans = 1.0
         rgb = np.zeros(3)
         tmp = np.zeros(3)
         depth = 0.0
-        n_inner = 0
-        if t1[r] > t0[r]:
-            n_inner = int(np.ceil((t1[r] - t0[r]) / step))
-        te = _outer_start(o, r, t0, t1, near)
-        total = n_inner + (n_outer if contracted > 0.0 else 0)
-        dgx, dgy, dgz = d[r, 0] * inv_ext[0] * a_in, d[r, 1] * inv_ext[1] * a_in, d[r, 2] * inv_ext[2] * a_in
+        n_inner, te, total = _ray_span(r, rays, mp)
         k = -1
-        while k + 1 < total:
-            k += 1
-            if k < n_inner:
-                t = t0[r] + (k + 0.5) * step
-                if t >= t1[r]:
-                    k = n_inner - 1
-                    continue
-                seg = step
-                gx, gy, gz = _grid_point(o, d, r, t, inv_ext, contracted)  # inside the box: the inner scale
-                bi = min(max(int(np.floor((gx + bound) / block_g)), 0), coarse_cells - 1)
-                bj = min(max(int(np.floor((gy + bound) / block_g)), 0), coarse_cells - 1)
-                bk = min(max(int(np.floor((gz + bound) / block_g)), 0), coarse_cells - 1)
-                if not coarse[(bi * coarse_cells + bj) * coarse_cells + bk]:
-                    # jump to where the ray leaves this empty block
-                    t_out = 1e30
-                    for g, dg in ((gx, dgx), (gy, dgy), (gz, dgz)):
-                        if abs(dg) > 1e-12:
-                            i = np.floor((g + bound) / block_g)
-                            face = (i + (1.0 if dg > 0 else 0.0)) * block_g - bound
-                            t_out = min(t_out, (face - g) / dg)
-                    k_next = int(np.floor((t + t_out - t0[r]) / step - 0.5))
-                    if k_next > k:
-                        k = k_next
-                    continue
-            else:
-                t, seg = _outer(te, k - n_inner, n_outer, far)
-                if _above_sky(o, d, r, t, inv_ext, sky):
-                    continue
-            x, y, z = _grid_point(o, d, r, t, inv_ext, contracted)
-            if not _occupied(x, y, z, occ, cells, bound):
-                continue
-            sigma = _softplus(_density_at(x, y, z, res, bound, dens) + shift)
+        while True:
+            k, t, seg, x, y, z = _next_sample(r, k, n_inner, te, total, rays, mp)
+            if k >= total:
+                break
+            sigma = _softplus(_density_at(x, y, z, sh.res, mp.bound, sh.dens) + sh.shift)
             alpha = 1.0 - np.exp(-sigma * seg)
             if alpha <= 0.0:
                 continue
             w = trans * alpha
-            _shade_sample(x, y, z, res, bound, col, basis[r], n_sh, tmp)
+            _shade_sample(x, y, z, sh.res, mp.bound, sh.col, basis[r], sh.n_sh, tmp)
             for c in range(3):
                 rgb[c] += w * tmp[c]
             depth += w * t
             trans *= 1.0 - alpha
-            if trans < min_trans:
+            if _opaque(trans, min_trans):
                 break
         for c in range(3):
             out_rgb[r, c] = rgb[c]
@@ -420,75 +455,34 @@ def render_rays(o, d, t0, t1, step, occ, cells, bound, contracted, n_outer, far,
 
 
 @njit(cache=True, parallel=True)
-def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer, far, sky, near, inv_ext,
-                  res, dens, col, basis, n_sh, shift, min_trans, cap,
-                  out_rgb, out_acc, out_depth, out_dist, counts, s_xg, s_sigma, s_delta, s_col, s_trans, s_dsp, s_t,
-                  coarse, coarse_cells, block):
+def train_forward(rays, mp, sh, basis, min_trans, cap, out_rgb, out_acc, out_depth, out_dist, counts, slots):
     """The training forward of :meth:`NerfModel.forward` fused per ray: the same jittered
-    samples (``march``), the same stop once transmittance falls to ``min_trans`` (the samples
-    the density-only pass would drop), foreground colour, opacity and depth.
+    samples (:func:`_next_sample`), the same stop (:func:`_opaque`, the samples the
+    density-only pass would drop), foreground colour, opacity and depth.
 
-    Ray ``r``'s samples are kept for the backward in slots ``r * cap ..`` (``counts[r]`` of
-    them): grid point, density, segment length, colour, transmittance in front, the
-    softplus slope d sigma / d raw, and the distance along the ray (-1 outside the box).
-    ``out_dist``: each ray's distortion over its samples inside the box (see
-    :func:`.volume.distortion`).
-
-    Inside the box, a run of samples in an empty ``block``^3-cell block (``coarse``, the
-    occupancy max-pooled) is jumped, stopping one sample short of the block's far face: every
-    jumped sample lies in that block, so each would have failed the occupancy test — the
-    samples kept, and so every output, are the same as marching them all."""
-    n = o.shape[0]
-    block_g = block * 2.0 * bound / cells
-    a_in = _inner_scale(contracted)
+    Ray ``r``'s samples are kept for the backward in ``slots`` ``r * cap ..`` (``counts[r]`` of
+    them, :class:`Slots`). ``out_dist``: each ray's distortion over its samples inside the box
+    (see :func:`.volume.distortion`)."""
+    # (unpacked here: numba 0.68 loses a prange body's writes to an array reached through a tuple)
+    s_xg, s_sigma, s_delta, s_col, s_trans, s_dsp, s_t = slots
+    n = rays.o.shape[0]
     for r in prange(n):
         base = r * cap
         m = 0
         trans = 1.0
         cr, cg, cb, depth = 0.0, 0.0, 0.0, 0.0
         dist, w_lt, s_lt = 0.0, 0.0, 0.0  # distortion and the inner weights' running sums
-        n_inner = 0
-        if t1[r] > t0[r]:
-            n_inner = int(np.ceil((t1[r] - t0[r]) / step))
-        te = _outer_start(o, r, t0, t1, near)
-        total = n_inner + (n_outer if contracted > 0.0 else 0)
+        n_inner, te, total = _ray_span(r, rays, mp)
         tmp = np.zeros(3)
-        dgx, dgy, dgz = d[r, 0] * inv_ext[0] * a_in, d[r, 1] * inv_ext[1] * a_in, d[r, 2] * inv_ext[2] * a_in
         k = -1
-        while k + 1 < total:
-            k += 1
-            if k < n_inner:
-                t = t0[r] + (k + u[r]) * step
-                if t >= t1[r]:
-                    continue
-                seg = step
-                x, y, z = _grid_point(o, d, r, t, inv_ext, contracted)  # the box is inside |x| <= 1
-                ci, cj, ck = _occ_cell(x, cells, bound), _occ_cell(y, cells, bound), _occ_cell(z, cells, bound)
-                bi, bj, bk = ci // block, cj // block, ck // block
-                if not coarse[(bi * coarse_cells + bj) * coarse_cells + bk]:
-                    t_out = 1e30
-                    for g, dg, b in ((x, dgx, bi), (y, dgy, bj), (z, dgz, bk)):
-                        if abs(dg) > 1e-12:
-                            t_out = min(t_out, ((b + (1.0 if dg > 0 else 0.0)) * block_g - bound - g) / dg)
-                    k_next = min(int(np.floor((t + t_out - t0[r]) / step - u[r])) - 1, n_inner - 1)
-                    if k_next > k:
-                        k = k_next
-                    continue
-                if not occ[(ci * cells + cj) * cells + ck]:
-                    continue
-            else:
-                t, seg = _outer(te, k - n_inner, n_outer, far)
-                if _above_sky(o, d, r, t, inv_ext, sky):
-                    continue
-                x, y, z = _grid_point(o, d, r, t, inv_ext, contracted)
-                if not _occupied(x, y, z, occ, cells, bound):
-                    continue
-            if m == cap:  # cannot happen (cap >= the ray's sample count), kept as a bound
+        while True:
+            k, t, seg, x, y, z = _next_sample(r, k, n_inner, te, total, rays, mp)
+            if k >= total or m == cap:  # (m == cap cannot happen: cap >= the ray's sample count; kept as a bound)
                 break
-            raw = _density_at(x, y, z, res, bound, dens) + shift
+            raw = _density_at(x, y, z, sh.res, mp.bound, sh.dens) + sh.shift
             sigma = _softplus(raw)
             alpha = 1.0 - np.exp(-sigma * seg)
-            _shade_sample(x, y, z, res, bound, col, basis[r], n_sh, tmp)
+            _shade_sample(x, y, z, sh.res, mp.bound, sh.col, basis[r], sh.n_sh, tmp)
             w = trans * alpha
             p = base + m
             s_xg[p, 0], s_xg[p, 1], s_xg[p, 2] = x, y, z
@@ -506,7 +500,7 @@ def train_forward(o, d, t0, t1, u, step, occ, cells, bound, contracted, n_outer,
             cb += w * tmp[2]
             depth += w * t
             trans *= 1.0 - alpha
-            if trans <= min_trans:
+            if _opaque(trans, min_trans):
                 break
         counts[r] = m
         out_rgb[r, 0], out_rgb[r, 1], out_rgb[r, 2] = cr, cg, cb
@@ -524,14 +518,14 @@ def _dist_dw(t, w, delta, w_lt, s_lt, w_tot, s_tot):
 
 
 @njit(cache=True, parallel=True)
-def train_backward(counts, cap, g_rgb, g_acc, g_dist, out_rgb, out_acc, basis, n_sh,
-                   s_sigma, s_delta, s_col, s_trans, s_dsp, s_t, g_raw_d, g_raw_c):
+def train_backward(counts, cap, g_rgb, g_acc, g_dist, out_rgb, out_acc, basis, n_sh, slots, g_raw_d, g_raw_c):
     """Per-sample gradients of the raw density and SH coefficients from the per-ray ones.
 
     With tau_i = sigma_i delta_i, w_i = T_i alpha_i, C = sum_i w_i c_i and acc = 1 - T_end:
     dw_i/dtau_i = T_{i+1}, dw_j/dtau_i = -w_j for j > i; so dC/dtau_i = T_{i+1} c_i - (C - C_{<=i}),
     dacc/dtau_i = T_end, dC/dc_i = w_i; and for the distortion D, whose dD/dw_i = g_i =
     2 sum_j w_j |t_i - t_j| + 2 w_i delta_i / 3 (inner samples), dD/dtau_i = g_i T_{i+1} - sum_{j>i} g_j w_j."""
+    _, s_sigma, s_delta, s_col, s_trans, s_dsp, s_t = slots
     n = counts.shape[0]
     for r in prange(n):
         base = r * cap

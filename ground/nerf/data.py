@@ -324,7 +324,10 @@ def load_dataset(path: str | Path, downscale: float = 1.0, max_size: int | None 
     if len(sizes) != 1:
         raise DatasetError(f"{root}: images of different sizes {sizes} are not supported")
     check_memory(root, len(checked), *sizes[0])
-    images = [_load_image(fr.image, fr.size, bg, fr.where) for fr in checked]
+    w, h = sizes[0]
+    images = np.empty((len(checked), h, w, 3), np.float32)  # filled in place: no second copy of the capture
+    for i, fr in enumerate(checked):
+        images[i] = _load_image(fr.image, fr.size, bg, fr.where)
     masks = None
     if any(fr.mask is not None for fr in checked):
         masks = np.stack([np.ones(fr.size[::-1], bool) if fr.mask is None
@@ -349,6 +352,6 @@ def load_dataset(path: str | Path, downscale: float = 1.0, max_size: int | None 
     load_args = {"downscale": downscale, "max_size": max_size, "holdout_every": holdout_every,
                  "background": None if background is None else list(background), "max_test": max_test}
     poses = np.stack([fr.cam2world for fr in checked])
-    return NerfDataset(np.stack(images), poses, intr, train_idx, test_idx, bg, fmt, root,
+    return NerfDataset(images, poses, intr, train_idx, test_idx, bg, fmt, root,
                        scene_box, bool(top.get("aabb_scale", 1) > 1) if fmt == "instant-ngp" else False, names,
                        {"applied_transform": top.get("applied_transform")}, load_args, masks)

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from .field import FieldConfig, GridField, contract
-from .sampler import OccupancyGrid, SamplerConfig, ray_box, sample_rays, step_size
+from .sampler import OccupancyGrid, SamplerConfig, march_params, ray_box, sample_rays, step_size
 from .sampler import far_ground as far_ground_rays
 from .sh import sh_basis
 from .volume import composite, composite_transmittance, distortion
@@ -269,6 +269,18 @@ class NerfModel(torch.nn.Module):
             self._coarse_src = occ
         return self._coarse
 
+    def march_params(self):
+        """The numba kernels' march (:func:`.sampler.march_params`), empty blocks jumped."""
+        return march_params(self.norm, self.occupancy, self.field.res, self.cfg.sampler, self._coarse_occupancy())
+
+    def shading(self, density: torch.Tensor, colour: torch.Tensor):
+        """The numba kernels' view of the field's tables (:class:`._kernels.Shading`)."""
+        from . import _kernels
+
+        f = self.field
+        return _kernels.Shading(int(f.res), density.detach().numpy(), colour.detach().numpy(), int(f.n_sh),
+                                float(f.cfg.density_shift))
+
     @torch.no_grad()
     def render_fast(self, o_world: torch.Tensor, d_world: torch.Tensor) -> RenderResult:
         """Inference on the numba backend: one fused pass per ray with early termination
@@ -276,17 +288,15 @@ class NerfModel(torch.nn.Module):
         from . import _kernels
         o = self.norm.to_norm(o_world).contiguous()
         d = d_world.contiguous()
-        f, occ, sc = self.field, self.occupancy, self.cfg.sampler
+        f, sc = self.field, self.cfg.sampler
         t0, t1 = ray_box(o, d, self.norm.extent)
         t0 = t0.clamp(min=sc.near)
         n = len(o)
         rgb, depth, acc = np.zeros((n, 3), np.float32), np.zeros(n, np.float32), np.zeros(n, np.float32)
         basis = sh_basis(d, f.cfg.sh_degree).contiguous().numpy()
-        _kernels.render_rays(o.numpy(), d.numpy(), t0.numpy(), t1.numpy(), self.step_size(), occ.occ.view(-1).numpy(),
-                             occ.res - 1, occ.bound, self.norm.kernel_contraction, sc.n_outer, sc.far, sc.sky(self.norm), sc.near,
-                             1.0 / np.asarray(self.norm.extent, np.float64), f.res, f.density.detach().numpy(),
-                             f.colour.detach().numpy(), basis, f.n_sh, f.cfg.density_shift, sc.render_min_transmittance,
-                             rgb, depth, acc, *self._coarse_occupancy())
+        rays = _kernels.Rays(o.numpy(), d.numpy(), t0.numpy(), t1.numpy(), np.full(n, 0.5, np.float32))
+        _kernels.render_rays(rays, self.march_params(), self.shading(f.density, f.colour), basis,
+                             sc.render_min_transmittance, rgb, depth, acc)
         rgb_t, acc_t = torch.from_numpy(rgb), torch.from_numpy(acc)
         rgb_t = rgb_t + (1 - acc_t)[:, None] * self.background(o, d)
         return RenderResult(rgb_t, torch.from_numpy(depth) * self.norm.half_size, acc_t, -1)
@@ -371,7 +381,7 @@ class _FusedRender(torch.autograd.Function):
     @staticmethod
     def forward(ctx, o, d, u, density, colour, model):
         from . import _kernels
-        f, occ, sc, norm = model.field, model.occupancy, model.cfg.sampler, model.norm
+        f, sc, norm = model.field, model.cfg.sampler, model.norm
         o, d = o.contiguous(), d.contiguous()
         t0, t1 = ray_box(o, d, norm.extent)
         t0 = t0.clamp(min=sc.near)
@@ -382,17 +392,15 @@ class _FusedRender(torch.autograd.Function):
         basis = sh_basis(d, f.cfg.sh_degree).contiguous().numpy()
         rgb, acc, depth = np.empty((n, 3), np.float32), np.empty(n, np.float32), np.empty(n, np.float32)
         counts = np.empty(n, np.int64)
-        slots = n * cap
-        xg, sigma, delta = np.empty((slots, 3), np.float32), np.empty(slots, np.float32), np.empty(slots, np.float32)
-        col, trans, dsp = np.empty((slots, 3), np.float32), np.empty(slots, np.float32), np.empty(slots, np.float32)
-        ts, dist = np.empty(slots, np.float32), np.empty(n, np.float32)
-        _kernels.train_forward(o.numpy(), d.numpy(), t0.numpy(), t1.numpy(), u.contiguous().numpy(), step,
-                               occ.occ.view(-1).numpy(), occ.res - 1, occ.bound, norm.kernel_contraction, sc.n_outer, sc.far,
-                               sc.sky(norm), sc.near, 1.0 / np.asarray(norm.extent, np.float64), f.res, density.detach().numpy(),
-                               colour.detach().numpy(), basis, f.n_sh, f.cfg.density_shift, sc.min_transmittance, cap,
-                               rgb, acc, depth, dist, counts, xg, sigma, delta, col, trans, dsp, ts,
-                               *model._coarse_occupancy())
-        ctx.saved = (counts, cap, rgb, acc, basis, xg, sigma, delta, col, trans, dsp, ts)
+        k = n * cap
+        slots = _kernels.Slots(np.empty((k, 3), np.float32), np.empty(k, np.float32), np.empty(k, np.float32),
+                               np.empty((k, 3), np.float32), np.empty(k, np.float32), np.empty(k, np.float32),
+                               np.empty(k, np.float32))
+        dist = np.empty(n, np.float32)
+        _kernels.train_forward(_kernels.Rays(o.numpy(), d.numpy(), t0.numpy(), t1.numpy(), u.contiguous().numpy()),
+                               model.march_params(), model.shading(density, colour), basis, sc.min_transmittance, cap,
+                               rgb, acc, depth, dist, counts, slots)
+        ctx.saved = (counts, cap, rgb, acc, basis, slots)
         ctx.field = f
         return (torch.from_numpy(rgb), torch.from_numpy(acc), torch.from_numpy(depth), torch.from_numpy(dist),
                 int(counts.sum()))
@@ -403,18 +411,17 @@ class _FusedRender(torch.autograd.Function):
 
         from . import _kernels
 
-        counts, cap, rgb, acc, basis, xg, sigma, delta, col, trans, dsp, ts = ctx.saved
+        counts, cap, rgb, acc, basis, slots = ctx.saved
         f = ctx.field
-        slots = len(sigma)
-        g_d = np.empty(slots, np.float32)  # only each ray's first counts[r] slots are written and read
-        g_c = np.empty((slots, 3 * f.n_sh), np.float32)
+        n_slots = len(slots.sigma)
+        g_d = np.empty(n_slots, np.float32)  # only each ray's first counts[r] slots are written and read
+        g_c = np.empty((n_slots, 3 * f.n_sh), np.float32)
         g_rgb = np.zeros((len(rgb), 3), np.float32) if g_rgb is None else g_rgb.contiguous().numpy()
         g_acc = np.zeros(len(acc), np.float32) if g_acc is None else g_acc.contiguous().numpy()
         g_dist = np.zeros(len(acc), np.float32) if g_dist is None else g_dist.contiguous().numpy()
-        _kernels.train_backward(counts, cap, g_rgb, g_acc, g_dist, rgb, acc, basis, f.n_sh, sigma, delta, col, trans,
-                                dsp, ts, g_d, g_c)
+        _kernels.train_backward(counts, cap, g_rgb, g_acc, g_dist, rgb, acc, basis, f.n_sh, slots, g_d, g_c)
         sink = f.ensure_grad_sink()
-        _kernels.grid_backward_slots(xg, counts, cap, f.res, f.bound, g_d, g_c, sink.density, sink.colour, sink.flag,
+        _kernels.grid_backward_slots(slots.xg, counts, cap, f.res, f.bound, g_d, g_c, sink.density, sink.colour, sink.flag,
                                      numba.get_num_threads())
         ctx.saved = None
         return None, None, None, None, None, None

@@ -21,7 +21,7 @@ import torch.nn.functional as F
 
 # The numba kernels (:mod:`._kernels`, compiled on first use) are imported where the CPU backend runs.
 
-__all__ = ["SamplerConfig", "Samples", "OccupancyGrid", "sample_rays", "ray_box", "far_ground", "step_size"]
+__all__ = ["SamplerConfig", "Samples", "OccupancyGrid", "sample_rays", "ray_box", "far_ground", "step_size", "march_params"]
 
 
 @dataclass(frozen=True)
@@ -201,6 +201,20 @@ def step_size(norm, res: int, cfg: SamplerConfig) -> float:
     return cfg.step_ratio * min(norm.extent) / cells_per_unit
 
 
+def march_params(norm, occ: OccupancyGrid, res: int, cfg: SamplerConfig, coarse=None):
+    """The numba kernels' :class:`._kernels.March` for a scene: its step, occupancy, contraction,
+    outer samples and open sky; ``coarse`` (flat occupancy of blocks, their number per side, the
+    block's side in cells) lets the march jump empty blocks, none without it."""
+    from . import _kernels
+
+    cells = occ.res - 1
+    flat, coarse_cells, block = coarse if coarse is not None else (np.ones(1, bool), 1, cells)
+    return _kernels.March(float(step_size(norm, res, cfg)), occ.occ.view(-1).numpy(), int(cells), float(occ.bound),
+                          float(norm.kernel_contraction), int(cfg.n_outer), float(cfg.far),
+                          np.asarray(cfg.sky(norm), np.float64), float(cfg.near),
+                          1.0 / np.asarray(norm.extent, np.float64), flat, int(coarse_cells), int(block))
+
+
 @torch.no_grad()
 def sample_rays(o: torch.Tensor, d: torch.Tensor, norm, occ: OccupancyGrid, res: int,
                 cfg: SamplerConfig, jitter: torch.Generator | None, backend: str = "torch") -> Samples:
@@ -217,10 +231,8 @@ def sample_rays(o: torch.Tensor, d: torch.Tensor, norm, occ: OccupancyGrid, res:
     if backend == "numba":
         from . import _kernels
 
-        ext = np.asarray(norm.extent, np.float64)
-        out = _kernels.march(o.contiguous().numpy(), d.contiguous().numpy(), t0.numpy(), t1.numpy(), u.numpy(),
-                             step, occ.occ.view(-1).numpy(), occ.res - 1, occ.bound, norm.kernel_contraction, cfg.n_outer,
-                             cfg.far, cfg.sky(norm), cfg.near, 1.0 / ext)
+        rays = _kernels.Rays(o.contiguous().numpy(), d.contiguous().numpy(), t0.numpy(), t1.numpy(), u.numpy())
+        out = _kernels.march(rays, march_params(norm, occ, res, cfg))
         return Samples(*(torch.from_numpy(a) for a in out))
     counts = ((t1 - t0) / step).ceil().clamp(min=0).long()
     rid = torch.repeat_interleave(torch.arange(n, device=dev), counts)

@@ -27,8 +27,8 @@ from .data import NerfDataset
 from .field import FieldConfig
 from .model import ModelConfig, NerfModel, SceneNorm
 from .optim import GridAdam
-from .rays import contrast_edges, image_rays, subpixel_rays
 from .sampler import SamplerConfig
+from .trainrays import TrainingRays
 
 __all__ = ["TrainConfig", "Trainer", "apply_preset", "resolve_device", "rays_per_step_for", "recipe", "RECIPE_SKIP", "upright_z_up", "scene_norm_for", "save_run", "load_run", "resume", "warm_start"]
 
@@ -276,43 +276,9 @@ class Trainer:
             self._carve()
 
     def _rays(self) -> None:
-        os_, ds_, rgbs, ids = [], [], [], []
-        masks = self.ds.masks  # masked-out pixels (nerfstudio mask_path) are not trained on
-        keep = [None if masks is None else masks[i].reshape(-1) for i in self.ds.train_idx]
-        for j, i in enumerate(self.ds.train_idx):
-            o, d = image_rays(self.ds.cam2world[i], self.ds.intrinsics[i])
-            rgb = self.ds.images[i].reshape(-1, 3)
-            if keep[j] is not None:
-                o, d, rgb = o[keep[j]], d[keep[j]], rgb[keep[j]]
-            os_.append(o)
-            ds_.append(d)
-            rgbs.append(rgb)
-            ids.append(np.full(len(o), j, np.int64))
-        if sum(len(o) for o in os_) == 0:
-            raise ValueError(f"{self.ds.root}: every training pixel is masked out")
-        dev = self.device
-        self.sub_slot, self.sub_d = None, None
-        if self.model.cfg.antialias:  # each high-contrast pixel's sub-pixel rays
-            n_sub = self.model.cfg.antialias_rays
-            slots, subs, base = [], [], 0
-            for j, i in enumerate(self.ds.train_idx):
-                k = self.ds.intrinsics[i]
-                edge = contrast_edges(self.ds.images[i], self.model.cfg.antialias_contrast).reshape(-1)
-                kept = np.arange(edge.size) if keep[j] is None else np.flatnonzero(keep[j])  # ray -> its pixel
-                on_edge = edge[kept]
-                pix = kept[on_edge]
-                slot = np.full(len(kept), -1, np.int64)
-                slot[on_edge] = base + np.arange(len(pix))
-                base += len(pix)
-                slots.append(slot)
-                subs.append(subpixel_rays(self.ds.cam2world[i], k, pix, n_sub)[1].reshape(-1, n_sub, 3))
-            self.sub_slot = torch.from_numpy(np.concatenate(slots)).to(dev)
-            self.sub_d = torch.from_numpy(np.concatenate(subs)).to(dev)
-            self.log(f"anti-aliasing {base} of {len(self.sub_slot)} training pixels ({base / max(len(self.sub_slot), 1):.0%})")
-        self.rays_o = torch.from_numpy(np.concatenate(os_)).to(dev)
-        self.rays_d = torch.from_numpy(np.concatenate(ds_)).to(dev)
-        self.rays_rgb = torch.from_numpy(np.concatenate(rgbs).astype(np.float32)).to(dev)
-        self.rays_img = torch.from_numpy(np.concatenate(ids)).to(dev)
+        mc = self.model.cfg
+        self.rays = TrainingRays(self.ds, self.device, (mc.antialias_rays, mc.antialias_contrast) if mc.antialias else None,
+                                 self.log)
 
     def _make_optim(self) -> None:
         m = self.model
@@ -388,21 +354,22 @@ class Trainer:
         m = self.model
         m.train()
         # drawn on the CPU from the seeded generator on every device, then moved
-        idx = torch.randint(0, len(self.rays_o), (self.cfg.rays_per_step,), generator=self.gen,
+        rays = self.rays
+        idx = torch.randint(0, len(rays), (self.cfg.rays_per_step,), generator=self.gen,
                             device=self.gen.device).to(self.device)
         n_edge = 0
-        if self.sub_slot is not None:
+        if rays.sub_slot is not None:
             # the anti-aliased pixels go last; after every pixel's ray come their sub-pixel rays
-            slot = self.sub_slot[idx]
+            slot = rays.sub_slot[idx]
             edge = slot >= 0
             idx = torch.cat([idx[~edge], idx[edge]])
-            n_edge, k = int(edge.sum()), self.sub_d.shape[1]
-            e_idx = idx[len(idx) - n_edge:]
-        o, d, img = self.rays_o[idx], self.rays_d[idx], self.rays_img[idx]
+            n_edge, k = int(edge.sum()), rays.sub_d.shape[1]
+        o, d, target, img = rays.gather(idx)
         if n_edge:
-            o = torch.cat([o, self.rays_o[e_idx].repeat_interleave(k, 0)])
-            d = torch.cat([d, self.sub_d[slot[edge]].reshape(-1, 3)])
-            img = torch.cat([img, self.rays_img[e_idx].repeat_interleave(k)])
+            e = len(idx) - n_edge
+            o = torch.cat([o, o[e:].repeat_interleave(k, 0)])
+            d = torch.cat([d, rays.sub_d[slot[edge]].reshape(-1, 3)])
+            img = torch.cat([img, img[e:].repeat_interleave(k)])
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.amp):
             out = m(o, d, img, jitter=self.gen)
         rgb = out.rgb.float()
@@ -410,7 +377,7 @@ class Trainer:
             n = len(idx)
             sub = rgb[n:].view(n_edge, k, 3)
             rgb = torch.cat([rgb[: n - n_edge], (rgb[n - n_edge : n] + sub.sum(1)) / (k + 1)])
-        loss = torch.mean((rgb - self.rays_rgb[idx]) ** 2)
+        loss = torch.mean((rgb - target) ** 2)
         total = loss
         if (self.cfg.distortion or 0.0) > 0 and out.distortion is not None:
             total = total + self.cfg.distortion * out.distortion.mean()
@@ -451,6 +418,7 @@ class Trainer:
         last_ckpt = time.perf_counter()
         bar = _Progress(progress)
         ema = None
+        samples, run_steps, step_s = 0, 0, time.perf_counter()
         while True:
             now = time.perf_counter()
             self.elapsed_s = now - t_start
@@ -461,6 +429,8 @@ class Trainer:
                 self.level += 1
                 self.upsample(sched[self.level])
             loss, n_samples = self.train_step(frac)
+            samples += n_samples
+            run_steps += 1
             ema = loss if ema is None else 0.9 * ema + 0.1 * loss
             if bar.due():
                 rps = self.cfg.rays_per_step * self.step / max(self.elapsed_s, 1e-9)
@@ -472,7 +442,10 @@ class Trainer:
         bar.done()
         if checkpoint_dir is not None:
             save_run(checkpoint_dir, self)
-        return {"steps": self.step, "train_s": round(self.elapsed_s, 2), "res": self.model.field.res}
+        step_s = time.perf_counter() - step_s
+        return {"steps": self.step, "train_s": round(self.elapsed_s, 2), "res": self.model.field.res,
+                "samples_per_ray": round(samples / max(run_steps * self.cfg.rays_per_step, 1), 1),
+                "s_per_step": round(step_s / run_steps, 4) if run_steps else None}
 
 
 class _Progress:

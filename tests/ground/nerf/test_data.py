@@ -42,6 +42,38 @@ def test_nerfstudio_per_frame_intrinsics_distortion_and_downscale(tmp_path):
     assert half.hw == (3, 4) and (k.width, k.height, k.fx, k.cx) == (4, 3, 5.0, 2.0)
 
 
+def test_training_rays_drawn_are_each_pixels_own_ray_and_colour(tmp_path):
+    """The rays a training step draws, made from the pose and one direction table per camera,
+    are the ones :func:`image_rays` gives each pixel (distortion and per-frame intrinsics too),
+    with that pixel's colour; and they hold nothing per pixel beyond the images."""
+    import torch
+
+    from flynerf.ground.nerf.rays import image_rays
+    from flynerf.ground.nerf.trainrays import TrainingRays
+
+    rng = np.random.default_rng(0)
+    frames = []
+    for i in range(4):
+        (tmp_path / "images").mkdir(exist_ok=True)
+        Image.fromarray(rng.integers(0, 255, (6, 8, 3), dtype=np.uint8)).save(tmp_path / "images" / f"f{i}.png")
+        pose = np.array(POSE, float)
+        q = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        pose[:3, :3] = q * np.array([1, 1, np.sign(np.linalg.det(q))])  # a rotation
+        pose[:3, 3] += rng.normal(size=3)
+        frames.append({"file_path": f"images/f{i}.png", "transform_matrix": pose.tolist(), "fl_x": 10.0 + i % 2,
+                       "fl_y": 11.0, "cx": 4.0, "cy": 3.0, "w": 8, "h": 6, "k1": 0.1 * (i % 2), "p1": 0.01 * i})
+    (tmp_path / "transforms.json").write_text(json.dumps({"camera_model": "OPENCV", "frames": frames}))
+    ds = load_dataset(tmp_path, holdout_every=0)
+    rays = TrainingRays(ds, torch.device("cpu"))
+    assert len(rays) == 4 * 48 and rays.kept is None and rays.images.data_ptr() == ds.images.ctypes.data  # a view
+    o, d, rgb, img = rays.gather(torch.arange(len(rays)))
+    want = [image_rays(ds.cam2world[i], ds.intrinsics[i]) for i in ds.train_idx]
+    assert torch.allclose(o, torch.from_numpy(np.concatenate([w[0] for w in want])), atol=1e-6)
+    assert torch.allclose(d, torch.from_numpy(np.concatenate([w[1] for w in want])), atol=1e-6)
+    assert torch.equal(rgb, torch.from_numpy(ds.images[ds.train_idx].reshape(-1, 3)))
+    assert torch.equal(img, torch.arange(4).repeat_interleave(48))
+
+
 def test_instant_ngp_focal_from_angles_and_unbounded_hint(tmp_path):
     _png(tmp_path / "a.png", 8, 6)
     body = {"camera_angle_x": 2 * math.atan(0.5), "aabb_scale": 16,
@@ -161,14 +193,16 @@ def test_masked_pixels_are_not_trained_on(tmp_path):
     assert ds.masks.shape == (2, 6, 8) and ds.masks[1].all() and ds.masks[0].sum() == 24
     assert load_dataset(tmp_path, holdout_every=0, downscale=2).masks.shape == (2, 3, 4)
     tr = Trainer(ds, TrainConfig(model=ModelConfig(antialias=True)), log=lambda m: None)
-    img0 = tr.rays_img == 0
-    assert len(tr.rays_o) == 24 + 48 and int(img0.sum()) == 24
-    assert torch.all(tr.rays_rgb[img0] == torch.tensor([0.0, 1.0, 0.0]))  # no red ray from frame 0
+    rays = tr.rays
+    _, d, rgb, img = rays.gather(torch.arange(len(rays)))
+    img0 = img == 0
+    assert len(rays) == 24 + 48 and int(img0.sum()) == 24
+    assert torch.all(rgb[img0] == torch.tensor([0.0, 1.0, 0.0]))  # no red ray from frame 0
     # every anti-aliased ray's sub-pixel rays lie around that ray's own direction
-    edge = tr.sub_slot >= 0
+    edge = rays.sub_slot >= 0
     assert int(edge[img0].sum()) > 0 and int(edge[~img0].sum()) > 0
-    own = tr.rays_d[edge]
-    subs = tr.sub_d[tr.sub_slot[edge]]
+    own = d[edge]
+    subs = rays.sub_d[rays.sub_slot[edge]]
     assert torch.all((subs * own[:, None]).sum(-1) > 0.995)
     tr.train_step(0.0)  # and it trains
 

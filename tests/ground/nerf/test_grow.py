@@ -46,7 +46,7 @@ def test_a_trainer_grows_with_its_frames_and_ends_near_one_trained_on_all(tiny_s
     assert tr.grow(full) == 9 and tr.grow(full) == 0
     assert tr.model.appearance.shape[0] == 18 and torch.equal(tr.model.appearance[:9].detach(), before)
     assert torch.equal(tr.opt_grid.state_dict()["m_d"], moments)  # the grid's optimiser goes on
-    assert len(tr.rays_o) == 18 * 48 * 36
+    assert len(tr.rays) == 18 * 48 * 36
     tr.fit(steps=300, progress=False)
     assert tr.step == 300
     whole = Trainer(full, cfg, log=lambda m: None)

@@ -287,12 +287,37 @@ def test_the_fused_kernel_jumps_empty_blocks_without_losing_a_sample(contracted,
         out = m(o, d, jitter=torch.Generator().manual_seed(7), fused=True)
         (((out.rgb - target) ** 2).mean() + 0.3 * out.acc.mean()).backward()
         s = m.field.grad_sink
+        fast = m.render_fast(o, d)
         got[jump] = [out.rgb.detach(), out.acc.detach(), out.depth.detach(), torch.tensor(out.n_samples),
-                     torch.from_numpy(s.density.copy()), torch.from_numpy(s.colour.copy())]
+                     torch.from_numpy(s.density.copy()), torch.from_numpy(s.colour.copy()), fast.rgb, fast.depth]
     assert int(got[True][3]) > n // 2  # many rays cross the blobs
     assert float(got[True][1].max()) > 0.5
-    for name, a, b in zip(["rgb", "acc", "depth", "samples", "density grad", "colour grad"], got[True], got[False]):
+    for name, a, b in zip(["rgb", "acc", "depth", "samples", "density grad", "colour grad", "render rgb", "render depth"],
+                          got[True], got[False]):
         assert torch.equal(a, b), name
+
+
+@pytest.mark.parametrize("contracted, open_sky, inner_share", [(True, True, 0.7), (False, False, 0.5)])
+def test_rendering_and_training_march_the_same_samples(contracted, open_sky, inner_share):
+    """One march: with the same stop, rendering's pass and training's fused forward without
+    jitter (both at the step's centre) give each ray the same colour, opacity and depth."""
+    from flynerf.ground.nerf.model import NerfModel, SceneNorm
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(field=FieldConfig(res_schedule=(48,)), appearance=False,
+                      sampler=SamplerConfig(open_sky=open_sky, render_min_transmittance=1e-3, min_transmittance=1e-3))
+    m = NerfModel(cfg, SceneNorm((0.0, 0.0, 0.0), 1.0, contracted, (1.0, 1.0, 0.5), inner_share), 3, None)
+    m.field.density.data = 2.0 * torch.randn_like(m.field.density) + 4.0
+    m.field.colour.data = torch.randn_like(m.field.colour)
+    m.update_occupancy()
+    n = 500
+    o = torch.randn(n, 3) * torch.tensor([0.3, 0.3, 0.2]) + torch.tensor([0.0, -2.5, 0.8])
+    d = torch.nn.functional.normalize(torch.randn(n, 3) * 0.6 + torch.tensor([0.0, 1.0, -0.2]), dim=-1)
+    train = m(o, d, fused=True)
+    fast = m.render_fast(o, d)
+    assert train.n_samples > n and float(fast.acc.max()) > 0.9 and float(fast.acc.min()) < 0.5
+    for name, a, b in (("rgb", train.rgb, fast.rgb), ("acc", train.acc, fast.acc), ("depth", train.depth, fast.depth)):
+        assert torch.allclose(a.detach(), b, atol=1e-6, rtol=1e-6), (name, float((a.detach() - b).abs().max()))
 
 
 def test_distortion_is_the_double_sum_and_prefers_one_thin_surface():
@@ -477,7 +502,7 @@ def test_antialiasing_trains_and_changes_only_high_contrast_pixels(tiny_blender)
     cfg = dataclasses.replace(CFG, model=dataclasses.replace(CFG.model, antialias=True))
     tr = Trainer(ds, cfg, log=lambda m: None)
     n_edge = sum(int(contrast_edges(ds.images[i], 0.2).sum()) for i in ds.train_idx)
-    assert 0 < n_edge < len(tr.sub_slot) and int((tr.sub_slot >= 0).sum()) == n_edge == len(tr.sub_d)
+    assert 0 < n_edge < len(tr.rays.sub_slot) and int((tr.rays.sub_slot >= 0).sum()) == n_edge == len(tr.rays.sub_d)
     tr.fit(steps=60, progress=False)
     i = ds.test_idx[0]
     aa = render_view(tr.model, ds.cam2world[i], ds.intrinsics[i])
@@ -728,3 +753,12 @@ def test_render_takes_a_blender_file_without_w_h(trained, tmp_path, tiny_blender
     r = render(alone, "--size", "24x16")
     assert r.returncode == 0, r.stderr
     assert Image.open(tmp_path / "out" / "render_00001.png").size == (24, 16)
+
+
+def test_the_benchmark_reports_time_a_step_samples_a_ray_and_peak_memory(tiny_blender, capsys):
+    from flynerf.bench.nerf import main
+
+    assert main(["--data", str(tiny_blender), "--steps", "20", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["steps"] == 20 and 0 < out["s_per_step"] < out["train_s"]
+    assert out["samples_per_ray"] > 1 and out["peak_rss_mb"] > 100

@@ -1,0 +1,94 @@
+"""The training pixels of a dataset, their rays made as they are drawn.
+
+A step draws a few thousand pixels; their rays come from their camera's pose and a table of
+camera-frame directions per distinct camera (distortion undone once, in :func:`.rays.camera_dirs`),
+and their colours from the dataset's own images. Nothing per pixel is stored beyond the images
+themselves (and, where masks leave pixels out, the index of those kept), so a capture costs its
+images' memory: 300 frames of 960x540 held 44 bytes a pixel more, 6.8 GB, as precomputed rays.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from .data import NerfDataset
+from .rays import camera_dirs, contrast_edges, subpixel_rays
+
+__all__ = ["TrainingRays"]
+
+
+class TrainingRays:
+    """The pixels of ``ds``'s training images that may be trained on (masked-out ones are not),
+    numbered image by image, row-major; :meth:`gather` gives the rays of any of them on
+    ``device``. With ``antialias`` (sub-pixel rays, contrast) each high-contrast pixel also has
+    its sub-pixel rays' directions (``sub_slot``: a pixel's row in ``sub_d``, or -1)."""
+
+    def __init__(self, ds: NerfDataset, device: torch.device, antialias: tuple[int, float] | None = None, log=None):
+        self.device = device
+        idx = np.asarray(ds.train_idx)
+        h, w = ds.hw
+        self.hw = h * w
+        # the images, viewed (not copied) on a CPU as (images, pixels, 3)
+        self.images = torch.from_numpy(np.ascontiguousarray(ds.images).reshape(len(ds.images), h * w, 3)).to(device)
+        self.image_of = torch.from_numpy(idx.astype(np.int64)).to(device)
+        c2w = np.asarray(ds.cam2world, np.float64)[idx]
+        self.rot = torch.from_numpy(np.ascontiguousarray(c2w[:, :3, :3])).to(device)
+        self.origin = torch.from_numpy(np.ascontiguousarray(c2w[:, :3, 3])).to(device)
+        tables, camera = {}, []
+        for i in idx:
+            k = ds.intrinsics[i]
+            if k not in tables:
+                dirs = camera_dirs(k)
+                tables[k] = len(tables), dirs / np.linalg.norm(dirs, axis=-1, keepdims=True)
+            camera.append(tables[k][0])
+        self.dirs = torch.from_numpy(np.stack([t for _, t in tables.values()])).to(device)  # (cameras, pixels, 3)
+        self.camera = torch.from_numpy(np.asarray(camera, np.int64)).to(device)
+        self.kept = None  # flat pixel numbers (image j's pixel p: j * H*W + p) of the pixels kept, when masks drop some
+        if ds.masks is not None:
+            keep = ds.masks[idx].reshape(len(idx), -1)
+            if not keep.any():
+                raise ValueError(f"{ds.root}: every training pixel is masked out")
+            if not keep.all():
+                self.kept = torch.from_numpy(np.flatnonzero(keep).astype(np.int64)).to(device)
+        self.n = len(idx) * h * w if self.kept is None else len(self.kept)
+        self.sub_slot, self.sub_d = None, None
+        if antialias is not None:
+            self._antialias(ds, *antialias, log)
+
+    def __len__(self) -> int:
+        return self.n
+
+    def _flat(self, idx: torch.Tensor) -> torch.Tensor:
+        return idx if self.kept is None else self.kept[idx]
+
+    def gather(self, idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Origins, unit directions (float32), colours and training-image numbers of pixels ``idx``."""
+        flat = self._flat(idx)
+        j, p = flat // self.hw, flat % self.hw
+        d = torch.einsum("nij,nj->ni", self.rot[j], self.dirs[self.camera[j], p])
+        d = d / d.norm(dim=-1, keepdim=True)
+        return (self.origin[j].float(), d.float(), self.images[self.image_of[j], p].float(), j)
+
+    def image_pixels(self, idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Training-image numbers and pixel numbers (row-major) of pixels ``idx``."""
+        flat = self._flat(idx)
+        return flat // self.hw, flat % self.hw
+
+    def _antialias(self, ds: NerfDataset, n_sub: int, contrast: float, log) -> None:
+        slots, subs, base = [], [], 0
+        for j, i in enumerate(ds.train_idx):
+            edge = contrast_edges(ds.images[i], contrast).reshape(-1)
+            if ds.masks is not None:
+                edge &= ds.masks[i].reshape(-1)
+            pix = np.flatnonzero(edge)
+            slot = np.full(edge.size, -1, np.int64)
+            slot[pix] = base + np.arange(len(pix))
+            base += len(pix)
+            slots.append(slot)
+            subs.append(subpixel_rays(ds.cam2world[i], ds.intrinsics[i], pix, n_sub)[1].reshape(-1, n_sub, 3))
+        slot = torch.from_numpy(np.concatenate(slots))
+        self.sub_slot = (slot if self.kept is None else slot[self.kept.cpu()]).to(self.device)  # by drawn pixel
+        self.sub_d = torch.from_numpy(np.concatenate(subs)).to(self.device)
+        if log is not None:
+            log(f"anti-aliasing {base} of {self.n} training pixels ({base / max(self.n, 1):.0%})")
