@@ -44,10 +44,11 @@ class DatasetError(ValueError):
     """A dataset that cannot be read; the text says which file and what is wrong."""
 
 
-#: bytes a training pixel costs in all: its float32 RGB image (12) and its training ray
-#: (origin, direction, colour as float32, image index as int64: 44), with room for the copies
-#: made while the rays are built
-BYTES_PER_PIXEL = 100
+#: bytes a training pixel costs in all: its float32 RGB image (12), and where masks drop pixels
+#: or anti-aliasing is on an int64 index of it (8 each), with room to spare; rays are made as
+#: they are drawn (:mod:`.trainrays`). 300 frames of 960x540 peaked at 2.6 GB in all
+#: (docs/experiments/mission-size-capture.md)
+BYTES_PER_PIXEL = 32
 
 
 def available_memory() -> int | None:

@@ -132,11 +132,12 @@ def test_a_dataset_too_big_to_train_on_is_refused_before_loading_with_a_size_tha
     from flynerf.ground.nerf import data
     from flynerf.ground.nerf.data import BYTES_PER_PIXEL, check_memory
 
-    check_memory("ds", 60, 1920, 1080, available=64 * 2**30)  # 12 GiB of 64: fine
-    with pytest.raises(DatasetError, match=r"60 images of 1920x1080 need about 11.6 GiB.*--max-size (\d+)") as e:
-        check_memory("ds", 60, 1920, 1080, available=8 * 2**30)
+    check_memory("ds", 300, 960, 540, available=8 * 2**30)  # a drone mission's capture trains within 8 GiB
+    check_memory("ds", 60, 1920, 1080, available=8 * 2**30)  # 3.7 GiB of 8: fine
+    with pytest.raises(DatasetError, match=r"60 images of 1920x1080 need about 3.7 GiB.*--max-size (\d+)") as e:
+        check_memory("ds", 60, 1920, 1080, available=2 * 2**30)
     fit = int(str(e.value).split("--max-size ")[1].split(",")[0])
-    check_memory("ds", 60, fit, round(fit * 1080 / 1920), available=8 * 2**30)  # the advice works
+    check_memory("ds", 60, fit, round(fit * 1080 / 1920), available=2 * 2**30)  # the advice works
 
     frames = []
     for i in range(3):
