@@ -2,7 +2,7 @@
 config), read against the frozen config dataclasses they belong to, by the fields' types.
 
 A path is dotted through nested configs: ``nerf.model.sky_profile=8`` is the mission's
-``nerf`` (a :class:`~flynerf.ground.nerf.trainer.TrainConfig`), its ``model``, its
+``nerf`` (a :class:`~flynerf.ground.nerf.config.TrainConfig`), its ``model``, its
 ``sky_profile``. A tuple field takes comma-separated numbers (``nerf.model.field.res_schedule=32,64,112``).
 Changes are nested dicts (``{"nerf": {"model": {"sky_profile": 8}}}``), applied by :func:`replaced`;
 :func:`flatten` and :func:`config_diff` give a config as dotted paths and the paths where two differ.

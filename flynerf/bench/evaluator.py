@@ -106,7 +106,7 @@ def mission_figures(mission: Path, scorers: dict) -> dict:
     from flynerf.ground.evaluator.runscore import render_evidence, run_references, score_inputs
     from flynerf.ground.mission import MissionConfig
     from flynerf.ground.nerf.data import cameras_from_transforms
-    from flynerf.ground.nerf.trainer import load_run
+    from flynerf.ground.nerf.runfolder import load_run
     from flynerf.ground.planner.coverage import CoverageConfig, ViewCoverage
     from flynerf.shared.geometry import cam2world_from_yaw_pitch
     from flynerf.shared.survey import load_poses

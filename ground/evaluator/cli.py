@@ -376,7 +376,7 @@ def cmd_score(argv) -> int:
 
 def _score_run(a, scorer) -> int:
     from flynerf.ground.nerf.cli import cameras_of
-    from flynerf.ground.nerf.trainer import load_run
+    from flynerf.ground.nerf.runfolder import load_run
 
     from .runscore import run_references, score_views
 

@@ -100,8 +100,8 @@ class NerfVariant:
         self.recipe()  # the engine's configs check the values
 
     def recipe(self):
-        """The :class:`~flynerf.ground.nerf.trainer.TrainConfig` this variant's NeRF trains with."""
-        from flynerf.ground.nerf.trainer import TrainConfig  # torch, deferred as this module's other imports of it
+        """The :class:`~flynerf.ground.nerf.config.TrainConfig` this variant's NeRF trains with."""
+        from flynerf.ground.nerf.config import TrainConfig  # torch, deferred as this module's other imports of it
 
         sky = {"open_sky": self.open_sky_margin_deg is not None}  # off: what the preset gives a dataset with a box
         if self.open_sky_margin_deg is not None:
@@ -124,11 +124,11 @@ class NerfVariant:
 
 
 def row_recipe(row: dict) -> dict:
-    """The NeRF recipe a dataset row's render came from (:func:`~flynerf.ground.nerf.trainer.recipe`;
+    """The NeRF recipe a dataset row's render came from (:func:`~flynerf.ground.nerf.config.recipe`;
     rows from before rows recorded it: their variant's)."""
     if "recipe" in row:
         return row["recipe"]
-    from flynerf.ground.nerf.trainer import recipe
+    from flynerf.ground.nerf.config import recipe
 
     known = {f.name for f in dataclasses.fields(NerfVariant)}
     return recipe(NerfVariant(**{k: v for k, v in row["settings"].items() if k in known}).recipe())
@@ -137,7 +137,7 @@ def row_recipe(row: dict) -> dict:
 def default_recipe() -> dict:
     """The recipe of a variant that sets nothing: the engine's defaults, the open sky off as the
     preset leaves it for the simulator's datasets (they declare their box)."""
-    from flynerf.ground.nerf.trainer import recipe
+    from flynerf.ground.nerf.config import recipe
 
     return recipe(NerfVariant("any", 0, 1, 1).recipe())
 
@@ -248,7 +248,8 @@ def _one(v: NerfVariant, out: Path, eval_views: int, size: tuple[int, int], rule
     from flynerf.ground.metrics import psnr, ssim
     from flynerf.ground.nerf.data import load_dataset
     from flynerf.ground.nerf.render import render_view
-    from flynerf.ground.nerf.trainer import Trainer, recipe
+    from flynerf.ground.nerf.config import recipe
+    from flynerf.ground.nerf.trainer import Trainer
     from flynerf.shared import geometry
     from flynerf.shared.messages import CapturePose, Intrinsics
     from flynerf.sim.camera import CameraRealism

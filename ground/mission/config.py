@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 from flynerf.ground.nerf.model import ModelConfig
 from flynerf.ground.nerf.sampler import SamplerConfig
-from flynerf.ground.nerf.trainer import TrainConfig
+from flynerf.ground.nerf.config import TrainConfig
 from flynerf.ground.planner.route import WITHIN
 from flynerf.ground.settings import replaced
 from flynerf.shared.energy import EnergyModel

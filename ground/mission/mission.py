@@ -23,8 +23,10 @@ from typing import Callable, Protocol
 import numpy as np
 
 from flynerf.ground.nerf.data import load_dataset
+from flynerf.ground.nerf.device import resolve_device
 from flynerf.ground.nerf.export import mesh, point_cloud, write_mesh, write_point_cloud
-from flynerf.ground.nerf.trainer import Trainer, load_run, resolve_device, save_run
+from flynerf.ground.nerf.runfolder import load_run, save_run
+from flynerf.ground.nerf.trainer import Trainer
 from flynerf.ground.planner import (CandidateConfig, Candidates, LowRegions, OccupancyMap, Plan, PlanError,
                                     QualityMap, candidate_grid, low_regions, nerf_density_fn, plan,
                                     score_candidates, write_qgc_plan)

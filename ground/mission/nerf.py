@@ -8,7 +8,9 @@ from typing import Callable
 
 
 from flynerf.ground.nerf.data import load_dataset
-from flynerf.ground.nerf.trainer import RECIPE_SKIP, TrainConfig, Trainer, recipe, resume, warm_start
+from flynerf.ground.nerf.config import RECIPE_SKIP, TrainConfig, recipe
+from flynerf.ground.nerf.runfolder import resume, warm_start
+from flynerf.ground.nerf.trainer import Trainer
 from flynerf.ground.settings import config_diff, replaced
 
 from .config import MissionConfig

@@ -41,7 +41,7 @@ def train_config(a):
     """The TrainConfig of the command line: ``--recipe``, the flags, then ``--set nerf.PATH=VALUE``."""
     from flynerf.ground.settings import SettingsError, parse_sets, replaced
 
-    from .trainer import TrainConfig
+    from .config import TrainConfig
 
     flip = {"auto": None, "on": True, "off": False}
     try:
@@ -65,7 +65,7 @@ def _recipe_root():
     """--set's root for the NeRF commands: its paths read ``nerf.PATH``, as the mission's do."""
     import dataclasses
 
-    from .trainer import TrainConfig
+    from .config import TrainConfig
 
     return dataclasses.make_dataclass("Recipe", [("nerf", TrainConfig, dataclasses.field(default=TrainConfig()))], frozen=True)
 
@@ -99,7 +99,7 @@ def _setup(device: str) -> None:
 
     import torch
 
-    from .trainer import resolve_device
+    from .device import resolve_device
 
     try:
         resolve_device(device)
@@ -120,7 +120,8 @@ def cmd_train(argv) -> int:
         p.error("give --steps or --seconds")
     _setup(a.device)
     from .evaluate import evaluate, summary
-    from .trainer import Trainer, resume
+    from .runfolder import resume
+    from .trainer import Trainer
 
     ds = load_data(a)
     resumed = (a.out / "config.json").is_file()
@@ -187,7 +188,7 @@ def cmd_render(argv) -> int:
     from flynerf.shared.codec import encode_depth_png
 
     from .render import render_view
-    from .trainer import load_run
+    from .runfolder import load_run
 
     try:
         model, _ = load_run(a.run, a.device)
@@ -218,7 +219,7 @@ def cmd_export(argv) -> int:
     _setup(a.device)
     from .data import load_dataset
     from .export import mesh, point_cloud, write_mesh, write_point_cloud
-    from .trainer import load_run
+    from .runfolder import load_run
 
     model, body = load_run(a.run, a.device)
     if a.pointcloud is not None:

@@ -52,7 +52,7 @@ class SamplerConfig:
     noisy sky; with it, a smooth blue one). ``flynerf bench nerf --data courtyard --seconds
     180``, run side by side: 28.75 dB without, 29.06 dB with. Wrong where tall things stand
     outside the box: they become part of the sky. None: decided by the trainer's preset
-    (:func:`..trainer.apply_preset`), which turns it on for unbounded captures without a
+    (:func:`..presets.apply_preset`), which turns it on for unbounded captures without a
     declared box whose cameras stand upright in a z-up frame."""
 
     sky_from_horizon: bool = True

@@ -64,7 +64,7 @@ def test_oracle_threshold_is_matched_by_default_or_a_finite_psnr_given_by_set():
 def test_a_horizon_margin_outside_0_90_is_refused_where_the_field_is_defined():
     from flynerf.ground.mission.config import preset
     from flynerf.ground.nerf.sampler import SamplerConfig
-    from flynerf.ground.nerf.trainer import TrainConfig
+    from flynerf.ground.nerf.config import TrainConfig
     from flynerf.ground.settings import replaced
 
     with pytest.raises(ValueError, match=r"nerf.model.sampler.horizon_margin_deg must lie in \[0, 90\)"):
@@ -119,7 +119,7 @@ def test_the_mission_holds_its_nerf_recipe_as_a_train_config_set_by_dotted_paths
     ``--set`` reaches any field of it, and each rule is checked where its field is defined."""
     from flynerf.ground.mission.config import MISSION_NERF, MissionConfig, preset
     from flynerf.ground.mission.nerf import train_config
-    from flynerf.ground.nerf.trainer import TrainConfig
+    from flynerf.ground.nerf.config import TrainConfig
 
     assert MissionConfig().nerf == MISSION_NERF and MISSION_NERF.inner_share == 0.85
     assert MISSION_NERF.model.sky_profile == 8 and MISSION_NERF.model.sampler.far_ground_m == 40.0

@@ -9,7 +9,6 @@ import time
 
 import numpy as np
 import pytest
-import zenoh
 
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 

@@ -9,11 +9,10 @@ import time
 from pathlib import Path
 
 import msgpack
-import pytest
 import zenoh
 
 from flynerf.shared import keys
-from flynerf.shared.messages import Frame, decode, encode
+from flynerf.shared.messages import Frame, decode
 from flynerf.shared.zconfig import ZenohSettings
 
 from ..conftest import free_port, wait_for

@@ -1,7 +1,6 @@
 import json
 
 import numpy as np
-import pytest
 
 from flynerf.onboard.camera import ReplayCamera, SyntheticCamera, iterate
 from flynerf.shared import geometry

@@ -69,7 +69,9 @@ def run(tmp_path_factory):
     from flynerf.ground.nerf.data import load_dataset
     from flynerf.ground.nerf.field import FieldConfig
     from flynerf.ground.nerf.model import ModelConfig
-    from flynerf.ground.nerf.trainer import TrainConfig, Trainer, save_run
+    from flynerf.ground.nerf.config import TrainConfig
+    from flynerf.ground.nerf.runfolder import save_run
+    from flynerf.ground.nerf.trainer import Trainer
     from flynerf.sim.blender import render_blender_dataset
 
     root = tmp_path_factory.mktemp("evrun")

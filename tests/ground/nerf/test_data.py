@@ -187,7 +187,8 @@ def test_masked_pixels_are_not_trained_on(tmp_path):
     import torch
 
     from flynerf.ground.nerf.model import ModelConfig
-    from flynerf.ground.nerf.trainer import Trainer, TrainConfig
+    from flynerf.ground.nerf.config import TrainConfig
+    from flynerf.ground.nerf.trainer import Trainer
 
     _two_colour_dataset(tmp_path)
     ds = load_dataset(tmp_path, holdout_every=0)

@@ -19,8 +19,10 @@ from flynerf.ground.nerf.export import mesh
 from flynerf.ground.nerf.field import FieldConfig
 from flynerf.ground.nerf.model import ModelConfig
 from flynerf.ground.nerf.render import render_view
-from flynerf.ground.nerf.trainer import (TrainConfig, Trainer, load_run, rays_per_step_for, resolve_device, resume,
-                                         save_run, warm_start)
+from flynerf.ground.nerf.config import TrainConfig
+from flynerf.ground.nerf.device import rays_per_step_for, resolve_device
+from flynerf.ground.nerf.runfolder import load_run, resume, save_run, warm_start
+from flynerf.ground.nerf.trainer import Trainer
 
 TORCH_CFG = TrainConfig(rays_per_step=1024, model=ModelConfig(field=FieldConfig(res_schedule=(16, 24), upsample_at=(0.5,),
                                                                                 backend="torch")))

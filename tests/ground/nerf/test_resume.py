@@ -9,7 +9,8 @@ import pytest
 import torch
 
 from flynerf.ground.nerf.data import load_dataset
-from flynerf.ground.nerf.trainer import Trainer, resume
+from flynerf.ground.nerf.runfolder import resume
+from flynerf.ground.nerf.trainer import Trainer
 
 from .test_training import CFG
 

@@ -13,7 +13,9 @@ from flynerf.ground.nerf.field import FieldConfig
 from flynerf.ground.nerf.model import ModelConfig
 from flynerf.ground.nerf.render import render_view
 from flynerf.ground.nerf.sampler import SamplerConfig, sample_rays
-from flynerf.ground.nerf.trainer import TrainConfig, Trainer, load_run, resume, save_run, warm_start
+from flynerf.ground.nerf.config import TrainConfig
+from flynerf.ground.nerf.runfolder import load_run, resume, save_run, warm_start
+from flynerf.ground.nerf.trainer import Trainer
 from flynerf.shared import geometry
 from flynerf.shared.messages import Intrinsics
 
@@ -482,7 +484,7 @@ def test_contrast_edges_and_subpixel_rays():
 def test_presets_turn_antialiasing_on_for_objects_only(tiny_blender):
     import dataclasses
 
-    from flynerf.ground.nerf.trainer import apply_preset
+    from flynerf.ground.nerf.presets import apply_preset
 
     ds = load_dataset(tiny_blender)
     assert apply_preset(TrainConfig(), ds).model.antialias is True
@@ -602,7 +604,7 @@ def _ring_dataset(radius: float, background) -> NerfDataset:
 def test_an_unbounded_capture_s_region_of_interest_holds_its_cameras():
     """Box-less and unbounded: the contracted shell starts beyond every camera; an object
     capture on a declared background keeps the box its views' field of view holds."""
-    from flynerf.ground.nerf.trainer import scene_norm_for
+    from flynerf.ground.nerf.scene import scene_norm_for
 
     norm = scene_norm_for(_ring_dataset(4.0, None))
     assert norm.contracted and np.allclose(norm.center, [0, 0, 1.5], atol=1e-6)
@@ -613,7 +615,7 @@ def test_an_unbounded_capture_s_region_of_interest_holds_its_cameras():
 
 
 def test_open_sky_is_on_by_default_for_an_upright_z_up_capture_without_a_box():
-    from flynerf.ground.nerf.trainer import apply_preset, upright_z_up
+    from flynerf.ground.nerf.presets import apply_preset, upright_z_up
     from flynerf.ground.settings import replaced
 
     ring = _ring_dataset(4.0, None)
@@ -641,7 +643,8 @@ def test_the_scene_presets_step_keeps_its_length_whatever_the_boxs_share():
     """A contracted scene's step is 2 voxels of a half-grid box: with a share of 0.75 it is 3 of
     the finer voxels, the same length in the scene; a bounded capture keeps its own steps."""
     from flynerf.ground.nerf.sampler import step_size
-    from flynerf.ground.nerf.trainer import apply_preset, scene_norm_for
+    from flynerf.ground.nerf.presets import apply_preset
+    from flynerf.ground.nerf.scene import scene_norm_for
 
     ds = _ring_dataset(4.0, None)
     lengths = []
