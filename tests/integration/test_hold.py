@@ -1,11 +1,15 @@
 """The drone holds and asks (one-flight mission): after its survey the agent hovers where the
 survey ended and waits for a plan. A plan taken while hovering is flown from the air, with no
-landing between survey and captures; no plan in time (the station's link cut mid-hover), or
-the station's plan refused (here: it does not fit the battery), and the drone returns and
-lands, saying why in its status. Real processes: the sim vehicle, the agent, MAVSDK and Zenoh."""
+landing between survey and captures; no plan in time (the station's link cut mid-hover, or the
+station killed mid-survey), or the station's plan refused (here: it does not fit the battery),
+and the drone returns and lands, saying why in its status. Real processes: the sim vehicle, the
+agent, the station, MAVSDK and Zenoh."""
 
 import json
+import os
+import signal
 
+import json5
 import pytest
 
 from flynerf.ground.ingest import Ingest
@@ -13,17 +17,20 @@ from flynerf.ground.plansend import make_plan, send_plan
 from flynerf.shared.messages import CapturePose
 from flynerf.shared.survey import rectangle_survey, save_poses
 from flynerf.shared.zconfig import ZenohSettings, open_session
-from flynerf.shared.signing import public_key_of
+from flynerf.onboard.store import CaptureStore
+from flynerf.shared.signing import new_keypair, public_key_of
 
 from ..conftest import free_port, wait_for
 from ..onboard.test_flight import udp_port
 from .test_agent_service import KEY, SCENE
 
 
-def _start(procs, tmp_path, hold_s, battery_pct=100.0):
+def _start(procs, tmp_path, hold_s, battery_pct=100.0, n_poses=3):
     vport, tport, zport = udp_port(), udp_port(), free_port()
-    (tmp_path / "ground1.pub").write_text(public_key_of(KEY).hex())
-    save_poses(tmp_path / "survey.json", rectangle_survey((-7, -9), (7, 7), 7.0, (0, 0, 1.2), margin_m=2.0, n_poses=3))
+    if not (tmp_path / "ground1.pub").is_file():
+        (tmp_path / "ground1.pub").write_text(public_key_of(KEY).hex())
+    save_poses(tmp_path / "survey.json", rectangle_survey((-7, -9), (7, 7), 7.0, (0, 0, 1.2), margin_m=2.0,
+                                                          n_poses=n_poses))
     procs.flynerf("sim", "vehicle", "--port", str(vport), "--truth-port", str(tport), "--scene", SCENE,
                   "--battery-start", str(battery_pct), name="vehicle")
     agent = procs.flynerf(
@@ -107,5 +114,53 @@ def test_the_link_cut_while_holding_and_the_drone_returns_and_lands_on_its_own(p
             mode = ing.telemetry["d1"].flight_mode
     finally:
         relay.close()
+    assert mode == "HOLD", mode  # landed and disarmed
     print("FAULT", json.dumps({"test": "link cut while holding", "hold_s": 20, "decision": "returned and landed",
                                "final_mode": mode}))
+
+
+@pytest.mark.timeout(300)
+def test_the_station_killed_mid_survey_and_the_drone_returns_when_its_wait_runs_out(procs, tmp_path):
+    """The one-flight station (``flynerf ground run``, flights 1) SIGKILLed while the survey
+    streams: the drone flies the rest of its survey (every frame kept on board), holds, and when
+    no plan has come in its wait it returns and lands on its own."""
+    from flynerf.sim.world import get_scene
+
+    key = tmp_path / "ground1.key"
+    new_keypair(key, tmp_path / "ground1.pub")
+    n = 8
+    zport, agent = _start(procs, tmp_path, hold_s=20, n_poses=n)
+    blo, bhi = get_scene(SCENE).bounds_array()
+    out = tmp_path / "station"
+    cfg = {"station_id": "ground1", "out": str(out), "plan_key": str(key),
+           "zenoh": {"connect": [f"tcp/127.0.0.1:{zport}"], "multicast_scouting": False},
+           "drones": [{"id": "d1", "quality": "quick", "geofence": [-16, -16, 0, 16, 16, 14], "roi": [*blo, *bhi],
+                       "set": {"flights": 1, "train_s_I": 12, "train_s_II": 6, "max_extra": 4}}]}
+    (tmp_path / "station.json5").write_text(json5.dumps(cfg))
+    station = procs.flynerf("ground", "run", "--config", str(tmp_path / "station.json5"), name="station")
+
+    def frames():
+        p = out / "station.json"
+        return json.loads(p.read_text())["drones"]["d1"]["frames"] if p.is_file() else 0
+
+    wait_for(lambda: frames() >= 2, 120, "the station to take the survey's first frames", poll_s=0.2)
+    os.kill(station.pid, signal.SIGKILL)
+    station.wait(timeout=10)
+    heard = frames()
+    assert heard < n, "the survey was over before the kill: the test proves nothing"
+    log = agent.log_path
+    wait_for(lambda: "no plan within 20 s: returned and landed" in log.read_text(errors="replace"), 150,
+             "the drone to hold, give up on its own and land", poll_s=0.5)
+    states = [ln.split("state ", 1)[1].split(":")[0] for ln in log.read_text().splitlines()
+              if "flynerf.onboard.agent INFO state " in ln]
+    assert "holding" in states and "landing" not in states[:states.index("holding")], states  # flew the survey out
+    assert CaptureStore(tmp_path / "store").count("survey") == n  # every frame kept on board
+    with open_session(ZenohSettings.loopback(zport, listen=False)) as s, Ingest(s, tmp_path / "ground") as ing:
+        wait_for(lambda: (st := ing.statuses.get("d1")) and st.state == "waiting_plan", 30, "the drone's status")
+        assert ing.statuses["d1"].message == "no plan within 20 s: returned and landed"
+        wait_for(lambda: "d1" in ing.telemetry and not ing.telemetry["d1"].armed and not ing.telemetry["d1"].in_air,
+                 20, "telemetry: landed and disarmed")
+        mode = ing.telemetry["d1"].flight_mode
+    assert mode == "HOLD", mode  # the vehicle's own mode once it has landed and disarmed
+    print("FAULT", json.dumps({"test": "station SIGKILL mid-survey", "frames_heard_before_kill": heard,
+                               "survey_frames_on_board": n, "decision": "returned and landed", "final_mode": mode}))
