@@ -70,11 +70,6 @@ class TrainingRays:
         d = d / d.norm(dim=-1, keepdim=True)
         return (self.origin[j].float(), d.float(), self.images[self.image_of[j], p].float(), j)
 
-    def image_pixels(self, idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Training-image numbers and pixel numbers (row-major) of pixels ``idx``."""
-        flat = self._flat(idx)
-        return flat // self.hw, flat % self.hw
-
     def _antialias(self, ds: NerfDataset, n_sub: int, contrast: float, log) -> None:
         slots, subs, base = [], [], 0
         for j, i in enumerate(ds.train_idx):
