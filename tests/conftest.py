@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+import flynerf  # noqa: F401  (before any test imports torch: it sets the OpenMP wait policy)
+
 REPO = Path(__file__).resolve().parents[1]
 
 
