@@ -133,6 +133,7 @@ class ReferenceViews:
             self.images.append(im)
         self.coverage = coverage
         self.cfg = cfg
+        self._packed = None
 
     @classmethod
     def from_model(cls, model, cam2worlds, intrinsics: list[Intrinsics], images, cfg: EvidenceConfig = EvidenceConfig()):
@@ -158,20 +159,23 @@ class ReferenceViews:
     def evidence(self, cam2world: np.ndarray, intr: Intrinsics, rgb: np.ndarray, depth: np.ndarray,
                  acc: np.ndarray) -> Evidence:
         """The evidence maps of a candidate's render (its ``rgb`` (H, W, 3), ``depth`` and
-        ``acc`` (H, W), as :func:`~flynerf.ground.nerf.render.render_view` gives them)."""
-        h, w = intr.height, intr.width
-        rgb = np.asarray(rgb, np.float32).reshape(-1, 3)
-        depth = np.asarray(depth, float).reshape(-1)
-        if len(rgb) != h * w or depth.size != h * w:
-            raise ValueError(f"a {w}x{h} camera needs {h * w} pixels of colour and depth, got {len(rgb)} and {depth.size}")
-        c2w = np.asarray(cam2world, float)
-        o, d = image_rays(c2w, intr)
-        points = o.astype(float) + d.astype(float) * depth[:, None]
-        n = np.zeros(len(points), np.int32)
-        err = np.zeros(len(points))
-        s1 = np.zeros((len(points), 3))
-        s2 = np.zeros((len(points), 3))
-        for i, seen, u, v in self.coverage.visible(points, depth, origin=c2w[:3, 3]):
+        ``acc`` (H, W), as :func:`~flynerf.ground.nerf.render.render_view` gives them): every
+        reference in one compiled pass (:meth:`evidence_reference` is the same in NumPy)."""
+        from flynerf.ground.planner._visibility import accumulate_references
+
+        c2w, rgb, depth, points = self._candidate(cam2world, intr, rgb, depth)
+        sums = _sums(len(points))
+        seen, u, v = self.coverage.visible_arrays(points, depth, origin=c2w[:3, 3])
+        accumulate_references(seen, u, v, self._packed_images(), self.coverage.packed().size, rgb.astype(np.float64),
+                              self.cfg.match_exposure, self.cfg.min_shared_px, *sums)
+        return self._maps(intr, acc, *sums)
+
+    def evidence_reference(self, cam2world: np.ndarray, intr: Intrinsics, rgb: np.ndarray, depth: np.ndarray,
+                           acc: np.ndarray) -> Evidence:
+        """:meth:`evidence`, one reference at a time in NumPy."""
+        c2w, rgb, depth, points = self._candidate(cam2world, intr, rgb, depth)
+        n, err, s1, s2 = sums = _sums(len(points))
+        for i, seen, u, v in self.coverage.visible_reference(points, depth, origin=c2w[:3, 3]):
             if not seen.any():
                 continue
             col = _bilinear(self.images[i], u[seen], v[seen])
@@ -185,7 +189,36 @@ class ReferenceViews:
             err[seen] += np.abs(col - rgb[seen]).mean(1)
             s1[seen] += col
             s2[seen] += col * col
+        return self._maps(intr, acc, *sums)
+
+    def _candidate(self, cam2world, intr: Intrinsics, rgb, depth):
+        h, w = intr.height, intr.width
+        rgb = np.asarray(rgb, np.float32).reshape(-1, 3)
+        depth = np.asarray(depth, float).reshape(-1)
+        if len(rgb) != h * w or depth.size != h * w:
+            raise ValueError(f"a {w}x{h} camera needs {h * w} pixels of colour and depth, got {len(rgb)} and {depth.size}")
+        c2w = np.asarray(cam2world, float)
+        o, d = image_rays(c2w, intr)
+        return c2w, rgb, depth, o.astype(float) + d.astype(float) * depth[:, None]
+
+    def _packed_images(self) -> np.ndarray:
+        """The references' images in one (V, H, W, 3) array, padded to the largest."""
+        if self._packed is None:
+            hmax = max((im.shape[0] for im in self.images), default=1)
+            wmax = max((im.shape[1] for im in self.images), default=1)
+            self._packed = np.zeros((len(self.images), hmax, wmax, 3), np.float32)
+            for i, im in enumerate(self.images):
+                self._packed[i, : im.shape[0], : im.shape[1]] = im
+        return self._packed
+
+    def _maps(self, intr: Intrinsics, acc, n, err, s1, s2) -> Evidence:
+        h, w = intr.height, intr.width
         k = np.maximum(n, 1)[:, None]
         spread = np.sqrt(np.maximum(s2 / k - (s1 / k) ** 2, 0.0)).mean(1)
         return Evidence((err / k[:, 0]).reshape(h, w), spread.reshape(h, w), n.reshape(h, w),
                         np.asarray(acc, float).reshape(h, w), self.coverage.cfg.min_views)
+
+
+def _sums(n: int):
+    """Per-pixel count of references, absolute error and colour sums: zeros to add into."""
+    return np.zeros(n, np.int32), np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3))

@@ -73,6 +73,7 @@ class ViewCoverage:
         self.intrinsics = list(intrinsics)
         self.depths = [np.asarray(d, float) for d in depths]
         self.cfg = cfg
+        self._packed = None  # the views as the compiled test takes them, packed on first use
 
     @classmethod
     def from_model(cls, model, cam2worlds, intrinsics: list[Intrinsics], cfg: CoverageConfig = CoverageConfig()):
@@ -88,6 +89,31 @@ class ViewCoverage:
         """Per training view, which world points (P, 3) it sees: yields (view index, seen mask
         (P,), u, v) — the points' pixel coordinates in that view — for every view; ``distance``
         and ``origin`` as :meth:`views_seeing` takes them."""
+        seen, u, v = self.visible_arrays(points, distance, origin)
+        for i in range(len(self.cams)):
+            yield i, seen[i], u[i], v[i]
+
+    def visible_arrays(self, points: np.ndarray, distance: np.ndarray, origin=None):
+        """:meth:`visible` for every view at once, in one compiled pass: seen (V, P) bool, u and
+        v (V, P). (:meth:`visible_reference` is the same test in NumPy.)"""
+        from ._visibility import seen_in_views
+
+        c = self.cfg
+        if c.max_angle_deg is not None and origin is None:
+            raise ValueError("max_angle_deg needs the candidate's centre (origin) to compare directions")
+        cos_max = None if c.max_angle_deg is None else float(np.cos(np.radians(c.max_angle_deg)))
+        return seen_in_views(points, distance, origin, self.packed(), c.depth_tol, c.max_distance_ratio, cos_max)
+
+    def packed(self):
+        """The views as the compiled test takes them (:class:`._visibility.PackedViews`), packed once."""
+        from ._visibility import PackedViews
+
+        if self._packed is None:
+            self._packed = PackedViews(self.cams, self.intrinsics, self.depths)
+        return self._packed
+
+    def visible_reference(self, points: np.ndarray, distance: np.ndarray, origin=None):
+        """:meth:`visible`, one view at a time in NumPy."""
         points = np.asarray(points, float).reshape(-1, 3)
         distance = np.asarray(distance, float).reshape(-1)
         c = self.cfg
@@ -110,10 +136,7 @@ class ViewCoverage:
         """How many training views see each world point (P, 3), ``distance`` (P,) being how far
         the candidate is from it; with ``cfg.max_angle_deg``, the candidate's centre ``origin``
         (3,) gives its rays' directions."""
-        n = np.zeros(np.asarray(points).reshape(-1, 3).shape[0], np.int32)
-        for _, seen, _, _ in self.visible(points, distance, origin):
-            n += seen
-        return n
+        return self.visible_arrays(points, distance, origin)[0].sum(0, dtype=np.int32)
 
     def fraction(self, cam2world: np.ndarray, intr: Intrinsics, depth: np.ndarray) -> float:
         """Covered fraction of a candidate's pixels, from its rendered ``depth`` (H*W or H, W)."""

@@ -8,7 +8,7 @@ import pytest
 from flynerf.ground.evaluator.evidence import (CHANNELS, Evidence, EvidenceConfig, ReferenceViews, model_input,
                                                nearest_camera)
 from flynerf.ground.nerf.rays import image_rays
-from flynerf.ground.planner.coverage import ViewCoverage
+from flynerf.ground.planner.coverage import CoverageConfig, ViewCoverage
 from flynerf.shared.geometry import cam2world_from_yaw_pitch
 from flynerf.shared.messages import Intrinsics
 
@@ -89,6 +89,29 @@ def test_an_exposure_change_of_a_camera_is_not_an_error(refs):
     assert evidence(dark, c, rgb, depth).summary()["err"] < 0.01
     raw = ReferenceViews(refs.coverage, [im * 0.7 for im in refs.images], EvidenceConfig(match_exposure=False))
     assert evidence(raw, c, rgb, depth).summary()["err"] > 0.1
+
+
+@pytest.mark.parametrize("cfg", [EvidenceConfig(), EvidenceConfig(match_exposure=False),
+                                 EvidenceConfig(coverage=CoverageConfig(max_angle_deg=20.0), min_shared_px=5)])
+def test_the_compiled_evidence_is_the_numpy_reference(refs, cfg):
+    """References of two sizes (one half as wide), darker and brighter ones, a wrongly drawn
+    render and an oblique one: the compiled pass and the NumPy reference give the same maps."""
+    small = K.scaled(0.5)
+    cams = refs.coverage.cams
+    ks = [small if i % 3 == 0 else K for i in range(len(cams))]
+    shots = [floor(c, k) for c, k in zip(cams, ks)]
+    cov = ViewCoverage(cams, ks, [d for _, d in shots])
+    mixed = ReferenceViews(ViewCoverage(cams, ks, cov.depths, cfg.coverage),
+                           [im * (0.6 + 0.1 * i) for i, (im, _) in enumerate(shots)], cfg)
+    for c in (down(0.5, 0.3, 8.0), cam2world_from_yaw_pitch((-3.0, 0.5, 5.0), 10.0, -50.0)):
+        rgb, depth = floor(c)
+        rgb[5:15, 10:30] = 0.1  # a wrongly drawn patch
+        a = mixed.evidence(c, K, rgb, depth, np.ones(depth.shape))
+        b = mixed.evidence_reference(c, K, rgb, depth, np.ones(depth.shape))
+        assert a.seen.max() >= 2
+        np.testing.assert_array_equal(a.seen, b.seen)
+        np.testing.assert_allclose(a.err, b.err, atol=1e-9)
+        np.testing.assert_allclose(a.spread, b.spread, atol=1e-9)
 
 
 def test_the_stack_and_the_model_input_keep_the_maps_in_range():

@@ -88,6 +88,32 @@ def test_an_angle_limit_leaves_a_view_from_another_direction_uncovered():
         CoverageConfig(max_angle_deg=0.0)
 
 
+@pytest.mark.parametrize("cfg", [CoverageConfig(), CoverageConfig(max_angle_deg=30.0, max_distance_ratio=1.5)])
+def test_the_compiled_test_is_the_numpy_reference(cfg):
+    """Views of two cameras (one distorted, one half as wide), some occluded: every view's seen
+    mask and pixel coordinates from the compiled pass are the NumPy reference's."""
+    k2 = Intrinsics(20, 15, 15.0, 15.5, 10.0, 7.5, (-0.2, 0.05, 0.001, -0.002))
+    cams, _ = survey()
+    ks = [k2 if i % 2 else K for i in range(len(cams))]
+    depths = [floor_depth(c, k).reshape(k.height, k.width) for c, k in zip(cams, ks)]
+    depths[4] = np.full_like(depths[4], 2.0)  # one view hidden behind something
+    cov = ViewCoverage(cams, ks, depths, cfg)
+    total = 0
+    for c in (down(0.5, 0.3, 8.0), cam2world_from_yaw_pitch((-4.0, 0.0, 4.0), 0.0, -40.0)):
+        depth = floor_depth(c)
+        o, d = image_rays(c, K)
+        pts = o + d * depth[:, None]
+        fast = list(cov.visible(pts, depth, c[:3, 3]))
+        ref = list(cov.visible_reference(pts, depth, c[:3, 3]))
+        total += sum(int(s.sum()) for _, s, _, _ in fast)
+        for (i, s1, u1, v1), (j, s2, u2, v2) in zip(fast, ref, strict=True):
+            assert i == j
+            np.testing.assert_array_equal(s1, s2)
+            np.testing.assert_allclose(u1, u2, rtol=1e-12, atol=1e-9)
+            np.testing.assert_allclose(v1, v2, rtol=1e-12, atol=1e-9)
+    assert total > 100
+
+
 def test_projection_inverts_the_rays_with_distortion():
     k = Intrinsics(40, 30, 30.0, 31.0, 19.0, 16.0, (-0.2, 0.05, 0.001, -0.002))
     c2w = cam2world_from_yaw_pitch((1.0, -2.0, 5.0), 30.0, -40.0)
