@@ -115,19 +115,27 @@ class MissionConfig:
     plan reaches it in the air, the captures flown on the same battery; 2: it lands, and takes
     off again for the plan (the paper's mission)"""
 
-    train_during_survey: bool = False
+    train_during_survey: bool = True
     """with ``flights`` 1 and a region of interest: flight I's NeRF starts on the survey's first
     frames and takes each new one as it is ingested, its steps paced by the frames in over the
-    survey's planned captures. Off: started on a few frames it loses 6 dB at the held-out 10%
-    (docs/experiments/train-during-survey.md)"""
+    survey's planned captures (docs/experiments/train-during-survey.md)"""
     grow_every_frames: int = 3  #: new frames between two growths of the running NeRF
     survey_share: float = 0.7
     """the share of flight I's budget (steps and seconds) spent while the survey flies, paced by its
     frames; the rest trains on every survey frame once it is in"""
+    survey_lr_ramp: float = 1.0
+    """while the survey flies, the running NeRF's grid learning rates are scaled by (frames in /
+    planned captures) to this power: the first few neighbouring views move the grid less"""
+    survey_hold_finest: bool = True
+    """the grid's finest level waits for the survey's last frame: frames that arrive late then
+    train coarse to fine, as the first did"""
 
     def __post_init__(self):
         _whole("grow_every_frames", self.grow_every_frames, 1)
         _within("survey_share", self.survey_share, 0.0, 1.0, " of flight I's budget")
+        if not self.survey_lr_ramp >= 0:
+            raise ValueError(f"survey_lr_ramp must be >= 0 (0: the full learning rate from the first frame), "
+                             f"got {self.survey_lr_ramp!r}")
         if self.flights not in (1, 2):
             raise ValueError(f"flights must be 1 (hold after the survey) or 2 (land between), got {self.flights!r}")
         if self.nerf.seed != TrainConfig().seed:

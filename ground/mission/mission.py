@@ -201,7 +201,9 @@ class Mission:
     def _survey_and_train(self) -> dict:
         """Flight I with its NeRF trained as the frames arrive (``train_during_survey``): each
         ``grow_every_frames`` new frames grow the running trainer; it spends ``survey_share`` of
-        its budget paced by the frames in over the survey's planned captures. When the survey
+        its budget paced by the frames in over the survey's planned captures, its grid's
+        learning rates ramped up by them (``survey_lr_ramp``) and its finest level held back
+        (``survey_hold_finest``). When the survey
         has ended and every frame is in, the run is saved as ``runs/I`` and train_I goes on from
         it, on every frame, to the whole budget."""
         c, ing, did = self.cfg, self.ingest, self.cfg.drone_id
@@ -226,6 +228,8 @@ class Mission:
                 with lock:
                     if tr is None:
                         tr = Trainer(ds, tc, log=lambda m: None)
+                        if c.survey_hold_finest:
+                            tr.max_level = max(len(tc.model.field.res_schedule) - 2, 0)
                     else:
                         try:
                             grows += int(tr.grow(ds) > 0)
@@ -240,6 +244,9 @@ class Mission:
             share = c.survey_share * (min(1.0, n / planned) if planned else 1.0)  # what the frames in have earned
             steps = c.steps_I if c.steps_I is not None else 10**9
             if tr is not None and tr.step < steps * share and tr.elapsed_s < c.train_s_I * share:
+                held = len(tr.ds.train_idx)
+                tr.lr_scale = (min(1.0, held / planned) if planned else 1.0) ** c.survey_lr_ramp
+
                 def paced(share=share):
                     return (tr.step >= steps * share or tr.elapsed_s >= c.train_s_I * share or self.stop.is_set()
                             or ing.frames(did, c.survey_flight) - trained >= c.grow_every_frames)

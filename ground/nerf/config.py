@@ -47,6 +47,11 @@ class TrainConfig:
     appearance_reg: float = 0.1
     """weight of the squared per-image colour transforms (centred; see :mod:`.model`): weak, they
     absorb the field's errors; strong, a real camera's exposure (docs/experiments/nerf-presets.md)"""
+    balance_images: bool = True
+    """when some training images have had fewer rays than their share (images added by
+    :meth:`.trainer.Trainer.grow`), each step draws the late ones more, spreading what they
+    are owed over the steps left, so that every image ends the budget with about its share
+    (docs/experiments/train-during-survey.md); a run that never grew draws as before"""
     seed: int = 0
     """the rays drawn and the sample jitter. On a CPU the same seed, data and step budget train
     the same model, bit for bit, on a machine with the same thread count
@@ -75,7 +80,7 @@ class TrainConfig:
 
 
 #: what says where and how fast a NeRF trains, not what it is
-RECIPE_SKIP = ("seed", "device", "rays_per_step", "mixed_precision", "model.field.backend")
+RECIPE_SKIP = ("seed", "device", "rays_per_step", "mixed_precision", "model.field.backend", "balance_images")
 
 
 def recipe(cfg: TrainConfig) -> dict:

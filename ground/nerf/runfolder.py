@@ -64,6 +64,7 @@ def save_run(run: Path, tr: Trainer) -> None:
     state["optim"] = {"grid": tr.opt_grid.state_dict(), "small": tr.opt_small.state_dict(),
                       "pose": tr.opt_pose.state_dict()}
     state["rng"] = {"sampler": tr.gen.get_state(), "torch": torch.get_rng_state()}
+    state["drawn"] = tr.drawn.clone()
     tmp = run / ".checkpoint.pt.tmp"
     torch.save(state, tmp)
     os.replace(tmp, run / "checkpoint.pt")
@@ -135,6 +136,8 @@ def resume(run: Path, ds: NerfDataset, log=None, device: str | None = None) -> T
         tr.opt_pose.load_state_dict(state["optim"]["pose"])
         tr.gen.set_state(state["rng"]["sampler"])
         torch.set_rng_state(state["rng"]["torch"])
+        if "drawn" in state:
+            tr.drawn = state["drawn"].clone()
     else:
         tr.log(f"{run}: saved without optimiser state (before 2026-12-22): fresh moments, the sampler seeded again")
     return tr

@@ -47,6 +47,10 @@ class Trainer:
         self.step = 0
         self.elapsed_s = 0.0
         self.level = 0
+        self.drawn = torch.zeros(len(ds.train_idx), dtype=torch.float64)  #: rays drawn from each training image
+        # set by whoever grows the run while its images arrive (a survey; not saved with it)
+        self.lr_scale = 1.0  #: the grid's learning rates scaled by this
+        self.max_level: int | None = None  #: the grid's resolution schedule stops at this level
         self._rays()
         self._make_optim()
         self.carved_vertices = None
@@ -57,6 +61,25 @@ class Trainer:
         mc = self.model.cfg
         self.rays = TrainingRays(self.ds, self.device, (mc.antialias_rays, mc.antialias_contrast) if mc.antialias else None,
                                  self.log)
+        self._ranges = tuple(t.cpu() for t in self.rays.image_ranges())
+
+    def _draw(self, frac: float) -> torch.Tensor:
+        """A step's pixel numbers, on the sampler's device: uniform over every training pixel
+        while each image has had about its share of the rays (its pixels' share); else half
+        of them uniform and half to the images behind their share of the whole budget's rays,
+        in proportion to what each still needs (images added by :meth:`grow`)."""
+        n_rays = self.cfg.rays_per_step
+        first, count = self._ranges
+        share = count.double() / count.sum()
+        due = self.drawn.sum() * share
+        # (a uniform draw strays by about sqrt(due): eight of those and a step's share are not owed)
+        if not self.cfg.balance_images or not bool((due - self.drawn > n_rays * share + 8 * due.sqrt()).any()):
+            return torch.randint(0, len(self.rays), (n_rays,), generator=self.gen, device=self.gen.device)
+        left = self.step * (1 - frac) / frac if frac > 0 else 1.0  # steps still to come
+        need = ((self.drawn.sum() + max(left, 1.0) * n_rays) * share - self.drawn).clamp(min=0)
+        j = torch.multinomial(share + need / need.sum(), n_rays, replacement=True, generator=self.gen)
+        u = torch.rand(n_rays, generator=self.gen, dtype=torch.float64)
+        return first[j] + torch.minimum((u * count[j]).long(), count[j] - 1)
 
     def _make_optim(self) -> None:
         m = self.model
@@ -88,6 +111,7 @@ class Trainer:
             return 0
         self.ds = ds
         self._rays()
+        self.drawn = torch.cat([self.drawn, torch.zeros(added, dtype=torch.float64)])
         m = self.model
         with torch.no_grad():
             for name in ("appearance", "pose_delta"):
@@ -133,8 +157,10 @@ class Trainer:
         m.train()
         # drawn on the CPU from the seeded generator on every device, then moved
         rays = self.rays
-        idx = torch.randint(0, len(rays), (self.cfg.rays_per_step,), generator=self.gen,
-                            device=self.gen.device).to(self.device)
+        drawn = self._draw(frac)
+        self.drawn += torch.bincount(torch.searchsorted(self._ranges[0], drawn, right=True) - 1,
+                                     minlength=len(self.drawn))
+        idx = drawn.to(self.device)
         n_edge = 0
         if rays.sub_slot is not None:
             # the anti-aliased pixels go last; after every pixel's ray come their sub-pixel rays
@@ -164,7 +190,7 @@ class Trainer:
         self.opt_small.zero_grad(set_to_none=True)
         self.opt_pose.zero_grad(set_to_none=True)
         total.backward()
-        decay = self.cfg.lr_final_ratio ** min(max(frac, 0.0), 1.0)
+        decay = self.cfg.lr_final_ratio ** min(max(frac, 0.0), 1.0) * self.lr_scale
         self.opt_grid.lr_density = self.cfg.lr_grid * decay
         self.opt_grid.lr_colour = self.cfg.lr_colour * decay
         self.opt_grid.step()
@@ -204,7 +230,8 @@ class Trainer:
             frac = self.step / steps if steps else self.elapsed_s / seconds
             if frac >= 1.0 or (seconds and self.elapsed_s >= seconds) or (should_stop is not None and should_stop()):
                 break
-            while self.level < len(ups) and self.level + 1 < len(sched) and frac >= ups[self.level]:
+            while (self.level < len(ups) and self.level + 1 < len(sched) and frac >= ups[self.level]
+                   and (self.max_level is None or self.level < self.max_level)):
                 self.level += 1
                 self.upsample(sched[self.level])
             loss, n_samples = self.train_step(frac)

@@ -59,6 +59,16 @@ class TrainingRays:
     def __len__(self) -> int:
         return self.n
 
+    def image_ranges(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Where each training image's pixels lie among the drawn numbers: (first, count), one
+        each per image (masked-out pixels are not counted)."""
+        n_img = len(self.image_of)
+        if self.kept is None:
+            count = torch.full((n_img,), self.hw, dtype=torch.int64, device=self.device)
+        else:
+            count = torch.bincount(self.kept // self.hw, minlength=n_img)
+        return torch.cumsum(count, 0) - count, count
+
     def _flat(self, idx: torch.Tensor) -> torch.Tensor:
         return idx if self.kept is None else self.kept[idx]
 

@@ -64,3 +64,56 @@ def test_a_dataset_that_drops_reorders_or_has_no_box_is_refused(tiny_scene, tmp_
         tr.grow(_subset(tiny_scene, tmp_path / "c", 4))
     with pytest.raises(ValueError, match="scene box"):
         tr.grow(_subset(tiny_scene, tmp_path / "d", 8, drop_box=True))
+
+
+def test_images_that_came_late_are_drawn_until_they_have_their_share(tiny_scene, tmp_path):
+    """Grown from 6 images to 18 after a third of the budget, the late twelve are behind their
+    share of the whole budget's rays (1/18 each, what a run on all 18 would give them); drawn
+    more from then on, they end nearer it."""
+    cfg = dataclasses.replace(CFG, carve=False)
+    full = _subset(tiny_scene, tmp_path / "b", 18)
+    runs = {}
+    for balance in (True, False):
+        tr = Trainer(_subset(tiny_scene, tmp_path / f"a{balance}", 6), dataclasses.replace(cfg, balance_images=balance),
+                     log=lambda m: None)
+        tr.fit(steps=90, progress=False, should_stop=lambda: tr.step >= 30)
+        tr.grow(full)
+        tr.fit(steps=90, progress=False)
+        runs[balance] = (tr.drawn / tr.drawn.sum()).numpy()
+        assert tr.drawn.sum() == 90 * cfg.rays_per_step
+    share = 1 / 18
+    # drawn uniformly the late ones end at 60/90 of their share; with half of every step owed
+    # to them, at about 5/6 (the first six keep half their rate: they are not dropped)
+    assert runs[False][6:].mean() < 0.7 * share
+    assert runs[True][6:].mean() > 0.8 * share and runs[True].min() > 0.75 * share
+
+
+def test_a_run_that_never_grew_draws_as_if_it_could_not_balance(tiny_scene, tmp_path):
+    cfg = dataclasses.replace(CFG, carve=False)
+    ds = _subset(tiny_scene, tmp_path / "a", 9)
+    weights = []
+    for balance in (True, False):
+        tr = Trainer(ds, dataclasses.replace(cfg, balance_images=balance), log=lambda m: None)
+        tr.fit(steps=40, progress=False)
+        weights.append(tr.model.field.density.detach().clone())
+    assert torch.equal(weights[0], weights[1])
+
+
+def test_a_held_level_waits_and_a_scaled_rate_moves_the_grid_less(tiny_scene, tmp_path):
+    cfg = dataclasses.replace(CFG, carve=False)  # 24 vertices a side, 48 from 40% of the budget
+    ds = _subset(tiny_scene, tmp_path / "a", 9)
+    tr = Trainer(ds, cfg, log=lambda m: None)
+    tr.max_level = 0
+    tr.fit(steps=40, progress=False, should_stop=lambda: tr.step >= 30)
+    assert tr.model.field.res == 24
+    tr.max_level = None
+    tr.fit(steps=40, progress=False)
+    assert tr.model.field.res == 48
+    moved = []
+    for scale in (1.0, 0.25):
+        tr = Trainer(ds, cfg, log=lambda m: None)
+        start = tr.model.field.density.detach().clone()
+        tr.lr_scale = scale
+        tr.fit(steps=40, progress=False, should_stop=lambda: tr.step >= 1)
+        moved.append(float((tr.model.field.density.detach() - start).abs().max()))
+    assert moved[1] == pytest.approx(0.25 * moved[0], rel=0.05)
