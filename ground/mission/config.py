@@ -67,7 +67,8 @@ class MissionConfig:
     """flight I's training budget in steps (None: by time alone); steps, so that a seed's mission
     comes out the same on a quiet machine and a busy one"""
     train_s_I: float = 180.0
-    """flight I's time limit, s; the steps come first at the slowest speed measured"""
+    """flight I's time limit, s; the steps come first at the slowest speed measured (trained
+    during the survey: the limit after it, on top of the seconds spent while it flew)"""
     steps_II: int | None = 350
     """the first arm's budget in steps (every later arm trains as many); what 60 s used to buy"""
     train_s_II: float = 90.0  #: the first arm's time limit, s

@@ -105,7 +105,7 @@ class Mission:
             self.stage("flight_I", self._survey_and_train, drone=True)
         else:
             self.stage("flight_I", lambda: self.drone.wait_flight(c.survey_flight, c.flight_timeout_s), drone=True)
-        self.stage("train_I", lambda: self._train("I", self.training_set("I", [c.survey_flight]), c.train_s_I, c.steps_I),
+        self.stage("train_I", lambda: self._train("I", self.training_set("I", [c.survey_flight]), self._train_s_I(), c.steps_I),
                    checkpoints=True)
         self.stage("candidates", self._candidates)
         self.stage("quality", self._quality)
@@ -197,6 +197,12 @@ class Mission:
         return QualityMap.load(self.out / "quality")
 
     # -- the stages
+
+    def _train_s_I(self) -> float:
+        """Flight I's time limit: ``train_s_I`` after the survey, on top of what the run spent
+        while it flew (its steps paced by the frames, not by the machine)."""
+        during = (self.records.get("flight_I") or {}).get("trained_during_survey") or {}
+        return self.cfg.train_s_I + float(during.get("train_s") or 0.0)
 
     def _survey_and_train(self) -> dict:
         """Flight I with its NeRF trained as the frames arrive (``train_during_survey``): each
