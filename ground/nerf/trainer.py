@@ -47,7 +47,8 @@ class Trainer:
         self.step = 0
         self.elapsed_s = 0.0
         self.level = 0
-        self.drawn = torch.zeros(len(ds.train_idx), dtype=torch.float64)  #: rays drawn from each training image
+        # rays drawn from each training image (on the CPU, as the sampler's generator)
+        self.drawn = torch.zeros(len(ds.train_idx), dtype=torch.float64, device="cpu")
         # set by whoever grows the run while its images arrive (a survey; not saved with it)
         self.lr_scale = 1.0  #: the grid's learning rates scaled by this
         self.max_level: int | None = None  #: the grid's resolution schedule stops at this level
@@ -78,7 +79,7 @@ class Trainer:
         left = self.step * (1 - frac) / frac if frac > 0 else 1.0  # steps still to come
         need = ((self.drawn.sum() + max(left, 1.0) * n_rays) * share - self.drawn).clamp(min=0)
         j = torch.multinomial(share + need / need.sum(), n_rays, replacement=True, generator=self.gen)
-        u = torch.rand(n_rays, generator=self.gen, dtype=torch.float64)
+        u = torch.rand(n_rays, generator=self.gen, dtype=torch.float64, device=self.gen.device)
         return first[j] + torch.minimum((u * count[j]).long(), count[j] - 1)
 
     def _make_optim(self) -> None:
@@ -111,7 +112,7 @@ class Trainer:
             return 0
         self.ds = ds
         self._rays()
-        self.drawn = torch.cat([self.drawn, torch.zeros(added, dtype=torch.float64)])
+        self.drawn = torch.cat([self.drawn, torch.zeros(added, dtype=torch.float64, device="cpu")])
         m = self.model
         with torch.no_grad():
             for name in ("appearance", "pose_delta"):
