@@ -134,9 +134,8 @@ class MissionConfig:
     def __post_init__(self):
         _whole("grow_every_frames", self.grow_every_frames, 1)
         _within("survey_share", self.survey_share, 0.0, 1.0, " of flight I's budget")
-        if not self.survey_lr_ramp >= 0:
-            raise ValueError(f"survey_lr_ramp must be >= 0 (0: the full learning rate from the first frame), "
-                             f"got {self.survey_lr_ramp!r}")
+        _within("survey_lr_ramp", self.survey_lr_ramp, 0.0, float("inf"), " (0: the full learning rate from the first frame)",
+                open_hi=True)
         if self.flights not in (1, 2):
             raise ValueError(f"flights must be 1 (hold after the survey) or 2 (land between), got {self.flights!r}")
         if self.nerf.seed != TrainConfig().seed:
