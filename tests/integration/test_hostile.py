@@ -45,6 +45,9 @@ def link_pair(tmp_path):
         store.put("f1", 0, encode(_frame(0)))
         link = DroneLink(ds, "d1", store, plan_handler=lambda p: PlanReply("d1", p.plan_id, True, "ok"))
         try:
+            # the two sessions connect in the background: a query sent before they have reaches no one
+            wait_for(lambda: any(r.ok is not None for r in gs.get(keys.store_frame("d1", "f1", 0), timeout=1)),
+                     20, "the drone's store queryable")
             yield ds, gs, link
         finally:
             link.close()
