@@ -4,15 +4,17 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 from pathlib import Path
 
 __all__ = ["atomic_write", "write_json"]
 
 
 def atomic_write(path: str | Path, data: bytes | str, fsync: bool = True) -> None:
-    """Write ``data`` (bytes, or text as UTF-8) to ``path`` through a temporary file beside it."""
+    """Write ``data`` (bytes, or text as UTF-8) to ``path`` through a temporary file beside it,
+    one of this process and thread's own: two writers of one file never share a temporary."""
     path = Path(path)
-    tmp = path.with_name(f".tmp.{path.name}")
+    tmp = path.with_name(f".tmp.{os.getpid()}.{threading.get_ident()}.{path.name}")
     try:
         with open(tmp, "wb") as f:
             f.write(data.encode() if isinstance(data, str) else data)

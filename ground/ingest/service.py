@@ -127,6 +127,7 @@ class Ingest:
         self._q: queue.Queue = queue.Queue(maxsize=queue_size)
         self._flights: dict[tuple[str, str], _FlightState] = {}
         self._lock = threading.Lock()
+        self._flush_lock = threading.Lock()
         self._stop = threading.Event()
         self._merged_stale = False  #: the merged transforms.json lags the flights' (a write failed)
         self._decls = []
@@ -342,18 +343,20 @@ class Ingest:
         return False
 
     def flush(self) -> None:
-        """Write every changed ``transforms.json``, the merged one and the stats file."""
-        with self._lock:
-            flights = [st.dataset for st in self._flights.values()]
-        changed = False
-        for ds in flights:
-            if ds.dirty and len(ds):
-                ds.write_transforms()
-                changed = True
-        if changed or self._merged_stale:
-            self._merged_stale = True
-            write_merged(self.root, [d for d in flights if len(d)], self.fsync)
-            self._merged_stale = False
-        with self._lock:
-            body = {**self.stats.to_dict(), "flights": {f"{d.drone_id}/{d.flight_id}": len(d) for d in flights}}
-        atomic_write(self.root / "ingest_stats.json", json.dumps(body, indent=1).encode(), fsync=False)
+        """Write every changed ``transforms.json``, the merged one and the stats file (one
+        flush at a time: the housekeeping thread's and a caller's, such as the mission's)."""
+        with self._flush_lock:
+            with self._lock:
+                flights = [st.dataset for st in self._flights.values()]
+            changed = False
+            for ds in flights:
+                if ds.dirty and len(ds):
+                    ds.write_transforms()
+                    changed = True
+            if changed or self._merged_stale:
+                self._merged_stale = True
+                write_merged(self.root, [d for d in flights if len(d)], self.fsync)
+                self._merged_stale = False
+            with self._lock:
+                body = {**self.stats.to_dict(), "flights": {f"{d.drone_id}/{d.flight_id}": len(d) for d in flights}}
+            atomic_write(self.root / "ingest_stats.json", json.dumps(body, indent=1).encode(), fsync=False)
