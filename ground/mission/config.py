@@ -130,6 +130,15 @@ class MissionConfig:
     survey_hold_finest: bool = True
     """the grid's finest level waits for the survey's last frame: frames that arrive late then
     train coarse to fine, as the first did"""
+    plan_at_survey_end: bool = True
+    """with a NeRF trained during the survey: the candidates, quality map and plan come from it as
+    it stands when the survey's last frame is in (kept as ``runs/I_plan``), and flight I's NeRF
+    trains the rest of its budget while the drone flies the plan, so the hover is the quality
+    map's time alone; off, the plan waits for the whole budget (docs/experiments/plan-at-survey-end.md)"""
+    resume_survey_run: bool = False
+    """on: train_I goes on from the run grown during the survey; off: flight I's NeRF trains anew
+    on the whole survey, as in two flights, and the grown run serves the plan alone (on the
+    courtyard the grown NeRF ended 2 dB under at the 10% quantile, and every render of it was slower)"""
 
     def __post_init__(self):
         _whole("grow_every_frames", self.grow_every_frames, 1)

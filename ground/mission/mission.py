@@ -1,8 +1,10 @@
-"""The two-flight mission, as resumable stages on disk.
+"""The mission, as resumable stages on disk.
 
 flight I (the survey) -> ingest -> train -> candidates -> quality map -> filter -> plan ->
 send (signed; the drone validates and answers) -> flight II -> ingest -> train on all images
--> exports -> report.
+-> exports -> report. In one flight, flight I's NeRF trains while the survey streams, the plan
+is made from it as it stands at the survey's end and the rest of its training runs while the
+drone, still in the air, flies the plan.
 
 Each stage writes its artifacts under the mission folder and its record last
 (:class:`~.stages.StageRunner`); a rerun skips every stage whose record exists. The drone is
@@ -105,13 +107,20 @@ class Mission:
             self.stage("flight_I", self._survey_and_train, drone=True)
         else:
             self.stage("flight_I", lambda: self.drone.wait_flight(c.survey_flight, c.flight_timeout_s), drone=True)
-        self.stage("train_I", lambda: self._train("I", self.training_set("I", [c.survey_flight]), self._train_s_I(), c.steps_I),
-                   checkpoints=True)
+        def train_I():
+            self.stage("train_I", lambda: self._train("I", self.training_set("I", [c.survey_flight]), self._train_s_I(),
+                                                      c.steps_I), checkpoints=True)
+
+        early = self.plan_model() != "I"
+        if not early:
+            train_I()
         self.stage("candidates", self._candidates)
         self.stage("quality", self._quality)
         self.stage("filter", self._filter)
         self.stage("plan", self._plan)
         self.stage("send", self._send, drone=True)
+        if early:  # the rest of flight I's budget while the drone flies the plan
+            train_I()
         for ext in self.extensions:
             ext.while_flying(self)
         self.stage("flight_II", lambda: self.drone.wait_flight(c.plan_id, c.flight_timeout_s), drone=True)
@@ -196,13 +205,19 @@ class Mission:
     def quality(self) -> QualityMap:
         return QualityMap.load(self.out / "quality")
 
+    def plan_model(self) -> str:
+        """The run the candidates, quality map and plan come from: ``I_plan`` (flight I's NeRF as
+        it stood at the survey's end, ``plan_at_survey_end``) or ``I``."""
+        return (self.records.get("flight_I") or {}).get("plan_model", "I")
+
     # -- the stages
 
     def _train_s_I(self) -> float:
         """Flight I's time limit: ``train_s_I`` after the survey, on top of what the run spent
-        while it flew (its steps paced by the frames, not by the machine)."""
+        while it flew when train_I goes on from that run (its steps paced by the frames, not by
+        the machine)."""
         during = (self.records.get("flight_I") or {}).get("trained_during_survey") or {}
-        return self.cfg.train_s_I + float(during.get("train_s") or 0.0)
+        return self.cfg.train_s_I + (float(during.get("train_s") or 0.0) if during.get("resumed", True) else 0.0)
 
     def _survey_and_train(self) -> dict:
         """Flight I with its NeRF trained as the frames arrive (``train_during_survey``): each
@@ -210,8 +225,10 @@ class Mission:
         its budget paced by the frames in over the survey's planned captures, its grid's
         learning rates ramped up by them (``survey_lr_ramp``) and its finest level held back
         (``survey_hold_finest``). When the survey
-        has ended and every frame is in, the run is saved as ``runs/I`` and train_I goes on from
-        it, on every frame, to the whole budget."""
+        has ended and every frame is in, the run is saved as ``runs/I_plan``, which the plan is
+        made from (``plan_at_survey_end``), and train_I trains flight I's NeRF anew on every frame
+        once the plan is sent (or, ``resume_survey_run``, goes on from the grown run, saved as
+        ``runs/I`` too)."""
         c, ing, did = self.cfg, self.ingest, self.cfg.drone_id
         self.drone.need("waiting for the survey")
         run = self.out / "runs" / "I"
@@ -261,11 +278,23 @@ class Mission:
                     tr.fit(seconds=c.train_s_I, steps=c.steps_I, progress=False, should_stop=paced)
             else:
                 time.sleep(0.2)
+        early = {}
         if tr is not None:
-            save_run(run, tr)
+            snap = self.out / "runs" / "I_plan"
+            shutil.rmtree(snap, ignore_errors=True)
+            if c.resume_survey_run:
+                save_run(run, tr)
+                if c.plan_at_survey_end:
+                    shutil.copytree(run, snap)
+            else:
+                save_run(snap, tr)
+            if c.plan_at_survey_end:
+                early = {"plan_model": "I_plan"}
         rec = self.drone.wait_flight(c.survey_flight, 30)
-        return {**rec, "trained_during_survey": {"steps": tr.step if tr else 0, "images": len(tr.ds.train_idx) if tr else 0,
-                                                 "grows": grows, "train_s": round(tr.elapsed_s, 1) if tr else 0.0}}
+        return {**rec, **early,
+                "trained_during_survey": {"steps": tr.step if tr else 0, "images": len(tr.ds.train_idx) if tr else 0,
+                                          "grows": grows, "train_s": round(tr.elapsed_s, 1) if tr else 0.0,
+                                          "resumed": bool(tr is not None and c.resume_survey_run)}}
 
     def _candidates(self) -> dict:
         c = self.cfg
@@ -273,7 +302,7 @@ class Mission:
         if self.roi():
             lo, hi = np.asarray(self.roi())
             region = (lo - c.occupancy_margin_m, hi + c.occupancy_margin_m)
-        occ = OccupancyMap.from_density(nerf_density_fn(self.model("I"), c.occupancy_cell_m), c.geofence_lo,
+        occ = OccupancyMap.from_density(nerf_density_fn(self.model(self.plan_model()), c.occupancy_cell_m), c.geofence_lo,
                                         c.geofence_hi, c.occupancy_cell_m, c.occupancy_alpha,
                                         region=region).with_boxes(keep_out_boxes(c.keep_out))
         occ.save(self.out)
@@ -289,7 +318,7 @@ class Mission:
             raise MissionError("the quality map needs an evaluator model (Scorer)")
         t = time.perf_counter()
         w = self.coverage_weight()
-        model = self.model("I")
+        model = self.model(self.plan_model())
         coverage = refs = None
         if w > 0 or self.scorer.needs_evidence:
             ds = load_dataset(self.out / "train" / "I", holdout_every=0)

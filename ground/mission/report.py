@@ -182,8 +182,16 @@ def write_report(out: Path, cfg, records: dict[str, dict], sections: list[Report
         how = ("one flight: the drone held in the air after its survey and flew the plan on the same battery"
                if ff["flights"] == 1 else "two flights: the drone landed after its survey and took off again for the plan")
         hover = f", hovering {ff['hover_s']} s" if ff["flights"] == 1 else ""
-        body.append(f"<h2>Flights</h2><p>{how}; survey end to plan accepted {ff['survey_end_to_plan_s']} s{hover}; "
-                    f"battery after the captures {ff['battery_left_pct']}%.</p>")
+        f1 = rec.get("flight_I") or {}
+        grown, steps = f1.get("trained_during_survey") or {}, (rec.get("train_I") or {}).get("steps")
+        early = ""
+        if f1.get("plan_model") == "I_plan":
+            early = (f"; the plan came from the NeRF grown during the survey ({grown.get('steps')} steps at its end), "
+                     + (f"which went on to flight I's {steps} steps" if grown.get("resumed") else
+                        f"and flight I's NeRF trained anew on the whole survey ({steps} steps)")
+                     + " while the drone flew the plan")
+        body.append(f"<h2>Flights</h2><p>{how}; survey end to plan accepted {ff['survey_end_to_plan_s']} s{hover}"
+                    f"{early}; battery after the captures {ff['battery_left_pct']}%.</p>")
     body.append("<h2>Stages</h2><pre>" + html.escape(json.dumps(rec, indent=1)) + "</pre>")
     page = ("<!doctype html><html><head><meta charset='utf-8'><title>FlyNeRF mission report</title>"
             "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}td{vertical-align:top;font-size:12px}"
