@@ -1,4 +1,4 @@
-"""``flynerf demo``: the whole two-flight mission in loopback simulation.
+"""``flynerf demo``: the whole mission in loopback simulation, in one flight or two.
 
 Three processes talk as they would in the field: the simulated vehicle (MAVLink on loopback
 UDP, with a truth channel for the simulated camera), the onboard agent (the real MAVSDK flies
@@ -46,9 +46,9 @@ def main(argv: list[str]) -> int:
     p.add_argument("--out", type=Path, default=None, help="folder for everything (default: demo-out/SCENE-sSEED-QUALITY)")
     p.add_argument("--downscale", type=float, default=12.0, help="sim camera: D435i 1920x1080 / this")
     p.add_argument("--survey-poses", type=int, default=None, help="survey poses (default by --quality)")
-    p.add_argument("--flights", type=int, choices=(1, 2), default=2,
-                   help="1: the drone holds in the air after its survey and flies the plan on the same battery; "
-                        "2: it lands between (the paper's mission)")
+    p.add_argument("--flights", type=int, choices=(1, 2), default=1,
+                   help="1 (default): the drone holds in the air after its survey and flies the plan on the same "
+                        "battery; 2: it lands between (the paper's mission)")
     p.add_argument("--hold-for-plan", type=float, default=900.0, metavar="S",
                    help="with --flights 1: how long the drone hovers for its plan before it returns and lands")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a mission setting")
