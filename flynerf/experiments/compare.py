@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from flynerf.ground.metrics import psnr
-from flynerf.ground.nerf.data import load_dataset
+from flynerf.ground.nerf.data import cameras_from_transforms
 from flynerf.ground.nerf.render import render_view
 from flynerf.ground.nerf.runfolder import load_run
 from flynerf.shared.geometry import cam2world_from_yaw_pitch
@@ -43,9 +43,8 @@ def common_poses(heldout: list[list[CapturePose]], trained: np.ndarray, min_dist
 
 def _trained_positions(mission: Path) -> np.ndarray:
     """Every camera position any arm of ``mission`` trained on (each ``train/<arm>/``)."""
-    pos = []
-    for t in sorted((mission / "train").glob("*/transforms.json")):
-        pos += [np.array(f["transform_matrix"])[:3, 3] for f in json.loads(t.read_text())["frames"]]
+    pos = [c2w[:3, 3] for t in sorted((mission / "train").glob("*/transforms.json"))
+           for c2w, _ in cameras_from_transforms(t)]
     return np.array(pos).reshape(-1, 3)
 
 
@@ -61,7 +60,7 @@ def compare_missions(missions: list[Path], min_distance_m: float = 2.0, say=lamb
         scenes.add(json.loads((m / "report.json").read_text()).get("scene"))
     if len(scenes) != 1 or None in scenes:
         raise ValueError(f"the missions must be of one simulated scene, got {sorted(map(str, scenes))}")
-    intrinsics = [load_dataset(m / "train" / "I", holdout_every=0).intrinsics[0] for m in missions]
+    intrinsics = [cameras_from_transforms(m / "train" / "I" / "transforms.json")[0][1] for m in missions]
     cams = {(k.width, k.height, round(k.fx, 3), round(k.fy, 3)) for k in intrinsics}
     if len(cams) != 1:
         raise ValueError(f"the missions' cameras differ ({sorted(cams)}): their renders cannot be compared")
