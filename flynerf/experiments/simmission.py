@@ -2,8 +2,9 @@
 
 :class:`SimEvaluation` is a :class:`~flynerf.ground.mission.MissionExtension`: while the drone
 flies the plan it draws the held-out poses, renders their truth, evaluates flight I and trains
-the first comparison arm (random); after flight II it evaluates flight II, trains the other
-arms (farthest point, and the oracle when asked for) and evaluates them; the report gets the
+and evaluates the comparison arms (random, farthest point, and the oracle when asked for), the
+first always and the others while the drone is still in the air; after flight II it evaluates
+flight II and trains and evaluates the arms left; the report gets the
 paper's Table II and Fig. 5, the headline comparisons, by altitude and where the worst views
 go wrong. None of this runs on a real drone's mission.
 """
@@ -87,15 +88,18 @@ class SimEvaluation:
             m.stage("oracle_map", lambda: oracle_map(m, self.truth, self.cfg.oracle_at_db))
         m.stage("heldout_poses", lambda: heldout_poses(m, self.truth, self.cfg, self.arms()))
         m.stage("eval_I", lambda: eval_model(m, "I", self.cfg.far_m))
-        if "random" in self.arms():
-            train_baseline(m, self.truth, "random")
+        for i, kind in enumerate(self.arms()):  # the first always: its steps are the other arms' budget
+            if i and m.drone.flight_over(m.cfg.plan_id):
+                break  # the drone is down: flight II's NeRF first, the other arms after it
+            train_baseline(m, self.truth, kind)
+            m.stage(f"eval_{kind}", lambda kind=kind: eval_model(m, kind, self.cfg.far_m))
 
     def after_training(self, m: Mission) -> None:
         m.stage("eval_II", lambda: eval_model(m, "II", self.cfg.far_m))
-        for kind in self.arms()[1:]:
-            train_baseline(m, self.truth, kind)
         for kind in self.arms():
-            m.stage(f"eval_{kind}", lambda kind=kind: eval_model(m, kind, self.cfg.far_m))
+            if f"baseline_{kind}" not in m.records:
+                train_baseline(m, self.truth, kind)
+                m.stage(f"eval_{kind}", lambda kind=kind: eval_model(m, kind, self.cfg.far_m))
         m.stage("evaluate", lambda: gather_metrics(m))
 
     def report(self, m: Mission) -> ReportSection:

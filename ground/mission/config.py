@@ -121,6 +121,10 @@ class MissionConfig:
     frames and takes each new one as it is ingested, its steps paced by the frames in over the
     survey's planned captures (docs/experiments/train-during-survey.md)"""
     grow_every_frames: int = 3  #: new frames between two growths of the running NeRF
+    survey_start_share: float = 0.5
+    """the running NeRF starts once this share of the survey's planned captures is in (2 frames
+    at least): its first steps on a few neighbouring views leave fog that the later frames,
+    trained at a decayed learning rate, do not clear"""
     survey_share: float = 0.7
     """the share of flight I's budget (steps and seconds) spent while the survey flies, paced by its
     frames; the rest trains on every survey frame once it is in"""
@@ -135,14 +139,17 @@ class MissionConfig:
     it stands when the survey's last frame is in (kept as ``runs/I_plan``), and flight I's NeRF
     trains the rest of its budget while the drone flies the plan, so the hover is the quality
     map's time alone; off, the plan waits for the whole budget (docs/experiments/plan-at-survey-end.md)"""
-    resume_survey_run: bool = False
+    resume_survey_run: bool = True
     """on: train_I goes on from the run grown during the survey; off: flight I's NeRF trains anew
-    on the whole survey, as in two flights, and the grown run serves the plan alone (on the
-    courtyard the grown NeRF ended 2 dB under at the 10% quantile, and every render of it was slower)"""
+    on the whole survey, as in two flights, and the grown run serves the plan alone"""
+    survey_lr_restart: bool = True
+    """resuming the grown run: its learning-rate decay starts again over the steps left once every
+    survey frame is in, so the views that came last are trained at the full rate"""
 
     def __post_init__(self):
         _whole("grow_every_frames", self.grow_every_frames, 1)
         _within("survey_share", self.survey_share, 0.0, 1.0, " of flight I's budget")
+        _within("survey_start_share", self.survey_start_share, 0.0, 1.0, " of the survey's planned captures")
         _within("survey_lr_ramp", self.survey_lr_ramp, 0.0, float("inf"), " (0: the full learning rate from the first frame)",
                 open_hi=True)
         if self.flights not in (1, 2):

@@ -16,6 +16,7 @@ stages while the drone flies the plan and after flight II, and a section to the 
 from __future__ import annotations
 
 import contextlib
+import math
 import shutil
 import threading
 import time
@@ -220,15 +221,16 @@ class Mission:
         return self.cfg.train_s_I + (float(during.get("train_s") or 0.0) if during.get("resumed", True) else 0.0)
 
     def _survey_and_train(self) -> dict:
-        """Flight I with its NeRF trained as the frames arrive (``train_during_survey``): each
-        ``grow_every_frames`` new frames grow the running trainer; it spends ``survey_share`` of
+        """Flight I with its NeRF trained as the frames arrive (``train_during_survey``): the
+        trainer starts once ``survey_start_share`` of the planned captures is in, and each
+        ``grow_every_frames`` new frames grow it; it spends ``survey_share`` of
         its budget paced by the frames in over the survey's planned captures, its grid's
         learning rates ramped up by them (``survey_lr_ramp``) and its finest level held back
         (``survey_hold_finest``). When the survey
         has ended and every frame is in, the run is saved as ``runs/I_plan``, which the plan is
-        made from (``plan_at_survey_end``), and train_I trains flight I's NeRF anew on every frame
-        once the plan is sent (or, ``resume_survey_run``, goes on from the grown run, saved as
-        ``runs/I`` too)."""
+        made from (``plan_at_survey_end``); once the plan is sent, train_I goes on from the grown
+        run, saved as ``runs/I`` too, its learning-rate decay started again (``resume_survey_run``,
+        ``survey_lr_restart``), or trains flight I's NeRF anew on every frame."""
         c, ing, did = self.cfg, self.ingest, self.cfg.drone_id
         self.drone.need("waiting for the survey")
         run = self.out / "runs" / "I"
@@ -236,7 +238,7 @@ class Mission:
             shutil.rmtree(run)
         tc = train_config(c, self.open_sky())
         lock = self.stage.compute_lock or contextlib.nullcontext()
-        tr, trained, grows, t0, broken = None, 0, 0, time.monotonic(), False
+        tr, trained, grows, t0, broken, started_on = None, 0, 0, time.monotonic(), False, 0
         while True:
             if self.stop.is_set():
                 raise MissionStopped("stopped while waiting for the survey")
@@ -245,12 +247,16 @@ class Mission:
             st = self.drone.status()
             n = ing.frames(did, c.survey_flight)
             ended = self.drone.flight_over(c.survey_flight)
-            if not broken and n > trained and (ended or tr is None or n - trained >= c.grow_every_frames) and n >= 2:
+            planned = st.planned if st is not None and st.flight_id == c.survey_flight else 0
+            start = 2  # frames before the run starts; the planned captures not yet known, it waits for them
+            if tr is None and not ended:
+                start = max(2, math.ceil(c.survey_start_share * planned)) if planned else 10**9
+            if not broken and n > trained and (ended or tr is None or n - trained >= c.grow_every_frames) and n >= start:
                 ing.flush()
                 ds = load_dataset(self.training_set("I", [c.survey_flight]), holdout_every=0)
                 with lock:
                     if tr is None:
-                        tr = Trainer(ds, tc, log=lambda m: None)
+                        tr, started_on = Trainer(ds, tc, log=lambda m: None), n
                         if c.survey_hold_finest:
                             tr.max_level = max(len(tc.model.field.res_schedule) - 2, 0)
                     else:
@@ -263,7 +269,6 @@ class Mission:
                 trained = n
             if ended:
                 break
-            planned = st.planned if st is not None and st.flight_id == c.survey_flight else 0
             share = c.survey_share * (min(1.0, n / planned) if planned else 1.0)  # what the frames in have earned
             steps = c.steps_I if c.steps_I is not None else 10**9
             if tr is not None and tr.step < steps * share and tr.elapsed_s < c.train_s_I * share:
@@ -283,6 +288,8 @@ class Mission:
             snap = self.out / "runs" / "I_plan"
             shutil.rmtree(snap, ignore_errors=True)
             if c.resume_survey_run:
+                if c.survey_lr_restart:
+                    tr.decay_from = tr.step
                 save_run(run, tr)
                 if c.plan_at_survey_end:
                     shutil.copytree(run, snap)
@@ -293,6 +300,7 @@ class Mission:
         rec = self.drone.wait_flight(c.survey_flight, 30)
         return {**rec, **early,
                 "trained_during_survey": {"steps": tr.step if tr else 0, "images": len(tr.ds.train_idx) if tr else 0,
+                                          "started_on": started_on if tr else 0,
                                           "grows": grows, "train_s": round(tr.elapsed_s, 1) if tr else 0.0,
                                           "resumed": bool(tr is not None and c.resume_survey_run)}}
 

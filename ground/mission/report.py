@@ -186,7 +186,8 @@ def write_report(out: Path, cfg, records: dict[str, dict], sections: list[Report
         grown, steps = f1.get("trained_during_survey") or {}, (rec.get("train_I") or {}).get("steps")
         early = ""
         if f1.get("plan_model") == "I_plan":
-            early = (f"; the plan came from the NeRF grown during the survey ({grown.get('steps')} steps at its end), "
+            start = f"started on {grown['started_on']} of its {grown.get('images')} frames, " if grown.get("started_on") else ""
+            early = (f"; the plan came from the NeRF grown during the survey ({start}{grown.get('steps')} steps at its end), "
                      + (f"which went on to flight I's {steps} steps" if grown.get("resumed") else
                         f"and flight I's NeRF trained anew on the whole survey ({steps} steps)")
                      + " while the drone flew the plan")

@@ -75,6 +75,7 @@ def save_run(run: Path, tr: Trainer) -> None:
         "res": m.field.res,
         "level": tr.level,
         "step": tr.step,
+        "decay_from": tr.decay_from,
         "elapsed_s": tr.elapsed_s,
         "n_images": len(tr.ds.train_idx),
         "images": [tr.ds.names[i] for i in tr.ds.train_idx] if tr.ds.names else [],
@@ -129,6 +130,7 @@ def resume(run: Path, ds: NerfDataset, log=None, device: str | None = None) -> T
     tr.model.occupancy = occ
     tr.carved_vertices = state.get("carved_vertices")
     tr.level, tr.step, tr.elapsed_s = body["level"], body["step"], body["elapsed_s"]
+    tr.decay_from = int(body.get("decay_from", 0))
     tr._make_optim()
     if "optim" in state:
         tr.opt_grid.load_state_dict(state["optim"]["grid"])

@@ -52,6 +52,9 @@ class Trainer:
         # set by whoever grows the run while its images arrive (a survey; not saved with it)
         self.lr_scale = 1.0  #: the grid's learning rates scaled by this
         self.max_level: int | None = None  #: the grid's resolution schedule stops at this level
+        #: with a step budget, the learning-rate decay runs from this step to the budget's end (a
+        #: grown run's decay starts again once every frame is in; saved with the run)
+        self.decay_from = 0
         self._rays()
         self._make_optim()
         self.carved_vertices = None
@@ -153,7 +156,9 @@ class Trainer:
             self._carve(self.carved_vertices)
         m.update_occupancy()
 
-    def train_step(self, frac: float) -> tuple[float, int]:
+    def train_step(self, frac: float, decay_frac: float | None = None) -> tuple[float, int]:
+        """One step at ``frac`` of the budget; the learning rates decayed by ``decay_frac`` of
+        their schedule (``frac`` if None)."""
         m = self.model
         m.train()
         # drawn on the CPU from the seeded generator on every device, then moved
@@ -191,7 +196,8 @@ class Trainer:
         self.opt_small.zero_grad(set_to_none=True)
         self.opt_pose.zero_grad(set_to_none=True)
         total.backward()
-        decay = self.cfg.lr_final_ratio ** min(max(frac, 0.0), 1.0) * self.lr_scale
+        f = frac if decay_frac is None else decay_frac
+        decay = self.cfg.lr_final_ratio ** min(max(f, 0.0), 1.0) * self.lr_scale
         self.opt_grid.lr_density = self.cfg.lr_grid * decay
         self.opt_grid.lr_colour = self.cfg.lr_colour * decay
         self.opt_grid.step()
@@ -235,7 +241,9 @@ class Trainer:
                    and (self.max_level is None or self.level < self.max_level)):
                 self.level += 1
                 self.upsample(sched[self.level])
-            loss, n_samples = self.train_step(frac)
+            decay_frac = ((self.step - self.decay_from) / (steps - self.decay_from)
+                          if steps and 0 < self.decay_from < steps else None)
+            loss, n_samples = self.train_step(frac, decay_frac)
             samples += n_samples
             run_steps += 1
             ema = loss if ema is None else 0.9 * ema + 0.1 * loss

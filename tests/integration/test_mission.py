@@ -41,14 +41,17 @@ def test_demo_mission_end_to_end_then_rerun_skips(procs, tmp_path):
     assert 0 < result["survey_end_to_plan_s"] == result["hover_s"] < 300 and 0 < result["battery_left_pct"] < 100
     grown = json.loads((out / "mission" / "report.json").read_text())["stages"]["flight_I"]["trained_during_survey"]
     assert grown["images"] == 12 and grown["grows"] >= 1 and grown["steps"] > 0, grown  # flight I's NeRF grew with the survey
-    # the plan came from that NeRF as it stood at the survey's end; flight I's NeRF trained anew after the send
+    assert 6 <= grown["started_on"] < 12, grown  # from the survey's second half (survey_start_share 0.5)
+    # the plan came from that NeRF as it stood at the survey's end; flight I's NeRF went on from it after the send,
+    # its learning-rate decay started again over the steps left
     rec = json.loads((out / "mission" / "report.json").read_text())["stages"]
     order = list(rec)
     assert order.index("send") < order.index("train_I") < order.index("flight_II"), order
     snap = json.loads((out / "mission" / "runs" / "I_plan" / "config.json").read_text())
     final = json.loads((out / "mission" / "runs" / "I" / "config.json").read_text())
     assert snap["step"] == grown["steps"] and final["step"] == rec["train_I"]["steps"], (snap["step"], final["step"])
-    assert rec["flight_I"]["plan_model"] == "I_plan" and not grown["resumed"] and "resuming I" not in log
+    assert rec["flight_I"]["plan_model"] == "I_plan" and grown["resumed"] and f"resuming I at step {grown['steps']}" in log
+    assert snap["decay_from"] == grown["steps"] == final["decay_from"] < final["step"], (snap, final)
     agent_log = (out / "logs" / "agent.log").read_text()
     assert agent_log.count("state takeoff") == 1 and "state holding" in agent_log
     m = out / "mission"

@@ -42,3 +42,32 @@ def test_a_run_stopped_and_resumed_ends_where_one_never_stopped_does(tiny_blende
     for k in a:
         assert torch.allclose(a[k], b[k], atol=1e-5, rtol=1e-4), (k, float((a[k] - b[k]).abs().max()))
     assert torch.equal(whole.model.occupancy.occ.cpu(), second.model.occupancy.occ.cpu())
+
+
+def test_a_restarted_decay_starts_at_the_full_rate_and_travels_with_the_run(tiny_blender, tmp_path):
+    """A grown run's decay starts again once every frame is in (``decay_from``): the step after
+    it trains at the full learning rate, and a run stopped later resumes on the same schedule."""
+    torch.set_num_threads(2)
+    ds = load_dataset(tiny_blender)
+    cfg = dataclasses.replace(CFG, occupancy_every=8)
+
+    def restarted(stop_at=None):
+        tr = Trainer(ds, cfg, log=lambda m: None)
+        tr.fit(steps=STEPS, progress=False, should_stop=lambda: tr.step >= 60)
+        decayed = tr.opt_grid.lr_density
+        tr.decay_from = 60
+        tr.fit(steps=STEPS, progress=False, should_stop=lambda: tr.step >= 61)
+        return tr, decayed
+
+    whole, decayed = restarted()
+    assert decayed < 0.5 * cfg.lr_grid and whole.opt_grid.lr_density == pytest.approx(cfg.lr_grid)
+    whole.fit(steps=STEPS, progress=False)
+    assert whole.opt_grid.lr_density == pytest.approx(cfg.lr_grid * cfg.lr_final_ratio ** ((STEPS - 61) / (STEPS - 60)))
+    first, _ = restarted()
+    first.fit(steps=STEPS, progress=False, checkpoint_dir=tmp_path / "run", should_stop=lambda: first.step >= 90)
+    second = resume(tmp_path / "run", ds, log=lambda m: None)
+    assert second.step == 90 and second.decay_from == 60
+    second.fit(steps=STEPS, progress=False)
+    a, b = _weights(whole), _weights(second)
+    for k in a:
+        assert torch.allclose(a[k], b[k], atol=1e-5, rtol=1e-4), (k, float((a[k] - b[k]).abs().max()))
