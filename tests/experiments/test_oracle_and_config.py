@@ -170,3 +170,8 @@ def test_the_mission_notes_where_the_evaluators_recipe_differs_from_its_own():
     assert evaluator_notes(fog, shipped, False) == []  # no region of interest: fog as the evaluator's NeRFs had
     (line,) = evaluator_notes(fog, {**fog, "model.sampler.open_sky": True}, False)
     assert "--set nerf.model.sampler.open_sky=True, with a region of interest" in line
+    # the anti-aliasing's contrast is compared only where both anti-alias (a mission's scenes do not)
+    assert evaluator_notes(mine, {**mine, "model.antialias_contrast": 0.2}, True) == []
+    aa = {**mine, "model.antialias": True}
+    (line,) = evaluator_notes(aa, {**aa, "model.antialias_contrast": 0.2}, True)
+    assert "--set nerf.model.antialias_contrast=0.2" in line

@@ -503,7 +503,8 @@ def test_antialiasing_trains_and_changes_only_high_contrast_pixels(tiny_blender)
     ds = load_dataset(tiny_blender)
     cfg = dataclasses.replace(CFG, model=dataclasses.replace(CFG.model, antialias=True))
     tr = Trainer(ds, cfg, log=lambda m: None)
-    n_edge = sum(int(contrast_edges(ds.images[i], 0.2).sum()) for i in ds.train_idx)
+    c = cfg.model.antialias_contrast
+    n_edge = sum(int(contrast_edges(ds.images[i], c).sum()) for i in ds.train_idx)
     assert 0 < n_edge < len(tr.rays.sub_slot) and int((tr.rays.sub_slot >= 0).sum()) == n_edge == len(tr.rays.sub_d)
     tr.fit(steps=60, progress=False)
     i = ds.test_idx[0]
@@ -511,7 +512,7 @@ def test_antialiasing_trains_and_changes_only_high_contrast_pixels(tiny_blender)
     tr.model.cfg = dataclasses.replace(tr.model.cfg, antialias=False)
     one = render_view(tr.model, ds.cam2world[i], ds.intrinsics[i])
     changed = np.abs(aa.rgb - one.rgb).max(-1) > 1e-6
-    edges = contrast_edges(one.rgb, 0.2)
+    edges = contrast_edges(one.rgb, c)
     assert changed.any() and not (changed & ~edges).any()
 
 
