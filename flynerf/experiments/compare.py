@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flynerf.ground.metrics import psnr
+from flynerf.ground.metrics import psnr, quantiles
 from flynerf.ground.nerf.data import cameras_from_transforms
 from flynerf.ground.nerf.render import render_view
 from flynerf.ground.nerf.runfolder import load_run
@@ -83,9 +83,7 @@ def compare_missions(missions: list[Path], min_distance_m: float = 2.0, say=lamb
                 continue
             model = load_run(m / "runs" / arm, "cpu")[0]
             ps = np.array([psnr(render_view(model, c, intr).rgb, g) for c, g in zip(c2ws, gts)])
-            runs[f"{name}/{arm}"] = {"psnr_q10": round(float(np.quantile(ps, 0.1)), 3),
-                                    "psnr_q25": round(float(np.quantile(ps, 0.25)), 3),
-                                    "psnr_mean": round(float(ps.mean()), 3)}
-            say(f"  {name}/{arm}: 10% {runs[f'{name}/{arm}']['psnr_q10']:.2f} dB, "
-                f"mean {runs[f'{name}/{arm}']['psnr_mean']:.2f} dB")
+            r = runs[f"{name}/{arm}"] = {**{f"psnr_{k}": round(v, 3) for k, v in quantiles(ps, (0.1, 0.25)).items()},
+                                         "psnr_mean": round(float(ps.mean()), 3)}
+            say(f"  {name}/{arm}: 10% {r['psnr_q10']:.2f} dB, mean {r['psnr_mean']:.2f} dB")
     return {"scene": scene, "poses": len(poses), "min_distance_m": min_distance_m, "runs": runs}

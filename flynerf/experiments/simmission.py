@@ -91,16 +91,19 @@ class SimEvaluation:
         for i, kind in enumerate(self.arms()):  # the first always: its steps are the other arms' budget
             if i and m.drone.flight_over(m.cfg.plan_id):
                 break  # the drone is down: flight II's NeRF first, the other arms after it
-            train_baseline(m, self.truth, kind)
-            m.stage(f"eval_{kind}", lambda kind=kind: eval_model(m, kind, self.cfg.far_m))
+            self._arm(m, kind)
 
     def after_training(self, m: Mission) -> None:
         m.stage("eval_II", lambda: eval_model(m, "II", self.cfg.far_m))
         for kind in self.arms():
             if f"baseline_{kind}" not in m.records:
-                train_baseline(m, self.truth, kind)
-                m.stage(f"eval_{kind}", lambda kind=kind: eval_model(m, kind, self.cfg.far_m))
+                self._arm(m, kind)
         m.stage("evaluate", lambda: gather_metrics(m))
+
+    def _arm(self, m: Mission, kind: str) -> None:
+        """A comparison arm's NeRF (stage ``baseline_<kind>``), then its evaluation."""
+        train_baseline(m, self.truth, kind)
+        m.stage(f"eval_{kind}", lambda: eval_model(m, kind, self.cfg.far_m))
 
     def report(self, m: Mission) -> ReportSection:
         out, rec = m.out, m.records

@@ -51,7 +51,7 @@ def test_a_restarted_decay_starts_at_the_full_rate_and_travels_with_the_run(tiny
     ds = load_dataset(tiny_blender)
     cfg = dataclasses.replace(CFG, occupancy_every=8)
 
-    def restarted(stop_at=None):
+    def restarted():
         tr = Trainer(ds, cfg, log=lambda m: None)
         tr.fit(steps=STEPS, progress=False, should_stop=lambda: tr.step >= 60)
         decayed = tr.opt_grid.lr_density
