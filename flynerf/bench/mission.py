@@ -25,7 +25,7 @@ __all__ = ["main", "panel_figures", "mission_row"]
 
 def mission_row(result: dict) -> dict:
     """A mission's figures from its ``demo.json``."""
-    row = {"scene": result.get("scene"), "seed": result.get("seed"),
+    row = {"scene": result.get("scene"), "seed": result.get("seed"), "flights": result.get("flights"),
            "rise_db": result["psnr_q10_rise"], "lead_random_db": result["psnr_q10_lead_random"],
            "lead_farthest_db": result["psnr_q10_lead_farthest"], "wall_s": result.get("wall_s")}
     if "psnr_q10_oracle" in result:
@@ -71,7 +71,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--seeds", default="0,1,2", help="comma-separated scene seeds")
     p.add_argument("--out", type=Path, required=True, help="the panel's folder (one mission folder each; resumable)")
     p.add_argument("--quality", default="default", choices=("quick", "default", "full"))
-    p.add_argument("--flights", type=int, choices=(1, 2), default=2)
+    p.add_argument("--flights", type=int, choices=(1, 2), default=1,
+                   help="1: the plan flown on the survey's battery (the demo's default); 2: land between (the paper's)")
     p.add_argument("--no-oracle", action="store_true", help="no oracle arm (then no oracle share)")
     p.add_argument("--evaluator", type=Path, default=None, help="evaluator ONNX model (default: the shipped one)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="a mission setting, every mission")
@@ -108,6 +109,9 @@ def main(argv: list[str]) -> int:
                     failed.append({"scene": scene, "seed": seed, "log": str(a.out / f"{scene}-s{seed}.log")})
                     continue
             row = mission_row(json.loads(done.read_text()))
+            if row["flights"] not in (None, a.flights):
+                raise SystemExit(f"flynerf bench mission: {here} was flown in {row['flights']} flight(s), this panel "
+                                 f"asks for {a.flights}: give another --out, or --flights {row['flights']}")
             rows.append(row)
             print(json.dumps(row) if a.json else f"{scene} s{seed}: rise {row['rise_db']:+.2f} dB, lead over random "
                   f"{row['lead_random_db']:+.2f}, over farthest {row['lead_farthest_db']:+.2f}", flush=True)

@@ -125,9 +125,10 @@ class MissionConfig:
     """the running NeRF starts once this share of the survey's planned captures is in (2 frames
     at least): its first steps on a few neighbouring views leave fog that the later frames,
     trained at a decayed learning rate, do not clear"""
-    survey_share: float = 0.7
+    survey_share: float = 0.85
     """the share of flight I's budget (steps and seconds) spent while the survey flies, paced by its
-    frames; the rest trains on every survey frame once it is in"""
+    frames; the rest trains on every survey frame once it is in. 0.85, not 0.7: steps move to where
+    the cores idle, for 0.1 dB of flight I (docs/experiments/one-flight-wall-time.md)"""
     survey_lr_ramp: float = 1.0
     """while the survey flies, the running NeRF's grid learning rates are scaled by (frames in /
     planned captures) to this power: the first few neighbouring views move the grid less"""
