@@ -52,9 +52,9 @@ def test_a_panel_of_unknown_scenes_or_seeds_is_refused(tmp_path):
 
 
 def test_a_mission_flown_in_the_other_number_of_flights_is_refused_not_mixed_in(tmp_path):
-    (tmp_path / "courtyard-s0").mkdir()
-    (tmp_path / "courtyard-s0" / "demo.json").write_text(json.dumps({**result("courtyard", 0, 3.0, 1.0, 0.4), "flights": 2}))
-    with pytest.raises(SystemExit, match="flown in 2 flight"):
-        main(["--scenes", "courtyard", "--seeds", "0", "--out", str(tmp_path), "--json"])  # one flight, the default
-    assert main(["--scenes", "courtyard", "--seeds", "0", "--flights", "2", "--out", str(tmp_path), "--json"]) == 0
+    (tmp_path / "courtyard-s1").mkdir()
+    (tmp_path / "courtyard-s1" / "demo.json").write_text(json.dumps({**result("courtyard", 1, 3.0, 1.0, 0.4), "flights": 2}))
+    with pytest.raises(SystemExit, match="flown in 2 flight"):  # one flight, the default; s0 not flown first
+        main(["--scenes", "courtyard", "--seeds", "0,1", "--out", str(tmp_path), "--json"])
+    assert main(["--scenes", "courtyard", "--seeds", "1", "--flights", "2", "--out", str(tmp_path), "--json"]) == 0
     assert not list(tmp_path.glob("*.log"))

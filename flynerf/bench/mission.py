@@ -91,6 +91,13 @@ def main(argv: list[str]) -> int:
     if unknown:
         raise SystemExit(f"flynerf bench mission: unknown scenes {unknown} (see 'flynerf sim scenes')")
     a.out.mkdir(parents=True, exist_ok=True)
+    for scene in scenes:  # before anything flies: a panel is one number of flights
+        for seed in seeds:
+            done = a.out / f"{scene}-s{seed}" / "demo.json"
+            flown = json.loads(done.read_text()).get("flights") if done.is_file() else None
+            if flown not in (None, a.flights):
+                raise SystemExit(f"flynerf bench mission: {done.parent} was flown in {flown} flight(s), this panel "
+                                 f"asks for {a.flights}: give another --out, or --flights {flown}")
     rows, failed = [], []
     for scene in scenes:
         for seed in seeds:
@@ -109,9 +116,6 @@ def main(argv: list[str]) -> int:
                     failed.append({"scene": scene, "seed": seed, "log": str(a.out / f"{scene}-s{seed}.log")})
                     continue
             row = mission_row(json.loads(done.read_text()))
-            if row["flights"] not in (None, a.flights):
-                raise SystemExit(f"flynerf bench mission: {here} was flown in {row['flights']} flight(s), this panel "
-                                 f"asks for {a.flights}: give another --out, or --flights {row['flights']}")
             rows.append(row)
             print(json.dumps(row) if a.json else f"{scene} s{seed}: rise {row['rise_db']:+.2f} dB, lead over random "
                   f"{row['lead_random_db']:+.2f}, over farthest {row['lead_farthest_db']:+.2f}", flush=True)
