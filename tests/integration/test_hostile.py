@@ -189,6 +189,9 @@ def test_after_an_abort_a_plan_is_taken_only_once_the_vehicle_is_disarmed_on_the
             svc._loop, svc._queue = loop, asyncio.Queue()
             svc.streamer.state = DroneState.ABORTED
             flight.state.armed, flight.state.in_air, flight.state.position_m = True, True, (0.0, 0.0, 5.0)
+            # the sessions connect in the background: wait until an (empty, so malformed) plan is answered
+            wait_for(lambda: any(r.ok is not None for r in gs.get(keys.plan("d1"), payload=b"", timeout=1)),
+                     20, "the drone's plan queryable")
             plan = encode(CapturePlan("d1", "p1", 1, time.time(), "ground1", (CapturePose((1.0, 2.0, 3.0), 0.0, 0.0),)))
             reply = _plan_reply(gs, plan)
             assert not reply.accepted and "not yet disarmed on the ground" in reply.reason
