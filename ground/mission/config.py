@@ -146,10 +146,18 @@ class MissionConfig:
     survey_lr_restart: bool = True
     """resuming the grown run: its learning-rate decay starts again over the steps left once every
     survey frame is in, so the views that came last are trained at the full rate"""
+    grow_during_captures: bool = True
+    """with ``flights`` 1, a region of interest and no comparison arm trained before it: flight II's
+    NeRF starts from flight I's on the plan's first capture and takes each new one as it is
+    ingested, so that the drone's landing finds most of its steps done
+    (docs/experiments/one-flight-wall-time.md); otherwise it trains once the drone is down"""
+    captures_share: float = 0.85
+    """the share of flight II's budget spent while the drone flies the plan, paced by its captures"""
 
     def __post_init__(self):
         _whole("grow_every_frames", self.grow_every_frames, 1)
         _within("survey_share", self.survey_share, 0.0, 1.0, " of flight I's budget")
+        _within("captures_share", self.captures_share, 0.0, 1.0, " of flight II's budget")
         _within("survey_start_share", self.survey_start_share, 0.0, 1.0, " of the survey's planned captures")
         _within("survey_lr_ramp", self.survey_lr_ramp, 0.0, float("inf"), " (0: the full learning rate from the first frame)",
                 open_hi=True)

@@ -4,7 +4,8 @@ flight I (the survey) -> ingest -> train -> candidates -> quality map -> filter 
 send (signed; the drone validates and answers) -> flight II -> ingest -> train on all images
 -> exports -> report. In one flight, flight I's NeRF trains while the survey streams, the plan
 is made from it as it stands at the survey's end and the rest of its training runs while the
-drone, still in the air, flies the plan.
+drone, still in the air, flies the plan; flight II's NeRF then grows from the plan's captures as
+they arrive, unless a comparison arm (trained on all its captures at once) is judged against it.
 
 Each stage writes its artifacts under the mission folder and its record last
 (:class:`~.stages.StageRunner`); a rerun skips every stage whose record exists. The drone is
@@ -15,7 +16,6 @@ stages while the drone flies the plan and after flight II, and a section to the 
 
 from __future__ import annotations
 
-import contextlib
 import math
 import shutil
 import threading
@@ -28,7 +28,7 @@ import numpy as np
 from flynerf.ground.nerf.data import load_dataset
 from flynerf.ground.nerf.device import resolve_device
 from flynerf.ground.nerf.export import mesh, point_cloud, write_mesh, write_point_cloud
-from flynerf.ground.nerf.runfolder import load_run, save_run
+from flynerf.ground.nerf.runfolder import load_run, save_run, warm_start
 from flynerf.ground.nerf.trainer import Trainer
 from flynerf.ground.planner import (CandidateConfig, Candidates, LowRegions, OccupancyMap, Plan, PlanError,
                                     QualityMap, candidate_grid, low_regions, nerf_density_fn, plan,
@@ -44,6 +44,7 @@ from .config import COVERAGE_WEIGHT, MissionConfig, keep_out_boxes
 from .nerf import evaluator_notes, recipe, train_config, train_run
 from .report import ReportSection, write_report
 from .drone import DroneLink
+from .growing import grow_with_flight
 from .stages import MissionError, MissionStopped, StageRunner
 from .view import show_stage
 
@@ -124,7 +125,10 @@ class Mission:
             train_I()
         for ext in self.extensions:
             ext.while_flying(self)
-        self.stage("flight_II", lambda: self.drone.wait_flight(c.plan_id, c.flight_timeout_s), drone=True)
+        if c.flights == 1 and c.grow_during_captures and self.roi() is not None and not self.arms:
+            self.stage("flight_II", self._captures_and_train, drone=True)
+        else:
+            self.stage("flight_II", lambda: self.drone.wait_flight(c.plan_id, c.flight_timeout_s), drone=True)
         self.train_arm("train_II", "II", lambda: (self.training_set("II", [c.survey_flight, c.plan_id]), {}))
         for ext in self.extensions:
             ext.after_training(self)
@@ -231,58 +235,31 @@ class Mission:
         made from (``plan_at_survey_end``); once the plan is sent, train_I goes on from the grown
         run, saved as ``runs/I`` too, its learning-rate decay started again (``resume_survey_run``,
         ``survey_lr_restart``), or trains flight I's NeRF anew on every frame."""
-        c, ing, did = self.cfg, self.ingest, self.cfg.drone_id
+        c = self.cfg
         self.drone.need("waiting for the survey")
         run = self.out / "runs" / "I"
         if run.exists():  # a stop mid-survey: the growth starts over (train_I resumes only a whole-survey run)
             shutil.rmtree(run)
         tc = train_config(c, self.open_sky())
-        lock = self.stage.compute_lock or contextlib.nullcontext()
-        tr, trained, grows, t0, broken, started_on = None, 0, 0, time.monotonic(), False, 0
-        while True:
-            if self.stop.is_set():
-                raise MissionStopped("stopped while waiting for the survey")
-            if time.monotonic() - t0 > c.flight_timeout_s:
-                raise MissionError(f"flight {c.survey_flight} did not finish within {c.flight_timeout_s:.0f} s")
+
+        def start(ds):
+            tr = Trainer(ds, tc, log=lambda m: None)
+            if c.survey_hold_finest:
+                tr.max_level = max(len(tc.model.field.res_schedule) - 2, 0)
+            return tr
+
+        def planned():  # the survey's planned captures, once the drone has said
             st = self.drone.status()
-            n = ing.frames(did, c.survey_flight)
-            ended = self.drone.flight_over(c.survey_flight)
-            planned = st.planned if st is not None and st.flight_id == c.survey_flight else 0
-            start = 2  # frames before the run starts; the planned captures not yet known, it waits for them
-            if tr is None and not ended:
-                start = max(2, math.ceil(c.survey_start_share * planned)) if planned else 10**9
-            if not broken and n > trained and (ended or tr is None or n - trained >= c.grow_every_frames) and n >= start:
-                ing.flush()
-                ds = load_dataset(self.training_set("I", [c.survey_flight]), holdout_every=0)
-                with lock:
-                    if tr is None:
-                        tr, started_on = Trainer(ds, tc, log=lambda m: None), n
-                        if c.survey_hold_finest:
-                            tr.max_level = max(len(tc.model.field.res_schedule) - 2, 0)
-                    else:
-                        try:
-                            grows += int(tr.grow(ds) > 0)
-                        except ValueError as e:  # the input filter changed its mind on an earlier frame
-                            self.say(f"  the running NeRF cannot take the new training set ({e}): "
-                                     "flight I's NeRF trains after the survey")
-                            tr, broken = None, True
-                trained = n
-            if ended:
-                break
-            share = c.survey_share * (min(1.0, n / planned) if planned else 1.0)  # what the frames in have earned
-            steps = c.steps_I if c.steps_I is not None else 10**9
-            if tr is not None and tr.step < steps * share and tr.elapsed_s < c.train_s_I * share:
-                held = len(tr.ds.train_idx)
-                tr.lr_scale = (min(1.0, held / planned) if planned else 1.0) ** c.survey_lr_ramp
+            return st.planned if st is not None and st.flight_id == c.survey_flight else 0
 
-                def paced(share=share):
-                    return (tr.step >= steps * share or tr.elapsed_s >= c.train_s_I * share or self.stop.is_set()
-                            or ing.frames(did, c.survey_flight) - trained >= c.grow_every_frames)
+        def ramp(tr, planned):
+            tr.lr_scale = (min(1.0, len(tr.ds.train_idx) / planned) if planned else 1.0) ** c.survey_lr_ramp
 
-                with lock:  # a chunk of steps, until the pace is met or new frames are due
-                    tr.fit(seconds=c.train_s_I, steps=c.steps_I, progress=False, should_stop=paced)
-            else:
-                time.sleep(0.2)
+        g = grow_with_flight(self, c.survey_flight, lambda: load_dataset(self.training_set("I", [c.survey_flight]), holdout_every=0),
+                             start, share=c.survey_share, steps=c.steps_I, seconds=c.train_s_I, planned=planned,
+                             start_at=lambda p: max(2, math.ceil(c.survey_start_share * p)) if p else math.inf,
+                             min_frames=2, before_chunk=ramp, after="after the survey")
+        tr = g.trainer
         early = {}
         if tr is not None:
             snap = self.out / "runs" / "I_plan"
@@ -299,10 +276,38 @@ class Mission:
                 early = {"plan_model": "I_plan"}
         rec = self.drone.wait_flight(c.survey_flight, 30)
         return {**rec, **early,
-                "trained_during_survey": {"steps": tr.step if tr else 0, "images": len(tr.ds.train_idx) if tr else 0,
-                                          "started_on": started_on if tr else 0,
-                                          "grows": grows, "train_s": round(tr.elapsed_s, 1) if tr else 0.0,
-                                          "resumed": bool(tr is not None and c.resume_survey_run)}}
+                "trained_during_survey": {**g.record(), "resumed": bool(tr is not None and c.resume_survey_run)}}
+
+    def _captures_and_train(self) -> dict:
+        """Flight II with its NeRF grown from flight I's as the plan's captures arrive
+        (``grow_during_captures``): it starts on the first capture in and takes the new ones each
+        ``grow_every_frames``; ``captures_share`` of flight II's steps are paced by the captures in
+        over the plan's, the rest train once the drone is down (train_II goes on from the grown
+        run, ``runs/II``, its decay started again as flight I's is). Used only when no comparison
+        arm trained before it: the arms train on all their captures at once, and flight II is
+        compared with them only when it trains as they do."""
+        c = self.cfg
+        self.drone.need(f"waiting for flight {c.plan_id}")
+        run = self.out / "runs" / "II"
+        if run.exists():  # a stop mid-flight: the growth starts over
+            shutil.rmtree(run)
+
+        def planned():  # the drone's count of the plan's captures, else the plan's
+            st = self.drone.status()
+            if st is not None and st.flight_id == c.plan_id and st.planned:
+                return st.planned
+            return int((self.records.get("plan") or {}).get("captures") or 0)
+
+        g = grow_with_flight(self, c.plan_id, lambda: load_dataset(self.training_set("II", [c.survey_flight, c.plan_id]),
+                                                                    holdout_every=0),
+                             lambda ds: warm_start(self.out / "runs" / "I", ds, log=lambda m: None, device=c.nerf.device),
+                             share=c.captures_share, steps=c.steps_II, seconds=c.train_s_II, planned=planned,
+                             after="once the drone is down")
+        if g.trainer is not None:
+            if c.survey_lr_restart:
+                g.trainer.decay_from = g.trainer.step
+            save_run(run, g.trainer)
+        return {**self.drone.wait_flight(c.plan_id, 30), "trained_during_flight": g.record()}
 
     def _candidates(self) -> dict:
         c = self.cfg

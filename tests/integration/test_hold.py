@@ -164,3 +164,53 @@ def test_the_station_killed_mid_survey_and_the_drone_returns_when_its_wait_runs_
     assert mode == "HOLD", mode  # the vehicle's own mode once it has landed and disarmed
     print("FAULT", json.dumps({"test": "station SIGKILL mid-survey", "frames_heard_before_kill": heard,
                                "survey_frames_on_board": n, "decision": "returned and landed", "final_mode": mode}))
+
+
+@pytest.mark.timeout(360)
+def test_the_one_flight_station_grows_flight_II_from_the_captures_as_they_arrive(procs, tmp_path):
+    """The one-flight station's whole mission: the plan taken in the air, and flight II's NeRF
+    started from flight I's while the drone still flies the captures (no comparison arm here, so
+    nothing trains on all its captures at once); once the drone is down, train_II goes on from
+    that run to the step budget, its decay started again."""
+    from flynerf.sim.world import get_scene
+
+    key = tmp_path / "ground1.key"
+    new_keypair(key, tmp_path / "ground1.pub")
+    zport, agent = _start(procs, tmp_path, hold_s=120, n_poses=8)
+    blo, bhi = get_scene(SCENE).bounds_array()
+    out = tmp_path / "station"
+    budget = {"steps_I": 60, "train_s_I": 60, "steps_II": 40, "train_s_II": 120}
+    cfg = {"station_id": "ground1", "out": str(out), "plan_key": str(key),
+           "zenoh": {"connect": [f"tcp/127.0.0.1:{zport}"], "multicast_scouting": False},
+           "drones": [{"id": "d1", "quality": "quick", "geofence": [-16, -16, 0, 16, 16, 14], "roi": [*blo, *bhi],
+                       "set": {"flights": 1, "max_extra": 4, "candidate_increment_m": 8.0, "speed_mps": 3.0,
+                               **budget}}]}
+    (tmp_path / "station.json5").write_text(json5.dumps(cfg))
+    station = procs.flynerf("ground", "run", "--config", str(tmp_path / "station.json5"), name="station")
+
+    def status():
+        p = out / "station.json"
+        return json.loads(p.read_text())["drones"]["d1"] if p.is_file() else None
+
+    done = wait_for(lambda: (s := status()) and s["state"] in ("done", "failed") and s, 300, "the mission to end",
+                    poll_s=1)
+    assert done["state"] == "done", (out / "logs" / "d1.log").read_text(errors="replace")[-3000:]
+    report = json.loads((out / "d1" / "report.json").read_text())
+    assert report["flights"] == 1 and report["landings_before_plan"] == 0, report
+    rec = report["stages"]
+    grown, captures = rec["flight_II"]["trained_during_flight"], rec["plan"]["captures"]
+    assert rec["flight_II"]["frames"] == captures >= 2, rec["flight_II"]
+    # it started before the last capture came in, took the later ones as they came, and trained in the air
+    assert 1 <= grown["started_on"] < captures and grown["grows"] >= 1 and grown["steps"] > 0, grown
+    assert grown["steps"] <= 0.85 * budget["steps_II"] + 1, grown  # captures_share of the budget, at most
+    assert grown["images"] == rec["train_II"]["images"] == report["inputs_used_II"], (grown, rec["train_II"])
+    final = json.loads((out / "d1" / "runs" / "II" / "config.json").read_text())
+    assert final["step"] == rec["train_II"]["steps"] == budget["steps_II"] and final["decay_from"] == grown["steps"]
+    log = (out / "logs" / "d1.log").read_text()
+    assert f"resuming II at step {grown['steps']}" in log, log[-2000:]
+    assert "flight II's NeRF grew from flight I's while the drone flew the plan" in (out / "d1" / "report.html").read_text()
+    states = [ln.split("state ", 1)[1].split(":")[0] for ln in agent.log_path.read_text().splitlines()
+              if "flynerf.onboard.agent INFO state " in ln]
+    assert states.count("takeoff") == 1 and "landing" not in states[:states.index("capturing")], states
+    station.send_signal(signal.SIGTERM)
+    wait_for(lambda: station.poll() is not None, 60, "the station to stop on SIGTERM", poll_s=0.2)
