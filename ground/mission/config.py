@@ -144,8 +144,9 @@ class MissionConfig:
     """on: train_I goes on from the run grown during the survey; off: flight I's NeRF trains anew
     on the whole survey, as in two flights, and the grown run serves the plan alone"""
     survey_lr_restart: bool = True
-    """resuming the grown run: its learning-rate decay starts again over the steps left once every
-    survey frame is in, so the views that came last are trained at the full rate"""
+    """resuming a grown run (flight I's after the survey, flight II's after the captures): its
+    learning-rate decay starts again over the steps left once every frame is in, so the views that
+    came last are trained at the full rate"""
     grow_during_captures: bool = True
     """with ``flights`` 1, a region of interest and no comparison arm trained before it: flight II's
     NeRF starts from flight I's on the plan's first capture and takes each new one as it is

@@ -10,7 +10,7 @@ import time
 from dataclasses import dataclass
 from typing import Callable
 
-from flynerf.ground.nerf.data import NerfDataset
+from flynerf.ground.nerf.data import NerfDataset, load_dataset
 from flynerf.ground.nerf.trainer import Trainer
 
 from .stages import MissionError, MissionStopped
@@ -33,16 +33,17 @@ class Growth:
                 "train_s": round(tr.elapsed_s, 1) if tr else 0.0}
 
 
-def grow_with_flight(m, flight: str, dataset: Callable[[], NerfDataset], start: Callable[[NerfDataset], Trainer],
+def grow_with_flight(m, flight: str, name: str, flights: list[str], start: Callable[[NerfDataset], Trainer],
                      *, share: float, steps: int | None, seconds: float, planned: Callable[[], int],
                      start_at: Callable[[int], float] = lambda planned: 1, min_frames: int = 1,
                      before_chunk=lambda tr, planned: None, after: str = "after the flight") -> Growth:
     """Train while mission ``m``'s drone flies ``flight``, until it has ended with every frame in.
 
-    ``dataset()``: the training set over the frames in; ``start(ds)``: the trainer, once
-    ``start_at(planned)`` frames are in (or the flight is over, with ``min_frames``); each ``grow_every_frames`` new frames grow it. It spends
-    ``share`` of ``steps`` (and of ``seconds``) paced by the frames in over ``planned()``, in
-    chunks under the compute lock, with ``before_chunk(trainer, planned)`` before each. A new
+    The training set is ``m``'s ``name`` over ``flights`` as it stands; ``start(ds)`` makes the
+    trainer once ``start_at(planned)`` frames are in (or the flight is over, with ``min_frames``),
+    and each ``grow_every_frames`` new frames grow it. It spends ``share`` of ``steps`` (and of
+    ``seconds``) paced by the frames in over ``planned()``, in chunks under the compute lock, with
+    ``before_chunk(trainer, planned)`` before each. A new
     training set the run cannot take (the input filter changed its mind on an earlier frame)
     ends the growth: the NeRF trains ``after``."""
     c, ing, did = m.cfg, m.ingest, m.cfg.drone_id
@@ -56,10 +57,10 @@ def grow_with_flight(m, flight: str, dataset: Callable[[], NerfDataset], start: 
         if time.monotonic() - t0 > c.flight_timeout_s:
             raise MissionError(f"flight {flight} did not finish within {c.flight_timeout_s:.0f} s")
         n, ended, p = ing.frames(did, flight), m.drone.flight_over(flight), planned()
-        due = ended or (g.trainer is None and n >= start_at(p)) or (g.trainer is not None and n - trained >= c.grow_every_frames)
+        due = ended or (n >= start_at(p) if g.trainer is None else n - trained >= c.grow_every_frames)
         if not broken and n > trained and n >= min_frames and due:
             ing.flush()
-            ds = dataset()
+            ds = load_dataset(m.training_set(name, flights), holdout_every=0)
             with lock:
                 try:
                     if g.trainer is None:

@@ -255,8 +255,8 @@ class Mission:
         def ramp(tr, planned):
             tr.lr_scale = (min(1.0, len(tr.ds.train_idx) / planned) if planned else 1.0) ** c.survey_lr_ramp
 
-        g = grow_with_flight(self, c.survey_flight, lambda: load_dataset(self.training_set("I", [c.survey_flight]), holdout_every=0),
-                             start, share=c.survey_share, steps=c.steps_I, seconds=c.train_s_I, planned=planned,
+        g = grow_with_flight(self, c.survey_flight, "I", [c.survey_flight], start, share=c.survey_share,
+                             steps=c.steps_I, seconds=c.train_s_I, planned=planned,
                              start_at=lambda p: max(2, math.ceil(c.survey_start_share * p)) if p else math.inf,
                              min_frames=2, before_chunk=ramp, after="after the survey")
         tr = g.trainer
@@ -298,8 +298,7 @@ class Mission:
                 return st.planned
             return int((self.records.get("plan") or {}).get("captures") or 0)
 
-        g = grow_with_flight(self, c.plan_id, lambda: load_dataset(self.training_set("II", [c.survey_flight, c.plan_id]),
-                                                                    holdout_every=0),
+        g = grow_with_flight(self, c.plan_id, "II", [c.survey_flight, c.plan_id],
                              lambda ds: warm_start(self.out / "runs" / "I", ds, log=lambda m: None, device=c.nerf.device),
                              share=c.captures_share, steps=c.steps_II, seconds=c.train_s_II, planned=planned,
                              after="once the drone is down")

@@ -191,10 +191,10 @@ def write_report(out: Path, cfg, records: dict[str, dict], sections: list[Report
                      + (f"which went on to flight I's {steps} steps" if grown.get("resumed") else
                         f"and flight I's NeRF trained anew on the whole survey ({steps} steps)")
                      + " while the drone flew the plan")
-        grown2 = (rec.get("flight_II") or {}).get("trained_during_flight") or {}
-        if grown2.get("steps"):
+        grown_II = (rec.get("flight_II") or {}).get("trained_during_flight") or {}
+        if grown_II.get("steps"):
             early += (f"; flight II's NeRF grew from flight I's while the drone flew the plan (started on "
-                      f"{grown2['started_on']} captures, {grown2['steps']} of its {(rec.get('train_II') or {}).get('steps')} "
+                      f"{grown_II['started_on']} captures, {grown_II['steps']} of its {(rec.get('train_II') or {}).get('steps')} "
                       "steps done at the landing)")
         body.append(f"<h2>Flights</h2><p>{how}; survey end to plan accepted {ff['survey_end_to_plan_s']} s{hover}"
                     f"{early}; battery after the captures {ff['battery_left_pct']}%.</p>")
