@@ -40,7 +40,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--radius", type=float, default=None,
                    help="instant-ngp: radius of the walk (m; default: monument 7.5, courtyard 11, else outside the bounds)")
     d.add_argument("--pose-noise", type=float, default=0.0,
-                   help="instant-ngp: error of the written poses (m of the world, and that many tenths of a degree)")
+                   help="nerfstudio / instant-ngp: error of the written positions (m of the world, per axis)")
+    d.add_argument("--pose-noise-deg", type=float, default=0.0,
+                   help="nerfstudio / instant-ngp: error of the written orientations (degrees, per axis)")
+    d.add_argument("--exact-every", type=int_range(0, 10000), default=0,
+                   help="with pose noise, every N-th frame keeps its true pose (8: the frames the NeRF commands "
+                        "hold out by default; 0: none)")
     v = sub.add_parser("vehicle", help="run a simulated PX4-like vehicle for MAVSDK (udpin on PORT)")
     v.add_argument("--port", type=int, default=14540, help="the UDP port MAVSDK listens on (udpin://127.0.0.1:PORT)")
     v.add_argument("--host", default="127.0.0.1")
@@ -91,6 +96,10 @@ def main(argv: list[str]) -> int:
 
         scene = get_scene(a.scene, a.seed)
         progress = lambda i, n: print(f"\rrendered {i}/{n}", end="", file=sys.stderr)  # noqa: E731
+        if a.format == "blender" and (a.pose_noise or a.pose_noise_deg):
+            print("flynerf sim dataset: --pose-noise and --pose-noise-deg are for the nerfstudio and instant-ngp "
+                  "formats (a Blender dataset's poses are exact)", file=sys.stderr)
+            return 2
         if a.format == "blender":
             from .blender import render_blender_dataset
 
@@ -102,13 +111,15 @@ def main(argv: list[str]) -> int:
             try:
                 path = render_phone_dataset(scene, a.out, a.n or 60, a.size or 240, a.radius,
                                             supersample=a.supersample or 2, pose_noise_m=a.pose_noise,
-                                            pose_noise_deg=10 * a.pose_noise, seed=a.seed, progress=progress)
+                                            pose_noise_deg=a.pose_noise_deg, exact_every=a.exact_every,
+                                            seed=a.seed, progress=progress)
             except ValueError as e:
                 print(f"flynerf sim dataset: {e}", file=sys.stderr)
                 return 2
         else:
             path = render_dataset(scene, poses_for(scene, a.poses, a.n or 40), a.out, downscale=a.downscale,
-                                  depth=a.depth, progress=progress)
+                                  depth=a.depth, progress=progress, pose_noise_m=a.pose_noise,
+                                  pose_noise_deg=a.pose_noise_deg, exact_every=a.exact_every, seed=a.seed)
         print(f"\n{path}")
         return 0
     if a.cmd == "vehicle":

@@ -17,7 +17,7 @@ What it imitates, and how:
   cameras are 4 units from it on average, turned about z by an arbitrary angle), ``fl_x``,
   ``camera_angle_x``, the distortion terms, and ``aabb_scale`` 16 (an unbounded scene). COLMAP's
   poses are good to a fraction of a pixel; these are exact unless ``pose_noise_m`` (world metres)
-  and ``pose_noise_deg`` are set.
+  and ``pose_noise_deg`` are set (see :func:`flynerf.sim.dataset.estimated_pose`).
 
 The dataset-from-world similarity is kept under a key of our own,
 ``flynerf_world_from_dataset`` (4x4, world = M @ dataset, scale included), so tests can check
@@ -35,6 +35,7 @@ import numpy as np
 from flynerf.shared import geometry
 from flynerf.shared.messages import Intrinsics
 
+from .dataset import estimated_pose
 from .world import Scene, get_scene, render
 
 __all__ = ["walk_poses", "walk_radius", "render_phone_dataset", "PHONE_DISTORTION", "WALK_RADIUS_M"]
@@ -120,7 +121,7 @@ def render_phone_dataset(scene: Scene | str, out: Path, n: int = 60, width: int 
                          distortion: tuple[float, float, float, float] | None = PHONE_DISTORTION,
                          supersample: int = 2, exposure_sigma: float = 0.12, noise_std: float = 0.01,
                          jpeg_quality: int = 90, shake_deg: float = 2.0, pose_noise_m: float = 0.0,
-                         pose_noise_deg: float = 0.0, seed: int = 0, progress=None) -> Path:
+                         pose_noise_deg: float = 0.0, exact_every: int = 0, seed: int = 0, progress=None) -> Path:
     """Render the walk into ``out/images/NNNN.jpg`` + ``out/transforms.json`` (instant-ngp).
     ``radius_m`` defaults to :func:`walk_radius`."""
     from PIL import Image
@@ -135,6 +136,7 @@ def render_phone_dataset(scene: Scene | str, out: Path, n: int = 60, width: int 
     intr = Intrinsics(width, height, f, f, width / 2 + 0.3, height / 2 - 0.2, distortion)
     big = intr.scaled(supersample)
     rng = np.random.default_rng((seed, 1))
+    pose_rng = np.random.default_rng((seed, 3))  # its own: the images do not depend on the noise
     radius_m = walk_radius(scene) if radius_m is None else radius_m
     poses = walk_poses(scene, n, radius_m, eye_height_m, shake_deg, seed=seed)
     world_from_ds = _dataset_frame(poses, rng)
@@ -151,12 +153,7 @@ def render_phone_dataset(scene: Scene | str, out: Path, n: int = 60, width: int 
         img = (np.clip(rgb, 0, 1) * 255 + 0.5).astype(np.uint8)
         name = f"images/{i:04d}.jpg"
         Image.fromarray(img).save(out / name, quality=jpeg_quality)
-        noisy = c2w.copy()
-        if pose_noise_m or pose_noise_deg:
-            noisy[:3, 3] += rng.normal(0, pose_noise_m, 3)
-            ax, ay, az = np.radians(rng.normal(0, pose_noise_deg, 3))
-            noisy[:3, :3] = _rot_z(az) @ _rot_y(ay) @ _rot_x(ax) @ noisy[:3, :3]
-        ds = ds_from_world @ noisy
+        ds = ds_from_world @ estimated_pose(c2w, i, pose_rng, pose_noise_m, pose_noise_deg, exact_every)
         ds[:3, :3] /= np.linalg.norm(ds[:3, :3], axis=0)  # a rotation again (the scale is in the translation)
         frames.append({"file_path": f"./{name}", "sharpness": 100.0,
                        "transform_matrix": geometry.opengl_from_opencv_c2w(ds).tolist()})
