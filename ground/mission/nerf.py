@@ -21,6 +21,8 @@ _SKY = ("model.sampler.horizon_margin_deg", "model.sampler.sky_from_horizon", "m
         "model.sampler.ground_z_m", "model.sky_profile")
 #: what the anti-aliasing holds: nothing where it is off (None: the preset's, off for a scene)
 _AA = ("model.antialias_rays", "model.antialias_contrast")
+#: what the cameras' refinement holds: nothing where it is off
+_POSE = ("lr_pose", "pose_refine_from")
 
 
 def train_config(cfg: MissionConfig, open_sky: bool) -> TrainConfig:
@@ -55,12 +57,14 @@ def train_run(run: Path, data: Path, tc: TrainConfig, seconds: float | None = No
 def evaluator_notes(mine: dict, theirs: dict | None, has_roi: bool) -> list[str]:
     """Where the recipe of the NeRFs the evaluator learned from (``theirs``, its card's; None: not
     known or mixed) differs from this mission's (``mine``): one line each, with the setting that
-    would render what it learned. What the open sky and the anti-aliasing hold is compared only
-    where both have them (a mission's scenes are not anti-aliased: ``antialias`` None)."""
+    would render what it learned. What the open sky, the anti-aliasing and the cameras'
+    refinement hold is compared only where both have them (a mission's scenes are not
+    anti-aliased: ``antialias`` None)."""
     if theirs is None:
         return []
     skip = RECIPE_SKIP + (_SKY if not (mine.get("model.sampler.open_sky") and theirs.get("model.sampler.open_sky")) else ())
     skip += _AA if not (mine.get("model.antialias") and theirs.get("model.antialias")) else ()
+    skip += _POSE if not (mine.get("model.pose_refine") and theirs.get("model.pose_refine")) else ()
     out = []
     for path, a, b in config_diff(theirs, mine, skip):
         hint = f"--set nerf.{path}={'none' if a is None else ','.join(map(str, a)) if isinstance(a, list) else a}"

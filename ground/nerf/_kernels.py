@@ -268,6 +268,36 @@ def grid_forward(xg, res, bound, dens, col, out_d, out_c):
 
 
 @njit(cache=True, parallel=True)
+def grid_position_grad(xg, res, bound, dens, col, g_d, g_c, out):
+    """The gradient (P, 3) of the lookups of :func:`grid_forward` with respect to the points
+    ``xg``, given theirs (``g_d`` (P,), ``g_c`` (P, C)): what a refined camera learns through
+    (none along an axis where the point lies beyond the grid's edge, as its clamp has none)."""
+    nc = col.shape[1]
+    s = (res - 1) / (2.0 * bound)
+    for p in prange(xg.shape[0]):
+        ix, fx = _cell(xg[p, 0], res, bound)
+        iy, fy = _cell(xg[p, 1], res, bound)
+        iz, fz = _cell(xg[p, 2], res, bound)
+        gx, gy, gz = 0.0, 0.0, 0.0
+        for a in range(2):
+            wa, da = (fx, 1.0) if a else (1.0 - fx, -1.0)
+            for b in range(2):
+                wb, db = (fy, 1.0) if b else (1.0 - fy, -1.0)
+                for e in range(2):
+                    we, de = (fz, 1.0) if e else (1.0 - fz, -1.0)
+                    row = ((ix + a) * res + iy + b) * res + iz + e
+                    v = g_d[p] * dens[row, 0]
+                    for c in range(nc):
+                        v += g_c[p, c] * col[row, c]
+                    gx += da * wb * we * v
+                    gy += wa * db * we * v
+                    gz += wa * wb * de * v
+        for k, g in ((0, gx), (1, gy), (2, gz)):
+            u = (xg[p, k] + bound) * s
+            out[p, k] = g * s if 0.0 < u < res - 1.0 else 0.0
+
+
+@njit(cache=True, parallel=True)
 def grid_density(xg, res, bound, dens, out_d):
     for p in prange(xg.shape[0]):
         out_d[p] = _density_at(xg[p, 0], xg[p, 1], xg[p, 2], res, bound, dens)

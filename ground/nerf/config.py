@@ -37,6 +37,10 @@ class TrainConfig:
     lr_small: float = 0.01
     """learning rate of the environment map and appearance terms"""
     lr_pose: float = 5e-4
+    """learning rate of the cameras' corrections (``model.pose_refine``), decayed as the grid's"""
+    pose_refine_from: float = 0.2
+    """the share of the budget trained before the cameras' corrections learn: a field still
+    far from the scene pulls them anywhere (docs/experiments/pose-refinement.md)"""
     inner_share: float = 0.5
     """unbounded scenes: the share of the grid's vertices, along each axis, given to the box
     of interest; the contracted world beyond it gets the rest (:class:`.model.SceneNorm`)"""

@@ -58,7 +58,8 @@ class GradSink:
 
 class _NumbaLookup(torch.autograd.Function):
     """Trilinear lookup of both tables; the backward accumulates into the field's GradSink
-    (consumed by :class:`.optim.GridAdam`) instead of returning table gradients."""
+    (consumed by :class:`.optim.GridAdam`) instead of returning table gradients, and returns the
+    points' gradient when they need one (refined cameras)."""
 
     @staticmethod
     def forward(ctx, xg, density, colour, field):
@@ -67,8 +68,9 @@ class _NumbaLookup(torch.autograd.Function):
         x = xg.detach().contiguous().numpy()
         out_d = np.empty(len(x), np.float32)
         out_c = np.empty((len(x), colour.shape[1]), np.float32)
-        _kernels.grid_forward(x, field.res, field.bound, density.detach().numpy(), colour.detach().numpy(), out_d, out_c)
-        ctx.x = x
+        tables = density.detach().numpy(), colour.detach().numpy()
+        _kernels.grid_forward(x, field.res, field.bound, *tables, out_d, out_c)
+        ctx.x, ctx.tables = x, tables
         ctx.field = field
         return torch.from_numpy(out_d), torch.from_numpy(out_c)
 
@@ -78,9 +80,14 @@ class _NumbaLookup(torch.autograd.Function):
 
         f = ctx.field
         sink = f.ensure_grad_sink()
-        _kernels.grid_backward(ctx.x, f.res, f.bound, g_d.contiguous().numpy(), g_c.contiguous().numpy(),
-                               sink.density, sink.colour, sink.flag)
-        return None, None, None, None
+        g_d, g_c = g_d.contiguous().numpy(), g_c.contiguous().numpy()
+        _kernels.grid_backward(ctx.x, f.res, f.bound, g_d, g_c, sink.density, sink.colour, sink.flag)
+        g_x = None
+        if ctx.needs_input_grad[0]:  # the points moved with refined cameras
+            g_x = np.empty_like(ctx.x)
+            _kernels.grid_position_grad(ctx.x, f.res, f.bound, *ctx.tables, g_d, g_c, g_x)
+            g_x = torch.from_numpy(g_x)
+        return g_x, None, None, None
 
 
 @dataclass(frozen=True)

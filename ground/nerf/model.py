@@ -17,8 +17,12 @@ Pieces beyond the field, each optional:
   view rendered with the identity came out ~15/255 too red — 1.4 dB of held-out PSNR. Centred,
   the identity that novel views use *is* the average image's transform (nerfstudio's
   ``use_average_appearance_embedding``, made exact).
-* **pose refinement**: a per-image rotation (axis-angle) and translation added to the camera,
-  learned with the rest (drone poses are noisy).
+* **pose refinement**: a per-image rotation (axis-angle, about the camera's centre) and
+  translation (world units) added to the camera, learned with the rest from
+  ``TrainConfig.pose_refine_from`` of the budget on (drone poses are noisy), and kept centred,
+  as the colour transforms are: a turn or shift of every camera at once would move the
+  world's frame, in which held-out and planned poses are given. It learns through the
+  samples' positions, which move with the rays (docs/experiments/pose-refinement.md).
 """
 
 from __future__ import annotations
@@ -328,6 +332,10 @@ class NerfModel(torch.nn.Module):
             return RenderResult(rgb, depth * self.norm.half_size, acc, n_samples, dist)
         s = sample_rays(o, d, self.norm, self.occupancy, self.field.res, self.cfg.sampler, jitter,
                         backend=self.field.backend)
+        if refine and torch.is_grad_enabled():
+            # the sampler's points carry no gradient, and a refined camera learns through them:
+            # the same points again, moving with the rays (each at its distance along its ray)
+            s.xg = self.norm.norm_to_grid(o[s.ray_id] + d[s.ray_id] * s.t[:, None])
         n = len(o)
         # a density-only pass finds the samples hidden behind opaque ones; only the rest are
         # rendered (and get gradients): exact up to the dropped transmittance

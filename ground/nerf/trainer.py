@@ -180,8 +180,11 @@ class Trainer:
             o = torch.cat([o, o[e:].repeat_interleave(k, 0)])
             d = torch.cat([d, rays.sub_d[slot[edge]].reshape(-1, 3)])
             img = torch.cat([img, img[e:].repeat_interleave(k)])
+        refining = m.cfg.pose_refine and frac >= self.cfg.pose_refine_from
+        # until the cameras learn, the fused kernels march their corrected rays (no gradient to them)
+        fused = True if m.cfg.pose_refine and not refining and m.field.backend == "numba" else None
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.amp):
-            out = m(o, d, img, jitter=self.gen)
+            out = m(o, d, img, jitter=self.gen, fused=fused)
         rgb = out.rgb.float()
         if n_edge:  # an anti-aliased pixel: the mean of its centre ray and its sub-pixel rays
             n = len(idx)
@@ -202,8 +205,11 @@ class Trainer:
         self.opt_grid.lr_colour = self.cfg.lr_colour * decay
         self.opt_grid.step()
         self.opt_small.step()
-        if m.cfg.pose_refine:
+        if refining:
+            self.opt_pose.param_groups[0]["lr"] = self.cfg.lr_pose * decay
             self.opt_pose.step()
+            with torch.no_grad():  # centred: a turn or shift of every camera at once moves the world's frame
+                m.pose_delta -= m.pose_delta.mean(0)
         self.step += 1
         if self.step >= 2 * self.cfg.occupancy_every and self.step % self.cfg.occupancy_every == 0:
             m.update_occupancy()

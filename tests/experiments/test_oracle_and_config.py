@@ -175,3 +175,8 @@ def test_the_mission_notes_where_the_evaluators_recipe_differs_from_its_own():
     aa = {**mine, "model.antialias": True}
     (line,) = evaluator_notes(aa, {**aa, "model.antialias_contrast": 0.2}, True)
     assert "--set nerf.model.antialias_contrast=0.2" in line
+    # and the cameras' refinement's settings only where both refine (a card from before them lacks them)
+    assert evaluator_notes(mine, {k: v for k, v in mine.items() if k != "pose_refine_from"}, True) == []
+    ref = {**mine, "model.pose_refine": True}
+    (line,) = evaluator_notes(ref, {**ref, "pose_refine_from": 0.5}, True)
+    assert "--set nerf.pose_refine_from=0.5" in line

@@ -54,6 +54,25 @@ def test_numba_lookup_and_gradient_match_torch():
     assert np.array_equal(a.grad_sink.flag, (np.abs(gd).sum(1) + np.abs(gc).sum(1)) > 0)
 
 
+def test_numba_lookup_gives_the_points_the_gradient_torch_does():
+    """What a refined camera learns through: the points' gradient. Points beyond the grid's
+    edge (|x| > 2 here, clamped) have none along that axis on either backend."""
+    a, b = _fields()
+    x = torch.rand(500, 3) * 4.4 - 2.2
+    d = torch.nn.functional.normalize(torch.randn(500, 3), dim=-1)
+    w = torch.randn(500, 4)
+    grads = []
+    for f in (a, b):
+        f.train()
+        xi = x.clone().requires_grad_()
+        s, c = f.query(xi, d)
+        (s * w[:, 0] + (c * w[:, 1:]).sum(1)).sum().backward()
+        grads.append(xi.grad)
+    assert torch.allclose(grads[0], grads[1], atol=1e-4)
+    assert grads[0].abs().min(1).values[(x.abs() < 2).all(1)].gt(0).float().mean() > 0.95
+    assert torch.equal(grads[0][x.abs() > 2], torch.zeros(int((x.abs() > 2).sum())))
+
+
 def test_grid_adam_backends_agree():
     a, b = _fields()
     oa, ob = GridAdam(a, 0.3, 0.1), GridAdam(b, 0.3, 0.1)

@@ -91,6 +91,32 @@ def test_warm_start_keeps_the_images_it_knows(trained, tmp_path):
     tr2.fit(steps=5, progress=False)
 
 
+def test_refined_cameras_find_their_way_back_to_the_views(trained):
+    """Cameras told wrong poses of a field that fits the true ones learn corrections that undo
+    the error (translations too: they learn through the samples' positions, not only the
+    colour's view direction), the field itself held still."""
+    import dataclasses
+
+    ds, tr = trained
+    cfg = dataclasses.replace(CFG, lr_grid=0.0, lr_colour=0.0, lr_small=0.0, lr_pose=3e-3, pose_refine_from=0.0,
+                              model=dataclasses.replace(CFG.model, pose_refine=True))
+    tr2 = Trainer(ds, cfg, log=lambda m: None)
+    tr2.upsample(48)
+    tr2.model.load_state_dict(tr.model.state_dict())
+    tr2.model.update_occupancy()
+    g = torch.Generator().manual_seed(4)
+    wrong = torch.cat([torch.randn(len(ds.train_idx), 3, generator=g) * 0.02,  # ~1 degree about each axis
+                       torch.randn(len(ds.train_idx), 3, generator=g) * 0.06], 1)  # 6 cm a side (cameras 4 m off)
+    with torch.no_grad():
+        tr2.model.pose_delta.copy_(wrong)
+    for step in range(300):
+        tr2.train_step(0.0)  # the rate undecayed
+    left = tr2.model.pose_delta.detach()
+    rms = lambda t: float(t.pow(2).mean().sqrt())  # noqa: E731
+    assert rms(left[:, :3]) < 0.5 * rms(wrong[:, :3]), (rms(left[:, :3]), rms(wrong[:, :3]))
+    assert rms(left[:, 3:]) < 0.6 * rms(wrong[:, 3:]), (rms(left[:, 3:]), rms(wrong[:, 3:]))
+
+
 def test_exports_parse_and_lie_on_the_object(trained, tmp_path):
     from plyfile import PlyData
 
