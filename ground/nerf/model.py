@@ -310,18 +310,19 @@ class NerfModel(torch.nn.Module):
                 jitter: torch.Generator | None = None, fused: bool | None = None) -> RenderResult:
         """Render rays given in world coordinates (unit directions).
 
-        ``fused`` (default: when training on the numba backend, unless poses are refined,
-        whose gradient reaches the rays) marches, shades and composites each ray in one kernel,
-        with its exact backward (:class:`_FusedRender`); otherwise the same samples and formulas
-        run as separate torch steps. (Inference on the numba backend: :meth:`render_fast`.)"""
+        ``fused`` (default: when training on the numba backend, unless the rays need a gradient:
+        refined cameras that learn, ``pose_delta.requires_grad``) marches, shades and composites
+        each ray in one kernel, with its exact backward (:class:`_FusedRender`); otherwise the
+        same samples and formulas run as separate torch steps. (Inference on the numba backend:
+        :meth:`render_fast`.)"""
         o = self.norm.to_norm(o_world)
         d = d_world
-        refine = img is not None and self.cfg.pose_refine
-        if refine:
+        if img is not None and self.cfg.pose_refine:
             o, d = self.refine_rays(o, d, img)
             d = d / d.norm(dim=-1, keepdim=True)
+        rays_learn = torch.is_grad_enabled() and (o.requires_grad or d.requires_grad)
         if fused is None:
-            fused = self.field.backend == "numba" and not refine and torch.is_grad_enabled()
+            fused = self.field.backend == "numba" and not rays_learn and torch.is_grad_enabled()
         if fused:
             u = torch.rand(len(o), generator=jitter, device=jitter.device) if jitter is not None else torch.full((len(o),), 0.5)
             rgb, acc, depth, dist, n_samples = _FusedRender.apply(o.detach(), d.detach(), u, self.field.density,
@@ -332,7 +333,7 @@ class NerfModel(torch.nn.Module):
             return RenderResult(rgb, depth * self.norm.half_size, acc, n_samples, dist)
         s = sample_rays(o, d, self.norm, self.occupancy, self.field.res, self.cfg.sampler, jitter,
                         backend=self.field.backend)
-        if refine and torch.is_grad_enabled():
+        if rays_learn:
             # the sampler's points carry no gradient, and a refined camera learns through them:
             # the same points again, moving with the rays (each at its distance along its ray)
             s.xg = self.norm.norm_to_grid(o[s.ray_id] + d[s.ray_id] * s.t[:, None])

@@ -181,10 +181,9 @@ class Trainer:
             d = torch.cat([d, rays.sub_d[slot[edge]].reshape(-1, 3)])
             img = torch.cat([img, img[e:].repeat_interleave(k)])
         refining = m.cfg.pose_refine and frac >= self.cfg.pose_refine_from
-        # until the cameras learn, the fused kernels march their corrected rays (no gradient to them)
-        fused = True if m.cfg.pose_refine and not refining and m.field.backend == "numba" else None
+        m.pose_delta.requires_grad_(refining)  # until the cameras learn, their rays need no gradient
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.amp):
-            out = m(o, d, img, jitter=self.gen, fused=fused)
+            out = m(o, d, img, jitter=self.gen)
         rgb = out.rgb.float()
         if n_edge:  # an anti-aliased pixel: the mean of its centre ray and its sub-pixel rays
             n = len(idx)
