@@ -3,7 +3,9 @@
 Prints one JSON line: held-out PSNR and SSIM (means), steps, training seconds and seconds a
 step, samples a training ray, rendering speed, image size, the number of training and held-out
 views, the device, and the process's peak resident memory (``peak_rss_mb``: loading, training
-and rendering together).
+and rendering together). ``--train-views N`` adds the PSNR and SSIM of every Nth training view
+(``train_psnr``, ``train_ssim``; rendered as novel views, without their per-image colour terms):
+how well the model fits what it saw, against how well it does on what it did not.
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--data", required=True, help="dataset folder or sim scene name")
     add_train_args(p)
     p.add_argument("--json", action="store_true")
+    p.add_argument("--train-views", type=int, default=0, metavar="N",
+                   help="also score every Nth training view (train_psnr, train_ssim); 0: none")
     # the data options minus the positional
     tmp = argparse.ArgumentParser(add_help=False)
     add_data_args(tmp)
@@ -34,6 +38,8 @@ def main(argv: list[str]) -> int:
         if act.option_strings and act.dest != "help":
             p._add_action(act)
     a = p.parse_args(argv)
+    if a.train_views < 0:
+        p.error(f"--train-views must be 0 (none) or a step between training views, got {a.train_views}")
     if a.seconds is None and a.steps is None:
         a.seconds = 180.0
     _setup(a.device)
@@ -53,6 +59,9 @@ def main(argv: list[str]) -> int:
            "rays_per_step": tr.cfg.rays_per_step, "mixed_precision": tr.amp, "backend": tr.model.field.backend,
            "s_per_step": info["s_per_step"], "samples_per_ray": info["samples_per_ray"],
            "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)}
+    if a.train_views:
+        fit = summary(evaluate(tr.model, ds, ds.train_idx[:: a.train_views])[0])
+        out.update(train_psnr=fit["psnr"], train_ssim=fit["ssim"])
     if tr.device.type == "cuda":
         import torch
 

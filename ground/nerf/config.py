@@ -26,10 +26,11 @@ class TrainConfig:
     """learning rate of the SH colour grid"""
     lr_final_ratio: float = 0.1
     """the grid learning rate decays exponentially to this fraction over the budget"""
-    tv_density: float = 0.02
-    """total-variation diffusion step on the touched density vertices (0 = off, < 1/6)"""
-    tv_colour: float = 0.005
-    """total-variation diffusion step on the touched colour vertices"""
+    tv_density: float | None = None
+    """total-variation diffusion step on the touched density vertices, in [0, 1/6) (0 = off,
+    None = by preset: 0.02 for scenes, against floaters; off for objects)"""
+    tv_colour: float | None = None
+    """the same on the touched colour vertices (None = by preset: 0.005 for scenes, off for objects)"""
     distortion: float | None = None
     """weight of the distortion loss (mip-NeRF 360's; :func:`.volume.distortion`, distances in
     normalised units, inside the box of interest); 0 = off, None = by preset (see
@@ -79,6 +80,10 @@ class TrainConfig:
             raise ValueError(f"rays_per_step must be at least 1, got {self.rays_per_step}")
         if self.distortion is not None and not self.distortion >= 0:
             raise ValueError(f"distortion must be >= 0 (0: off), got {self.distortion}")
+        for name in ("tv_density", "tv_colour"):
+            v = getattr(self, name)
+            if v is not None and not 0.0 <= v < 1 / 6:
+                raise ValueError(f"{name} must lie in [0, 1/6) (a diffusion step; 0: off), got {v!r}")
         if self.preset not in ("auto", "object", "scene", "none"):
             raise ValueError(f"preset must be auto, object, scene or none, got {self.preset!r}")
 

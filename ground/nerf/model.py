@@ -140,7 +140,8 @@ class ModelConfig:
     35.97 dB at 48.6 views/s, 8 rays 36.09 dB at 26.1 views/s (half the steps), 3 rays 34.90 dB
     at 54.9 views/s, none 33.22 dB; 4 it is. (On the earlier totem of one sample per pixel,
     whose silhouettes the simulator anti-aliased with the 4-ray pattern alone, 3 and 4 rays
-    were within 0.2 dB.)"""
+    were within 0.2 dB.) A long budget pays for 8 (600 s: +0.8 dB, rendering about half as
+    fast: docs/experiments/nerf-headroom.md)."""
     antialias_contrast: float = 0.05
     """colour span in a 3x3 neighbourhood above which a pixel is anti-aliased (totem: 40 % of
     the training pixels; at 0.2, 22 %, the silhouettes only, and 0.24 dB less at 180 s:

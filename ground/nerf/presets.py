@@ -26,8 +26,8 @@ def apply_preset(cfg: TrainConfig, ds: NerfDataset) -> TrainConfig:
       a scene without a declared box whose cameras stand upright in a z-up frame
       (:func:`upright_z_up`); off otherwise.
 
-    Fields set in ``cfg`` (``distortion``, ``antialias``, ``open_sky``) are kept. The runs
-    behind each: docs/experiments/nerf-presets.md.
+    Fields set in ``cfg`` (``tv_density``, ``tv_colour``, ``distortion``, ``antialias``,
+    ``open_sky``) are kept. The runs behind each: docs/experiments/nerf-presets.md.
     """
     kind = cfg.preset
     if kind == "none":
@@ -45,7 +45,9 @@ def apply_preset(cfg: TrainConfig, ds: NerfDataset) -> TrainConfig:
             dist = 0.01
     model = dataclasses.replace(cfg.model, sampler=dataclasses.replace(cfg.model.sampler, step_ratio=step, open_sky=sky),
                                 antialias=aa)
-    return dataclasses.replace(cfg, model=model, tv_density=tv_d, tv_colour=tv_c, preset="none",
+    return dataclasses.replace(cfg, model=model, preset="none",
+                               tv_density=tv_d if cfg.tv_density is None else cfg.tv_density,
+                               tv_colour=tv_c if cfg.tv_colour is None else cfg.tv_colour,
                                distortion=dist if cfg.distortion is None else cfg.distortion)
 
 

@@ -88,7 +88,7 @@ class Trainer:
     def _make_optim(self) -> None:
         m = self.model
         self.opt_grid = GridAdam(m.field, self.cfg.lr_grid, self.cfg.lr_colour,
-                                 tv_density=self.cfg.tv_density, tv_colour=self.cfg.tv_colour)
+                                 tv_density=self.cfg.tv_density or 0.0, tv_colour=self.cfg.tv_colour or 0.0)
         self._make_small_optim()
 
     def _make_small_optim(self) -> None:

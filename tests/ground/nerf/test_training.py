@@ -1,3 +1,4 @@
+import dataclasses
 import json
 from pathlib import Path
 
@@ -519,6 +520,23 @@ def test_presets_turn_antialiasing_on_for_objects_only(tiny_blender):
     assert apply_preset(off, ds).model.antialias is False
 
 
+def test_a_tv_weight_that_is_set_is_kept_by_the_preset_and_reaches_the_optimiser(tiny_blender, tiny_scene):
+    """TV diffusion is the preset's (scenes on, objects off) unless set: a weight set on the
+    command line is what trains, where the preset used to overwrite it without a word."""
+    from flynerf.ground.nerf.presets import apply_preset
+
+    obj, scene = load_dataset(tiny_blender), load_dataset(tiny_scene)
+    tv = lambda c: (c.tv_density, c.tv_colour)  # noqa: E731
+    assert tv(apply_preset(TrainConfig(), scene)) == (0.02, 0.005)
+    assert tv(apply_preset(TrainConfig(), obj)) == (0.0, 0.0)
+    mine = TrainConfig(tv_density=0.01, tv_colour=0.0)
+    assert tv(apply_preset(mine, scene)) == (0.01, 0.0) and tv(apply_preset(mine, obj)) == (0.01, 0.0)
+    opt = Trainer(scene, dataclasses.replace(CFG, tv_density=0.01, tv_colour=0.0), log=lambda m: None).opt_grid
+    assert (opt.tv_density, opt.tv_colour) == (0.01, 0.0)
+    with pytest.raises(ValueError, match=r"tv_colour must lie in \[0, 1/6\)"):
+        TrainConfig(tv_colour=0.2)
+
+
 def test_antialiasing_trains_and_changes_only_high_contrast_pixels(tiny_blender):
     """With ``antialias`` the training pixels of high contrast get sub-pixel rays; a render
     differs from the one-ray render exactly at the high-contrast pixels of that render."""
@@ -792,3 +810,17 @@ def test_the_benchmark_reports_time_a_step_samples_a_ray_and_peak_memory(tiny_bl
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["steps"] == 20 and 0 < out["s_per_step"] < out["train_s"]
     assert out["samples_per_ray"] > 1 and out["peak_rss_mb"] > 100
+    assert "train_psnr" not in out
+
+
+def test_the_benchmark_scores_training_views_on_request(tiny_blender, capsys):
+    """``--train-views N``: the fit on every Nth training view beside the held-out figures; a
+    model trains to fit what it saw better than what it did not."""
+    from flynerf.bench.nerf import main
+
+    assert main(["--data", str(tiny_blender), "--steps", "150", "--train-views", "4", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["train_psnr"] > out["psnr"] > 15 and 0 < out["train_ssim"] <= 1
+    with pytest.raises(SystemExit):
+        main(["--data", str(tiny_blender), "--train-views", "-1"])
+    assert "--train-views must be 0" in capsys.readouterr().err
