@@ -127,9 +127,11 @@ def row_recipe(row: dict) -> dict:
     """The NeRF recipe a dataset row's render came from (:func:`~flynerf.ground.nerf.config.recipe`;
     rows from before rows recorded it: their variant's)."""
     if "recipe" in row:
-        # recorded before the preset kept a TV weight that was set: the preset's was what trained
-        old = {"tv_density": 0.02, "tv_colour": 0.005}
-        return {k: None if old.get(k, ...) == v else v for k, v in row["recipe"].items()}
+        out = dict(row["recipe"])
+        for k, before in (("tv_density", 0.02), ("tv_colour", 0.005)):
+            if out.get(k) == before:  # recorded before the preset kept a TV weight: the preset's trained
+                out[k] = None
+        return out
     from flynerf.ground.nerf.config import recipe
 
     known = {f.name for f in dataclasses.fields(NerfVariant)}

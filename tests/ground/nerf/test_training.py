@@ -96,8 +96,6 @@ def test_refined_cameras_find_their_way_back_to_the_views(trained):
     """Cameras told wrong poses of a field that fits the true ones learn corrections that undo
     the error (translations too: they learn through the samples' positions, not only the
     colour's view direction), the field itself held still."""
-    import dataclasses
-
     ds, tr = trained
     cfg = dataclasses.replace(CFG, lr_grid=0.0, lr_colour=0.0, lr_small=0.0, lr_pose=3e-3, pose_refine_from=0.0,
                               model=dataclasses.replace(CFG.model, pose_refine=True))
@@ -509,8 +507,6 @@ def test_contrast_edges_and_subpixel_rays():
 
 
 def test_presets_turn_antialiasing_on_for_objects_only(tiny_blender):
-    import dataclasses
-
     from flynerf.ground.nerf.presets import apply_preset
 
     ds = load_dataset(tiny_blender)
@@ -540,8 +536,6 @@ def test_a_tv_weight_that_is_set_is_kept_by_the_preset_and_reaches_the_optimiser
 def test_antialiasing_trains_and_changes_only_high_contrast_pixels(tiny_blender):
     """With ``antialias`` the training pixels of high contrast get sub-pixel rays; a render
     differs from the one-ray render exactly at the high-contrast pixels of that render."""
-    import dataclasses
-
     from flynerf.ground.nerf.rays import contrast_edges
 
     ds = load_dataset(tiny_blender)
