@@ -20,7 +20,7 @@ __all__ = ["train_config", "recipe", "train_run", "evaluator_notes"]
 _SKY = ("model.sampler.horizon_margin_deg", "model.sampler.sky_from_horizon", "model.sampler.far_ground_m",
         "model.sampler.ground_z_m", "model.sky_profile")
 #: what the anti-aliasing holds: nothing where it is off (None: the preset's, off for a scene)
-_AA = ("model.antialias_rays", "model.antialias_contrast")
+_AA = ("model.antialias_rays", "model.antialias_contrast", "antialias_warmup")
 #: what the cameras' refinement holds: nothing where it is off
 _POSE = ("lr_pose", "pose_refine_from")
 

@@ -45,6 +45,10 @@ class TrainConfig:
     inner_share: float = 0.5
     """unbounded scenes: the share of the grid's vertices, along each axis, given to the box
     of interest; the contracted world beyond it gets the rest (:class:`.model.SceneNorm`)"""
+    antialias_warmup: float = 0.3
+    """where ``model.antialias_rays`` is 8, the share of the budget trained with 4 sub-pixel rays
+    first, as the default trains (0: eight from the start): eight lift a long budget, four
+    train its first minutes faster (docs/experiments/nerf-headroom.md)"""
     occupancy_every: int = 16
     carve: bool = True
     """carve empty space where views see the declared background (only if one is declared)"""
@@ -84,6 +88,9 @@ class TrainConfig:
             v = getattr(self, name)
             if v is not None and not 0.0 <= v < 1 / 6:
                 raise ValueError(f"{name} must lie in [0, 1/6) (a diffusion step; 0: off), got {v!r}")
+        if not 0.0 <= self.antialias_warmup < 1.0:
+            raise ValueError(f"antialias_warmup must lie in [0, 1) (a share of the budget), "
+                             f"got {self.antialias_warmup!r}")
         if self.preset not in ("auto", "object", "scene", "none"):
             raise ValueError(f"preset must be auto, object, scene or none, got {self.preset!r}")
 
@@ -109,4 +116,6 @@ def config_from_dict(d: dict) -> TrainConfig:
     f = FieldConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in m["field"].items()})
     model = ModelConfig(field=f, sampler=SamplerConfig(**m["sampler"]),
                         **{k: v for k, v in m.items() if k not in ("field", "sampler")})
-    return TrainConfig(model=model, **{k: v for k, v in d.items() if k != "model"})
+    rest = {k: v for k, v in d.items() if k != "model"}
+    rest.setdefault("antialias_warmup", 0.0)  # a run written before the warm-up trained its rays from the start
+    return TrainConfig(model=model, **rest)

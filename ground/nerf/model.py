@@ -141,7 +141,8 @@ class ModelConfig:
     at 54.9 views/s, none 33.22 dB; 4 it is. (On the earlier totem of one sample per pixel,
     whose silhouettes the simulator anti-aliased with the 4-ray pattern alone, 3 and 4 rays
     were within 0.2 dB.) A long budget pays for 8 (600 s: +0.8 dB, rendering about half as
-    fast: docs/experiments/nerf-headroom.md)."""
+    fast; trained on 4 for ``TrainConfig.antialias_warmup`` of the budget first:
+    docs/experiments/nerf-headroom.md)."""
     antialias_contrast: float = 0.05
     """colour span in a 3x3 neighbourhood above which a pixel is anti-aliased (totem: 40 % of
     the training pixels; at 0.2, 22 %, the silhouettes only, and 0.24 dB less at 180 s:

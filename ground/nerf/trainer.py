@@ -55,17 +55,25 @@ class Trainer:
         #: with a step budget, the learning-rate decay runs from this step to the budget's end (a
         #: grown run's decay starts again once every frame is in; saved with the run)
         self.decay_from = 0
-        self._rays()
+        self._rays(self._sub_rays_at(0.0))
         self._make_optim()
         self.carved_vertices = None
         if cfg.carve and ds.background is not None:
             self._carve()
 
-    def _rays(self) -> None:
-        mc = self.model.cfg
-        self.rays = TrainingRays(self.ds, self.device, (mc.antialias_rays, mc.antialias_contrast) if mc.antialias else None,
-                                 self.log)
+    def _rays(self, n_sub: int | None) -> None:
+        """The training rays, anti-aliased with ``n_sub`` sub-pixel rays (None: not anti-aliased)."""
+        contrast = self.model.cfg.antialias_contrast
+        self.rays = TrainingRays(self.ds, self.device, None if n_sub is None else (n_sub, contrast), self.log)
         self._ranges = tuple(t.cpu() for t in self.rays.image_ranges())
+
+    def _sub_rays_at(self, frac: float) -> int | None:
+        """The sub-pixel rays a step at ``frac`` of the budget trains with (None: no anti-aliasing):
+        the model's, after ``cfg.antialias_warmup`` of the budget on four where it has eight."""
+        mc = self.model.cfg
+        if not mc.antialias:
+            return None
+        return 4 if mc.antialias_rays > 4 and frac < self.cfg.antialias_warmup else mc.antialias_rays
 
     def _draw(self, frac: float) -> torch.Tensor:
         """A step's pixel numbers, on the sampler's device: uniform over every training pixel
@@ -114,7 +122,7 @@ class Trainer:
         if added == 0:
             return 0
         self.ds = ds
-        self._rays()
+        self._rays(self.rays.n_sub)
         self.drawn = torch.cat([self.drawn, torch.zeros(added, dtype=torch.float64, device="cpu")])
         m = self.model
         with torch.no_grad():
@@ -246,6 +254,8 @@ class Trainer:
                    and (self.max_level is None or self.level < self.max_level)):
                 self.level += 1
                 self.upsample(sched[self.level])
+            if (n_sub := self._sub_rays_at(frac)) != self.rays.n_sub:
+                self._rays(n_sub)
             decay_frac = ((self.step - self.decay_from) / (steps - self.decay_from)
                           if steps and 0 < self.decay_from < steps else None)
             loss, n_samples = self.train_step(frac, decay_frac)

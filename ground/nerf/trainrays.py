@@ -53,6 +53,7 @@ class TrainingRays:
                 self.kept = torch.from_numpy(np.flatnonzero(keep).astype(np.int64)).to(device)
         self.n = len(idx) * h * w if self.kept is None else len(self.kept)
         self.sub_slot, self.sub_d = None, None
+        self.n_sub = None if antialias is None else antialias[0]  #: sub-pixel rays an anti-aliased pixel has
         if antialias is not None:
             self._antialias(ds, *antialias, log)
 

@@ -23,11 +23,14 @@ def _weights(tr):
             "env": m.env.detach().clone(), "appearance": m.appearance.detach().clone()}
 
 
-@pytest.mark.parametrize("stop_at", [30, 70])  # before and after the upsampling at 40% (step 48)
-def test_a_run_stopped_and_resumed_ends_where_one_never_stopped_does(tiny_blender, tmp_path, stop_at):
+# stopped before and after the upsampling at 40% (step 48); with eight sub-pixel rays, stopped
+# in the warm-up on four and resumed across the move to eight at 50% (step 60)
+@pytest.mark.parametrize("stop_at, n_sub", [(30, 4), (70, 4), (50, 8)])
+def test_a_run_stopped_and_resumed_ends_where_one_never_stopped_does(tiny_blender, tmp_path, stop_at, n_sub):
     torch.set_num_threads(2)
     ds = load_dataset(tiny_blender)
-    cfg = dataclasses.replace(CFG, occupancy_every=8)
+    cfg = dataclasses.replace(CFG, occupancy_every=8, antialias_warmup=0.5,
+                              model=dataclasses.replace(CFG.model, antialias_rays=n_sub))
     whole = Trainer(ds, cfg, log=lambda m: None)
     whole.fit(steps=STEPS, progress=False)
     first = Trainer(ds, cfg, log=lambda m: None)
@@ -38,6 +41,7 @@ def test_a_run_stopped_and_resumed_ends_where_one_never_stopped_does(tiny_blende
     assert second.step == stop_at and not any("fresh moments" in m for m in logs)
     second.fit(steps=STEPS, progress=False)
     assert second.step == whole.step == STEPS and second.model.field.res == whole.model.field.res
+    assert second.rays.n_sub == whole.rays.n_sub == n_sub
     a, b = _weights(whole), _weights(second)
     for k in a:
         assert torch.allclose(a[k], b[k], atol=1e-5, rtol=1e-4), (k, float((a[k] - b[k]).abs().max()))

@@ -554,6 +554,30 @@ def test_antialiasing_trains_and_changes_only_high_contrast_pixels(tiny_blender)
     assert changed.any() and not (changed & ~edges).any()
 
 
+def test_eight_subpixel_rays_train_on_four_through_the_warmup(tiny_blender):
+    """A model of eight sub-pixel rays trains the first ``antialias_warmup`` of its budget on four
+    (the default's rays), then on its own eight; with no warm-up, on eight from the start."""
+    ds = load_dataset(tiny_blender)
+    eight = dataclasses.replace(CFG.model, antialias_rays=8)
+    tr = Trainer(ds, dataclasses.replace(CFG, model=eight, antialias_warmup=0.5), log=lambda m: None)
+    assert tr.rays.n_sub == 4 and tr.rays.sub_d.shape[1] == 4
+    tr.fit(steps=20, progress=False, should_stop=lambda: tr.step >= 10)
+    assert tr.rays.n_sub == 4
+    tr.fit(steps=20, progress=False)
+    assert tr.rays.n_sub == 8 and tr.rays.sub_d.shape[1] == 8 and tr.model.cfg.antialias_rays == 8
+    assert Trainer(ds, dataclasses.replace(CFG, model=eight, antialias_warmup=0.0), log=lambda m: None).rays.n_sub == 8
+    assert Trainer(ds, CFG, log=lambda m: None).rays.n_sub == 4  # four rays: no warm-up to make
+    assert Trainer(ds, dataclasses.replace(CFG, preset="scene"), log=lambda m: None).rays.n_sub is None
+    with pytest.raises(ValueError, match=r"antialias_warmup must lie in \[0, 1\)"):
+        TrainConfig(antialias_warmup=1.0)
+    from flynerf.ground.nerf.config import config_from_dict, config_to_dict
+
+    assert config_from_dict(config_to_dict(TrainConfig())) == TrainConfig()
+    before = config_to_dict(TrainConfig())
+    del before["antialias_warmup"]  # a run folder written before the warm-up trained its rays from the start
+    assert config_from_dict(before).antialias_warmup == 0.0
+
+
 def test_the_same_seed_and_steps_train_the_same_model(tiny_scene):
     # on a multi-core CPU: the image terms' gradient used to be summed in the threads' order,
     # and the grid Adam's all-parallel in-place sweep let a row read a neighbour another thread
