@@ -52,6 +52,16 @@ def ece(p: np.ndarray, y: np.ndarray, bins: int = 10) -> float:
                      if (idx == b).any()) / len(p))
 
 
+def ece_if_calibrated(p: np.ndarray, bins: int = 10, draws: int = 200, seed: int = 0) -> float:
+    """The expected calibration error that a perfectly calibrated scorer with the scores ``p``
+    would still read on this many renders (each render's label drawn high with chance ``p``,
+    the mean over ``draws`` seeded draws): the floor that sampling alone puts under :func:`ece`.
+    It is higher where scores sit mid-range than where they sit near 0 or 1."""
+    p = np.asarray(p, float)
+    rng = np.random.default_rng(seed)
+    return float(np.mean([ece(p, (rng.random(len(p)) < p).astype(float), bins) for _ in range(draws)]))
+
+
 def metrics(p: np.ndarray, y: np.ndarray, psnrs: np.ndarray) -> dict:
     """Accuracy, ROC AUC (Mann-Whitney), confusion matrix, a 5-bin reliability table, and the
     Spearman correlation of the score with PSNR."""
@@ -70,7 +80,7 @@ def metrics(p: np.ndarray, y: np.ndarray, psnrs: np.ndarray) -> dict:
             rel.append({"bin": [round(lo, 1), round(hi, 1)], "n": int(m.sum()), "mean_score": round(float(p[m].mean()), 3),
                         "frac_high": round(float(y[m].mean()), 3)})
     return {"accuracy": round(float((pred == y).mean()), 4), "roc_auc": round(auc, 4), "ece": round(ece(p, y), 4),
-            "confusion": {"tn": int(((pred == 0) & neg).sum()), "fp": int(((pred == 1) & neg).sum()),
+            "ece_if_calibrated": round(ece_if_calibrated(p), 4), "confusion": {"tn": int(((pred == 0) & neg).sum()), "fp": int(((pred == 1) & neg).sum()),
                           "fn": int(((pred == 0) & pos).sum()), "tp": int(((pred == 1) & pos).sum())},
             "reliability": rel, "spearman_psnr": round(float(spearmanr(p, psnrs).statistic), 4), "n": int(len(y))}
 
@@ -159,9 +169,10 @@ def cmd_train(argv) -> int:
     import torch
 
     from .dataset import balanced, load_rows
+    from .labels import soft_label
     from .model import EvaluatorCNN, EvaluatorConfig, EvidenceCNN, EvidenceConfig, count_params
     from .preprocess import Preprocess
-    from .train import fit_calibration, train_evaluator
+    from .train import fit_calibration, raw_logits, set_calibration, train_evaluator
 
     p = argparse.ArgumentParser(prog="flynerf evaluator train", description="train the CNN, split by scene")
     p.add_argument("data", type=Path)
@@ -174,6 +185,10 @@ def cmd_train(argv) -> int:
     p.add_argument("--calibrate-scenes", nargs="+", default=None,
                    help="evidence: scenes of DATA kept out of fitting, on which its calibration is fitted (default: "
                         "the last two of DATA's training scenes)")
+    p.add_argument("--calibrate-folds", type=int, default=None, metavar="K",
+                   help="evidence: fit the network on every training scene, and its calibration on the scores of K "
+                        "more networks, each fitted without a K-th of the scenes, on the scenes it left out (not "
+                        "with --calibrate-scenes)")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--test-scenes", nargs="+", default=None,
                    help="held-out scenes of DATA (default: the last one; not with --test-data)")
@@ -193,10 +208,16 @@ def cmd_train(argv) -> int:
                    help="scale each training image's brightness and contrast by up to this fraction (e.g. 0.2)")
     p.add_argument("--shift", type=int, default=0, help="move each training image by up to this many pixels")
     p.add_argument("--weight-decay", type=float, default=0.0, help="Adam's L2 penalty on the weights")
+    p.add_argument("--soft-labels", type=float, nargs=2, default=None, metavar=("SIGMA_DB", "SIGMA_SSIM"),
+                   help="fit the chance that a render is high quality were its PSNR and SSIM known up to these "
+                        "errors (e.g. 1.5 0.04) instead of its 0/1 label; calibration and metrics keep the label")
     a = p.parse_args(argv)
     if not 0 <= a.colour_jitter < 1 or a.shift < 0 or a.weight_decay < 0:
         raise SystemExit("flynerf evaluator train: --colour-jitter must be in [0, 1), --shift and --weight-decay "
                          "at least 0")
+    if a.soft_labels is not None and not min(a.soft_labels) > 0:
+        raise SystemExit(f"flynerf evaluator train: --soft-labels takes two positive sigmas (dB, SSIM), "
+                         f"got {a.soft_labels[0]:g} {a.soft_labels[1]:g}")
     from flynerf.sim.world import check_split
 
     rows = load_rows(a.data)
@@ -253,8 +274,17 @@ def cmd_train(argv) -> int:
         train_rows = take([r for r in rows if r["scene"] not in test], a.seed)
         test_rows = test_rows_of([r for r in rows if r["scene"] in test])
     test_root = a.test_data if a.test_data is not None else a.data
-    calib_rows = []
-    if a.kind == "evidence":  # its calibration is fitted on scenes it was not fitted on
+    calib_rows, folds = [], []
+    if a.calibrate_folds is not None:  # every scene fitted on; the calibration from networks that left it out
+        left = sorted({r["scene"] for r in train_rows})
+        if a.kind != "evidence" or a.calibrate_scenes:
+            raise SystemExit("flynerf evaluator train: --calibrate-folds is for --kind evidence, not with "
+                             "--calibrate-scenes")
+        if not 2 <= a.calibrate_folds <= len(left):
+            raise SystemExit(f"flynerf evaluator train: --calibrate-folds takes 2 to {len(left)} (DATA's training "
+                             f"scenes), got {a.calibrate_folds}")
+        folds = [left[i :: a.calibrate_folds] for i in range(a.calibrate_folds)]
+    elif a.kind == "evidence":  # its calibration is fitted on scenes it was not fitted on
         left = sorted({r["scene"] for r in train_rows})
         calib = set(a.calibrate_scenes or left[-2:])
         if not calib < set(left):
@@ -275,12 +305,28 @@ def cmd_train(argv) -> int:
         cfg = EvaluatorConfig()
         prep = Preprocess(size=cfg.input_hw)
         net = EvaluatorCNN(cfg)
-    model, losses = train_evaluator(_load_inputs(a.data, train_rows, prep), [r["label"] for r in train_rows], None,
-                                    prep, epochs=a.epochs, seed=a.seed, log=lambda m: print(m, file=sys.stderr),
-                                    colour_jitter=a.colour_jitter, shift_px=a.shift, weight_decay=a.weight_decay,
-                                    model=net)
+    targets = ([r["label"] for r in train_rows] if a.soft_labels is None else
+               soft_label([r["psnr"] for r in train_rows], [r["ssim"] for r in train_rows], *a.soft_labels))
+    x_train = _load_inputs(a.data, train_rows, prep)
+
+    def fit(x, y, seed, net):
+        return train_evaluator(x, y, None, prep, epochs=a.epochs, seed=seed, log=lambda m: print(m, file=sys.stderr),
+                               colour_jitter=a.colour_jitter, shift_px=a.shift, weight_decay=a.weight_decay, model=net)
+
+    model, losses = fit(x_train, targets, a.seed, net)
     calibration = None
-    if calib_rows:
+    if folds:
+        logits, labels = [], []
+        for k, fold in enumerate(folds):
+            print(f"calibration fold {k + 1}/{len(folds)}: fitted without {', '.join(fold)}", file=sys.stderr)
+            out = np.array([r["scene"] in fold for r in train_rows])
+            scored = out & ~np.array([bool(r.get("truth")) for r in train_rows])
+            net_k, _ = fit(x_train[~out], np.asarray(targets, np.float32)[~out], a.seed + 1 + k,
+                           EvidenceCNN(cfg))
+            logits.append(raw_logits(net_k, prep(x_train[scored])))
+            labels += [r["label"] for r, s in zip(train_rows, scored) if s]
+        calibration = set_calibration(model, np.concatenate(logits), labels)
+    elif calib_rows:
         calibration = fit_calibration(model, prep(_load_inputs(a.data, calib_rows, prep)),
                                       [r["label"] for r in calib_rows])
     with torch.no_grad():
@@ -288,13 +334,16 @@ def cmd_train(argv) -> int:
         score = torch.cat([model(x[i : i + 64]) for i in range(0, len(x), 64)]).numpy()
     report = metrics(score, np.array([r["label"] for r in test_rows]), np.array([r["psnr"] for r in test_rows]))
     report.update(test_scenes=sorted(test), n_train=len(train_rows), params=count_params(model), losses=losses,
-                  balanced=take is balanced, augment={"flip": True, "colour_jitter": a.colour_jitter, "shift": a.shift,
+                  balanced=take is balanced, soft_labels=a.soft_labels,
+                  augment={"flip": True, "colour_jitter": a.colour_jitter, "shift": a.shift,
                            "weight_decay": a.weight_decay},
                   test_data=None if a.test_data is None else str(a.test_data),
                   split="render" if a.test_renders is not None else "nerf" if a.test_nerfs is not None else "scene",
                   **({"test_nerfs": sorted(held)} if a.test_nerfs is not None else {}),
                   **({"calibration": {"scenes": sorted({r["scene"] for r in calib_rows}), "n": len(calib_rows),
-                                      "scale_bias": [round(c, 5) for c in calibration]}} if calib_rows else {}))
+                                      "scale_bias": [round(c, 5) for c in calibration]}} if calib_rows else {}),
+                  **({"calibration": {"scenes": sorted(s for f in folds for s in f), "folds": folds, "n": len(labels),
+                                      "scale_bias": [round(c, 5) for c in calibration]}} if folds else {}))
     a.out.mkdir(parents=True, exist_ok=True)
     torch.save(model.state_dict(), a.out / "model.pt")
     (a.out / "config.json").write_text(json.dumps({"kind": a.kind, "model": dataclasses.asdict(cfg),
@@ -459,10 +508,14 @@ def cmd_ship(argv) -> int:
              ["The evidence model: a small CNN (three 3x3 convolutions 16/32/64 with ReLU and 2x2 max-pooling, mean- and",
               "max-pooled, beside each input's mean; one hidden layer of 32) on the render *and* its evidence maps —",
               "the NeRF's training images reprojected into it through its depth (`flynerf.ground.evaluator.evidence`:",
-              "error against them, their disagreement, how many saw each pixel, the opacity) — binary cross-entropy,",
-              "then Platt-calibrated on training scenes it was not fitted on"
-              + (f" ({', '.join(rep['calibration']['scenes'])}: scale, bias {rep['calibration']['scale_bias']})."
-                 if "calibration" in rep else ".")])
+              "error against them, their disagreement, how many saw each pixel, the opacity) — binary cross-entropy"
+              + (f" on soft targets (the chance of a high label were the PSNR and SSIM known to {soft[0]:g} dB and "
+                 f"{soft[1]:g}: `labels.soft_label`)," if (soft := rep.get("soft_labels")) else ","),
+              *(["then Platt-calibrated out of fold: on the scores that "
+                 f"{len(cal['folds'])} more networks, each fitted without some of the training scenes, gave those scenes",
+                 f"(scale, bias {cal['scale_bias']})."] if "folds" in (cal := rep.get("calibration", {})) else
+                ["then Platt-calibrated on training scenes it was not fitted on"
+                 + (f" ({', '.join(cal['scenes'])}: scale, bias {cal['scale_bias']})." if cal else ".")])])
     lines = ["# FlyNeRF evaluator — model card", "", *about,
              "It scores a NeRF render: the probability that it is *high* quality (not SSIM < 0.7 and PSNR < 20 dB).", "",
              "## Data", "",
@@ -488,17 +541,21 @@ def cmd_ship(argv) -> int:
              *([f"The held-out scenes' renders are a dataset of their own (`{Path(rep['test_data']).name}/`, made by",
                 "`flynerf evaluator dataset --heldout`): the simulator's test scenes, the ones the mission is",
                 "demonstrated on; every training scene was trained on"
-                + (", but those the calibration was fitted on." if "calibration" in rep else ".")]
+                + (", but those the calibration was fitted on."
+                   if "calibration" in rep and "folds" not in rep["calibration"] else ".")]
                if rep.get("test_data") else []), "",
              "| scene | renders | low quality | role |", "|---|---|---|---|"]
     for sc in sorted(per_scene):
+        cal = rep.get("calibration", {})
         role = ("held out (never trained on)" if sc in rep["test_scenes"]
-                else "calibration (not fitted on)" if sc in rep.get("calibration", {}).get("scenes", []) else "training")
+                else "training, calibration out of fold" if sc in cal.get("scenes", []) and "folds" in cal
+                else "calibration (not fitted on)" if sc in cal.get("scenes", []) else "training")
         lines.append(f"| {sc} | {per_scene[sc]} | {lows[sc]} | {role} |")
     lines += ["", (f"Training used a 50/50 class balance of the training scenes: {rep['n_train']} renders"
                    if rep.get("balanced", True) else f"Training used every render of the training scenes: {rep['n_train']}")
-              + (f" ({rep['calibration']['n']} more, of {', '.join(rep['calibration']['scenes'])}, fitted the calibration)."
-                 if "calibration" in rep else "."), "",
+              + ("." if "calibration" not in rep or "folds" in rep["calibration"] else
+                 f" ({rep['calibration']['n']} more, of {', '.join(rep['calibration']['scenes'])}, fitted the calibration)."),
+              "",
               "## Settings", "", f"- network: {json.dumps(body['model'])}, {rep['params']:,} parameters",
               f"- preprocessing (carried in the ONNX metadata): {json.dumps(body['preprocess'])}",
               f"- training augmentation: {json.dumps(rep.get('augment', {'flip': True}))}",

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LabelRule", "label", "label_ceiling", "platt", "roc_auc"]
+__all__ = ["LabelRule", "label", "label_ceiling", "platt", "roc_auc", "soft_label"]
 
 
 @dataclass(frozen=True)
@@ -26,6 +26,19 @@ class LabelRule:
 
 def label(psnr_db: float, ssim: float, rule: LabelRule = LabelRule()) -> int:
     return rule(psnr_db, ssim)
+
+
+def soft_label(psnr_db, ssim, sigma_db: float, sigma_ssim: float, rule: LabelRule = LabelRule()) -> np.ndarray:
+    """The chance that a render is high quality under ``rule`` if its PSNR and SSIM were known
+    up to ``sigma_db`` and ``sigma_ssim``: the logistic of the larger margin over the rule's
+    thresholds, each in its own sigmas (the score :func:`label_ceiling` ranks by). A target
+    that orders renders within a class too, and says near the thresholds what the label cannot:
+    that a 19.9 dB render is hardly worse than a 20.1 dB one."""
+    if not (sigma_db > 0 and sigma_ssim > 0):
+        raise ValueError(f"soft labels need positive sigmas, got sigma_db={sigma_db}, sigma_ssim={sigma_ssim}")
+    p, s = np.asarray(psnr_db, float), np.asarray(ssim, float)
+    margin = np.maximum((p - rule.psnr_db) / sigma_db, (s - rule.ssim) / sigma_ssim)
+    return 1.0 / (1.0 + np.exp(-margin))
 
 
 def roc_auc(score, y) -> float:

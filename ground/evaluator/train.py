@@ -8,7 +8,7 @@ import torch
 from .model import EvaluatorCNN, EvaluatorConfig
 from .preprocess import Preprocess
 
-__all__ = ["train_evaluator", "fit_calibration"]
+__all__ = ["train_evaluator", "fit_calibration", "raw_logits", "set_calibration"]
 
 
 def _jitter(xb: torch.Tensor, gen: torch.Generator, prep: Preprocess, colour: float, shift: int) -> torch.Tensor:
@@ -38,7 +38,8 @@ def train_evaluator(images, labels, cfg: EvaluatorConfig = EvaluatorConfig(), pr
                     epochs: int = 20, batch_size: int = 32, lr: float = 1e-3, seed: int = 0, log=None,
                     flip: bool = True, colour_jitter: float = 0.0, shift_px: int = 0, weight_decay: float = 0.0,
                     model: torch.nn.Module | None = None):
-    """Fit a CNN to ``images`` (N, H, W, 3) and 0/1 ``labels``; returns (model, per-epoch losses).
+    """Fit a CNN to ``images`` (N, H, W, 3) and 0/1 ``labels`` (or soft targets in [0, 1], as
+    :func:`~flynerf.ground.evaluator.labels.soft_label` gives); returns (model, per-epoch losses).
     ``flip``: mirror a random half of every batch left-right (a mirrored render is as good or
     as bad as the render; measured to generalise better to unseen scenes). ``colour_jitter``
     and ``shift_px``: see :func:`_jitter` (off by default); ``weight_decay``: Adam's L2
@@ -46,8 +47,8 @@ def train_evaluator(images, labels, cfg: EvaluatorConfig = EvaluatorConfig(), pr
     inputs, as ``prep`` reads them) instead of the paper's CNN of ``cfg``."""
     prep = prep or Preprocess(size=cfg.input_hw)
     y = np.asarray(labels, dtype=np.float32)
-    if set(np.unique(y)) - {0.0, 1.0}:
-        raise ValueError("labels must be 0 (low quality) or 1 (high quality)")
+    if not np.all((y >= 0) & (y <= 1)):
+        raise ValueError("labels must be 0 (low quality) or 1 (high quality), or soft targets between them")
     x = torch.from_numpy(prep(images))
     y = torch.from_numpy(y)
     if len(x) != len(y):
@@ -81,16 +82,26 @@ def train_evaluator(images, labels, cfg: EvaluatorConfig = EvaluatorConfig(), pr
     return model.eval(), losses
 
 
+def raw_logits(model, x: np.ndarray) -> np.ndarray:
+    """The model's logits before its calibration, for preprocessed inputs ``x``."""
+    model.eval()
+    with torch.no_grad():
+        return torch.cat([model.raw_logits(torch.from_numpy(x[i : i + 256])) for i in range(0, len(x), 256)]).numpy()
+
+
+def set_calibration(model, logits: np.ndarray, labels) -> tuple[float, float]:
+    """Platt scaling of raw ``logits`` (of renders the network that made them was not fitted
+    on) to ``labels``: the (scale, bias), set in the model's ``calibration`` buffer and returned."""
+    from .labels import platt
+
+    a, b = platt(logits, labels)
+    with torch.no_grad():
+        model.calibration.copy_(torch.tensor([a, b]))
+    return a, b
+
+
 def fit_calibration(model, x: np.ndarray, labels) -> tuple[float, float]:
     """Platt scaling: the (scale, bias) of the model's logits that best predict ``labels`` on
     preprocessed inputs ``x`` (renders the network was not fitted on), set in the model's
     ``calibration`` buffer and returned."""
-    from .labels import platt
-
-    model.eval()
-    with torch.no_grad():
-        z = torch.cat([model.raw_logits(torch.from_numpy(x[i : i + 256])) for i in range(0, len(x), 256)]).numpy()
-    a, b = platt(z, labels)
-    with torch.no_grad():
-        model.calibration.copy_(torch.tensor([a, b]))
-    return a, b
+    return set_calibration(model, raw_logits(model, x), labels)

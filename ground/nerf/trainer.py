@@ -181,7 +181,7 @@ class Trainer:
             slot = rays.sub_slot[idx]
             edge = slot >= 0
             idx = torch.cat([idx[~edge], idx[edge]])
-            n_edge, k = int(edge.sum()), rays.sub_d.shape[1]
+            n_edge, k = int(edge.sum()), rays.n_sub
         o, d, target, img = rays.gather(idx)
         if n_edge:
             e = len(idx) - n_edge

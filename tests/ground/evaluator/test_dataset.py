@@ -210,15 +210,17 @@ def test_cli_dataset_refuses_a_bad_open_sky_margin(tmp_path):
     assert not (tmp_path / "d").exists()
 
 
-def _toy_dataset(root):
+def _toy_dataset(root, scenes=("arch_plaza", "containers"), evidence=False):
     """24 one-render NeRFs (open sky, far ground 40 m) over two training scenes, flat renders
-    high and noisy ones low; the rows, written to ``root``."""
+    high and noisy ones low; the rows, written to ``root``. With ``evidence``, each render's
+    evidence maps too: a high error where the render is low."""
     from PIL import Image
 
     rng = np.random.default_rng(0)
     (root / "renders").mkdir(parents=True)
+    (root / "evidence").mkdir()
     rows = []
-    for scene in ("arch_plaza", "containers"):
+    for scene in scenes:
         for k in range(12):
             label = k % 2
             img = np.full((36, 48, 3), 0.5) + (0.0 if label else rng.normal(0, 0.3, (36, 48, 3)))
@@ -227,6 +229,11 @@ def _toy_dataset(root):
             v = NerfVariant(scene, 0, 6, 10, seed=k, open_sky_margin_deg=3.0, far_ground_m=40.0)
             rows.append({"path": path, "scene": scene, "nerf": v.name, "settings": dataclasses.asdict(v),
                          "psnr": 25.0 if label else 12.0, "ssim": 0.9 if label else 0.3, "label": label})
+            if evidence:
+                ev = np.zeros((36, 48, 4), np.uint8)
+                ev[..., 0], ev[..., 2], ev[..., 3] = (20 if label else 120), 3, 255
+                rows[-1]["evidence"] = f"evidence/{scene}-{k}.png"
+                Image.fromarray(ev).save(root / rows[-1]["evidence"])
     (root / "rows").mkdir()
     (root / "rows" / "all.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     return rows
@@ -254,6 +261,12 @@ def test_train_on_held_out_nerfs_of_seen_scenes_is_a_diagnostic_that_is_not_ship
     # a scene split says so too
     assert cmd_train([str(tmp_path / "d"), "--out", str(tmp_path / "m3"), "--epochs", "1"]) == 0
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["split"] == "scene"
+    # soft targets: recorded, and sigmas that are not positive refused
+    assert cmd_train([str(tmp_path / "d"), "--out", str(tmp_path / "m6"), "--epochs", "1",
+                      "--soft-labels", "1.5", "0.04"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["soft_labels"] == [1.5, 0.04]
+    with pytest.raises(SystemExit, match="--soft-labels takes two positive sigmas .dB, SSIM., got 0 0.04"):
+        cmd_train([str(tmp_path / "d"), "--out", str(tmp_path / "m7"), "--soft-labels", "0", "0.04"])
     # the paper's protocol: renders drawn at random, their NeRFs and scenes shared with training; not shipped
     assert cmd_train([str(tmp_path / "d"), "--out", str(tmp_path / "m4"), "--epochs", "1", "--test-renders", "0.25"]) == 0
     rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -263,6 +276,32 @@ def test_train_on_held_out_nerfs_of_seen_scenes_is_a_diagnostic_that_is_not_ship
     # the evidence model needs the maps the dataset writes beside each render
     with pytest.raises(SystemExit, match="have no evidence maps"):
         cmd_train([str(tmp_path / "d"), "--out", str(tmp_path / "m5"), "--epochs", "1", "--kind", "evidence"])
+
+
+def test_the_evidence_model_is_fitted_on_every_scene_and_calibrated_out_of_fold(tmp_path, capsys):
+    """``--calibrate-folds K``: the network is fitted on every training scene, its calibration
+    on the scores of K networks each fitted without some of the scenes, on those scenes."""
+    from flynerf.ground.evaluator.cli import cmd_ship, cmd_train
+
+    _toy_dataset(tmp_path / "d", ("arch_plaza", "containers", "pillars"), evidence=True)
+    base = [str(tmp_path / "d"), "--kind", "evidence", "--epochs", "2", "--test-scenes", "pillars"]
+    assert cmd_train([*base, "--out", str(tmp_path / "m"), "--calibrate-folds", "2"]) == 0
+    rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rep["n_train"] == 24 and rep["calibration"]["folds"] == [["arch_plaza"], ["containers"]]
+    assert rep["calibration"]["n"] == 24 and rep["calibration"]["scale_bias"][0] != 0
+    assert cmd_ship([str(tmp_path / "m"), "--data", str(tmp_path / "d"), "--dest", str(tmp_path / "ship")]) == 0
+    card = (tmp_path / "ship" / "MODEL_CARD.md").read_text()
+    assert "out of fold" in card and "| arch_plaza | 12 | 6 | training, calibration out of fold |" in card
+    # the default: two scenes kept out of fitting for the calibration (here one, as only two are left)
+    assert cmd_train([*base, "--out", str(tmp_path / "m2"), "--calibrate-scenes", "containers"]) == 0
+    rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rep["n_train"] == 12 and rep["calibration"]["scenes"] == ["containers"] and "folds" not in rep["calibration"]
+    for extra, why in ((["--calibrate-folds", "3"], "takes 2 to 2"), (["--calibrate-folds", "1"], "takes 2 to 2"),
+                       (["--calibrate-folds", "2", "--calibrate-scenes", "containers"], "not with --calibrate-scenes")):
+        with pytest.raises(SystemExit, match=why):
+            cmd_train([*base, "--out", str(tmp_path / "m3"), *extra])
+    with pytest.raises(SystemExit, match="--calibrate-folds is for --kind evidence"):
+        cmd_train([str(tmp_path / "d"), "--out", str(tmp_path / "m3"), "--calibrate-folds", "2"])
 
 
 def test_ship_records_the_sky_its_nerfs_were_trained_with(tmp_path):

@@ -63,6 +63,34 @@ def test_ece_is_zero_for_a_calibrated_score_and_large_for_an_overconfident_one()
     assert ece(np.where(p > 0.5, 1.0, 0.0), y) > 0.2
 
 
+def test_the_ece_a_calibrated_scorer_would_read_is_the_floor_of_sampling():
+    from flynerf.ground.evaluator.cli import ece_if_calibrated
+
+    rng = np.random.default_rng(0)
+    sure, unsure = rng.choice([0.02, 0.98], 200), rng.uniform(0.3, 0.7, 200)
+    assert ece_if_calibrated(sure) < 0.03 < ece_if_calibrated(unsure)  # mid-range scores: a noisier read
+    assert ece_if_calibrated(np.resize(unsure, 20000)) < 0.02  # it falls as the renders grow
+    assert ece_if_calibrated(unsure) == ece_if_calibrated(unsure)  # seeded
+
+
+def test_soft_labels_order_renders_within_a_class_and_train():
+    from flynerf.ground.evaluator.labels import label, soft_label
+
+    psnr, ssim = np.array([12.0, 19.0, 20.0, 21.0, 30.0, 15.0]), np.array([0.3, 0.6, 0.6, 0.6, 0.9, 0.7])
+    t = soft_label(psnr, ssim, 1.5, 0.04)
+    assert t[2] == pytest.approx(0.5) and t[5] == pytest.approx(0.5)  # on a threshold: a coin toss
+    assert t[0] < t[1] < t[2] < t[3] < t[4] and t[0] < 0.01 and t[4] > 0.99
+    assert all((v > 0.5) == (label(a, b) == 1) for a, b, v in zip(psnr, ssim, t) if abs(v - 0.5) > 1e-9)
+    with pytest.raises(ValueError, match="positive sigmas"):
+        soft_label(psnr, ssim, 0.0, 0.04)
+    x, y, err = inputs(128, 0)
+    soft = 1 / (1 + np.exp((err - 0.125) / 0.03))
+    model, losses = train_evaluator(x, soft, None, PREP, epochs=4, seed=0, model=EvidenceCNN(SMALL))
+    assert losses[-1] < losses[0]
+    with pytest.raises(ValueError, match="soft targets"):
+        train_evaluator(x, soft + 0.5, None, PREP, epochs=1, model=EvidenceCNN(SMALL))
+
+
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     """A tiny NeRF run of the totem object, and a small untrained evidence model."""
