@@ -51,7 +51,8 @@ def _model_figures(scorer, root: Path, rows: list[dict], y, psnrs) -> tuple[dict
         best = min(best, time.perf_counter() - t)
     m = metrics(score, y, psnrs)
     return {"accuracy": m["accuracy"], "roc_auc": m["roc_auc"], "spearman_psnr": m["spearman_psnr"], "ece": m["ece"],
-            "ece_if_calibrated": m["ece_if_calibrated"], "scored_per_s": round(len(rows) / best, 1), "confusion": m["confusion"]}, score
+            "ece_if_calibrated": m["ece_if_calibrated"], "scored_per_s": round(len(rows) / best, 1),
+            "confusion": m["confusion"]}, score
 
 
 def _other_models(shipped: Path, paper: Path | None):

@@ -80,7 +80,8 @@ def metrics(p: np.ndarray, y: np.ndarray, psnrs: np.ndarray) -> dict:
             rel.append({"bin": [round(lo, 1), round(hi, 1)], "n": int(m.sum()), "mean_score": round(float(p[m].mean()), 3),
                         "frac_high": round(float(y[m].mean()), 3)})
     return {"accuracy": round(float((pred == y).mean()), 4), "roc_auc": round(auc, 4), "ece": round(ece(p, y), 4),
-            "ece_if_calibrated": round(ece_if_calibrated(p), 4), "confusion": {"tn": int(((pred == 0) & neg).sum()), "fp": int(((pred == 1) & neg).sum()),
+            "ece_if_calibrated": round(ece_if_calibrated(p), 4),
+            "confusion": {"tn": int(((pred == 0) & neg).sum()), "fp": int(((pred == 1) & neg).sum()),
                           "fn": int(((pred == 0) & pos).sum()), "tp": int(((pred == 1) & pos).sum())},
             "reliability": rel, "spearman_psnr": round(float(spearmanr(p, psnrs).statistic), 4), "n": int(len(y))}
 
@@ -317,18 +318,19 @@ def cmd_train(argv) -> int:
     calibration = None
     if folds:
         logits, labels = [], []
+        y_train, truth = np.asarray(targets, np.float32), np.array([bool(r.get("truth")) for r in train_rows])
         for k, fold in enumerate(folds):
             print(f"calibration fold {k + 1}/{len(folds)}: fitted without {', '.join(fold)}", file=sys.stderr)
             out = np.array([r["scene"] in fold for r in train_rows])
-            scored = out & ~np.array([bool(r.get("truth")) for r in train_rows])
-            net_k, _ = fit(x_train[~out], np.asarray(targets, np.float32)[~out], a.seed + 1 + k,
-                           EvidenceCNN(cfg))
-            logits.append(raw_logits(net_k, prep(x_train[scored])))
-            labels += [r["label"] for r, s in zip(train_rows, scored) if s]
-        calibration = set_calibration(model, np.concatenate(logits), labels)
+            net_k, _ = fit(x_train[~out], y_train[~out], a.seed + 1 + k, EvidenceCNN(cfg))
+            logits.append(raw_logits(net_k, prep(x_train[out & ~truth])))
+            labels += [r["label"] for r, s in zip(train_rows, out & ~truth) if s]
+        calibration = {"scenes": sorted(s for f in folds for s in f), "folds": folds, "n": len(labels),
+                       "scale_bias": set_calibration(model, np.concatenate(logits), labels)}
     elif calib_rows:
-        calibration = fit_calibration(model, prep(_load_inputs(a.data, calib_rows, prep)),
-                                      [r["label"] for r in calib_rows])
+        calibration = {"scenes": sorted({r["scene"] for r in calib_rows}), "n": len(calib_rows),
+                       "scale_bias": fit_calibration(model, prep(_load_inputs(a.data, calib_rows, prep)),
+                                                     [r["label"] for r in calib_rows])}
     with torch.no_grad():
         x = torch.from_numpy(prep(_load_inputs(test_root, test_rows, prep)))
         score = torch.cat([model(x[i : i + 64]) for i in range(0, len(x), 64)]).numpy()
@@ -340,10 +342,8 @@ def cmd_train(argv) -> int:
                   test_data=None if a.test_data is None else str(a.test_data),
                   split="render" if a.test_renders is not None else "nerf" if a.test_nerfs is not None else "scene",
                   **({"test_nerfs": sorted(held)} if a.test_nerfs is not None else {}),
-                  **({"calibration": {"scenes": sorted({r["scene"] for r in calib_rows}), "n": len(calib_rows),
-                                      "scale_bias": [round(c, 5) for c in calibration]}} if calib_rows else {}),
-                  **({"calibration": {"scenes": sorted(s for f in folds for s in f), "folds": folds, "n": len(labels),
-                                      "scale_bias": [round(c, 5) for c in calibration]}} if folds else {}))
+                  **({"calibration": {**calibration, "scale_bias": [round(c, 5) for c in calibration["scale_bias"]]}}
+                     if calibration else {}))
     a.out.mkdir(parents=True, exist_ok=True)
     torch.save(model.state_dict(), a.out / "model.pt")
     (a.out / "config.json").write_text(json.dumps({"kind": a.kind, "model": dataclasses.asdict(cfg),
@@ -489,6 +489,7 @@ def cmd_ship(argv) -> int:
     shares = {r["settings"].get("inner_share") or 0.5 for r in rows}  # rows without one: the engine's default
     profiles = {r["settings"].get("sky_profile") or 0 for r in rows}  # rows without one: none, the engine's default
     kind = body.get("kind", "paper")
+    cal = rep.get("calibration", {})
     card = {"kind": kind, "nerf": json.loads(recipes.pop()) if len(recipes) == 1 else None,
             "open_sky_margin_deg": skies.pop() if len(skies) == 1 else None,
             "far_ground_m": grounds.pop() if len(grounds) == 1 else None,
@@ -509,11 +510,12 @@ def cmd_ship(argv) -> int:
               "max-pooled, beside each input's mean; one hidden layer of 32) on the render *and* its evidence maps —",
               "the NeRF's training images reprojected into it through its depth (`flynerf.ground.evaluator.evidence`:",
               "error against them, their disagreement, how many saw each pixel, the opacity) — binary cross-entropy"
-              + (f" on soft targets (the chance of a high label were the PSNR and SSIM known to {soft[0]:g} dB and "
-                 f"{soft[1]:g}: `labels.soft_label`)," if (soft := rep.get("soft_labels")) else ","),
+              + ("" if not (soft := rep.get("soft_labels")) else
+                 f"\non soft targets (the chance of a high label were the PSNR and SSIM known to {soft[0]:g} dB and "
+                 f"{soft[1]:g}: `labels.soft_label`)") + ",",
               *(["then Platt-calibrated out of fold: on the scores that "
-                 f"{len(cal['folds'])} more networks, each fitted without some of the training scenes, gave those scenes",
-                 f"(scale, bias {cal['scale_bias']})."] if "folds" in (cal := rep.get("calibration", {})) else
+                 f"{len(cal['folds'])} more networks, each fitted without some of the training scenes,",
+                 f"gave those scenes (scale, bias {cal['scale_bias']})."] if "folds" in cal else
                 ["then Platt-calibrated on training scenes it was not fitted on"
                  + (f" ({', '.join(cal['scenes'])}: scale, bias {cal['scale_bias']})." if cal else ".")])])
     lines = ["# FlyNeRF evaluator — model card", "", *about,
@@ -546,7 +548,6 @@ def cmd_ship(argv) -> int:
                if rep.get("test_data") else []), "",
              "| scene | renders | low quality | role |", "|---|---|---|---|"]
     for sc in sorted(per_scene):
-        cal = rep.get("calibration", {})
         role = ("held out (never trained on)" if sc in rep["test_scenes"]
                 else "training, calibration out of fold" if sc in cal.get("scenes", []) and "folds" in cal
                 else "calibration (not fitted on)" if sc in cal.get("scenes", []) else "training")

@@ -34,11 +34,12 @@ def soft_label(psnr_db, ssim, sigma_db: float, sigma_ssim: float, rule: LabelRul
     thresholds, each in its own sigmas (the score :func:`label_ceiling` ranks by). A target
     that orders renders within a class too, and says near the thresholds what the label cannot:
     that a 19.9 dB render is hardly worse than a 20.1 dB one."""
+    from scipy.special import expit
+
     if not (sigma_db > 0 and sigma_ssim > 0):
         raise ValueError(f"soft labels need positive sigmas, got sigma_db={sigma_db}, sigma_ssim={sigma_ssim}")
     p, s = np.asarray(psnr_db, float), np.asarray(ssim, float)
-    margin = np.maximum((p - rule.psnr_db) / sigma_db, (s - rule.ssim) / sigma_ssim)
-    return 1.0 / (1.0 + np.exp(-margin))
+    return expit(np.maximum((p - rule.psnr_db) / sigma_db, (s - rule.ssim) / sigma_ssim))
 
 
 def roc_auc(score, y) -> float:
