@@ -140,7 +140,97 @@ def mission_figures(mission: Path, scorers: dict) -> dict:
         scores[name] = sign * np.array([sg[key] for sg in signals])
     figs = {n: {"spearman_psnr": round(float(spearmanr(x, psnrs).statistic), 4), "roc_auc": round(roc_auc(x, y), 4)}
             for n, x in scores.items()}
-    return {"mission": str(mission), "n": len(truth), "low": int((y == 0).sum()), "figures": figs}
+    out = {"mission": str(mission), "n": len(truth), "low": int((y == 0).sum()), "figures": figs}
+    if (mission / "quality" / "oracle.json").is_file():
+        out["lattice"] = lattice_figures(mission, scorers, width)
+    return out
+
+
+#: the spatial filter's ``max_jump`` values the lattice figures also try (the two kinds' defaults; 1: no jump rule)
+JUMPS = (0.4, 0.6, 0.8, 1.0)
+
+
+def blend_figures(prob, coverage, true_psnr, labels, cands, cfg) -> dict:
+    """A probability map blended with view coverage at each of :data:`BLEND_WEIGHTS`, judged on
+    every candidate of a mission's lattice against the truth: Spearman with the true PSNR, ROC
+    AUC of the true label, and what the mission's spatial filter (``cfg``'s threshold,
+    ``max_jump`` and ``min_region``) makes of it — a map the filter calls all abrupt plans
+    nothing — with how many of the candidates it keeps are truly low (``kept_truly_low``, of
+    ``truly_low``), and the same at the larger jumps of :data:`JUMPS` (1: no jump rule)."""
+    import dataclasses
+
+    from scipy.stats import spearmanr
+
+    from flynerf.ground.evaluator.labels import roc_auc
+    from flynerf.ground.planner.plan import low_regions
+
+    truly_low = np.asarray(labels) == 0
+
+    def kept(q, c):
+        low = low_regions(cands, q, c)
+        return {**low.summary(), "kept_truly_low": int((low.low & truly_low).sum())}
+
+    out = {}
+    for w in BLEND_WEIGHTS:
+        q = (1 - w) * np.asarray(prob, float) + w * np.asarray(coverage, float)
+        rho = round(float(spearmanr(q, true_psnr).statistic), 4) if np.ptp(q) > 0 else None  # (flat: no ranking)
+        by_jump = {}
+        for j in JUMPS:
+            f = kept(q, dataclasses.replace(cfg, max_jump=j))
+            by_jump[f"{j:g}"] = {k: f[k] for k in ("low_kept", "kept_truly_low", "regions")}
+        out[f"{w:g}"] = {"spearman_psnr": rho, "roc_auc": round(roc_auc(q, labels), 4), **kept(q, cfg),
+                         "truly_low": int(truly_low.sum()), "by_max_jump": by_jump}
+    return out
+
+
+def lattice_mean(figures: list[dict]) -> dict:
+    """:func:`blend_figures` of several missions (one dict of scorers each) summed up: per
+    scorer and weight, the mean Spearman and ROC AUC and the missions where the filter kept no
+    region (``no_region``: the mission would plan nothing)."""
+    def mean(name, w, key):
+        v = [f[name][w][key] for f in figures if f[name][w][key] is not None]
+        return round(float(np.mean(v)), 4) if v else None
+
+    return {name: {w: {"spearman_psnr": mean(name, w, "spearman_psnr"), "roc_auc": mean(name, w, "roc_auc"),
+                       "no_region": sum(f[name][w]["regions"] == 0 for f in figures)} for w in figures[0][name]}
+            for name in figures[0]}
+
+
+def lattice_figures(mission: Path, scorers: dict, width: int) -> dict:
+    """Each scorer's quality map of every candidate of a mission's lattice, as the mission made
+    it (rendered from the NeRF it planned from, its survey's images the references), against
+    the oracle arm's truth (``quality/oracle.json``): :func:`blend_figures` of each scorer
+    (weight 1 is view coverage alone)."""
+    from flynerf.ground.evaluator.labels import LabelRule
+    from flynerf.ground.evaluator.runscore import dataset_references, render_evidence, score_inputs
+    from flynerf.ground.mission import MissionConfig
+    from flynerf.ground.nerf.data import cameras_from_transforms
+    from flynerf.ground.nerf.runfolder import load_run
+    from flynerf.ground.planner.coverage import CoverageConfig, ViewCoverage
+    from flynerf.ground.planner.quality import QualityMap
+    from flynerf.shared.geometry import cam2world_from_yaw_pitch
+
+    plan_model = json.loads((mission / "stages" / "flight_I.json").read_text()).get("plan_model", "I") \
+        if (mission / "stages" / "flight_I.json").is_file() else "I"
+    model, _ = load_run(mission / "runs" / plan_model)
+    cfg = MissionConfig()  # (its map settings per scorer below: each evaluator's own)
+    refs = dataset_references(model, mission / "train" / "I")  # as the mission's map: every image of flight I
+    coverage = ViewCoverage(refs.coverage.cams, refs.coverage.intrinsics, refs.coverage.depths,
+                            CoverageConfig(max_angle_deg=cfg.coverage_max_angle_deg))
+    qmap = QualityMap.load(mission / "quality")
+    truth = json.loads((mission / "quality" / "oracle.json").read_text())["candidates"]
+    if len(truth) != len(qmap):
+        raise ValueError(f"{mission}/quality: {len(qmap)} candidates in the map, {len(truth)} in oracle.json")
+    k = cameras_from_transforms(mission / "train" / "I" / "transforms.json")[0][1]
+    cams = [(cam2world_from_yaw_pitch(q.position_m, q.yaw_deg, q.pitch_deg), k) for q in qmap.candidates.poses]
+    rgbs, stacks, signals = render_evidence(model, cams, refs, width, coverage=coverage)
+    vc = np.array([sg["view_coverage"] for sg in signals])
+    true_psnr = np.array([r["psnr"] for r in truth], float)
+    labels = np.array([LabelRule()(r["psnr"], r["ssim"]) for r in truth])
+    figs = {name: blend_figures(score_inputs(sc, rgbs, stacks), vc, true_psnr, labels, qmap.candidates,
+                                cfg.for_evaluator("evidence" if sc.needs_evidence else "paper"))
+            for name, sc in scorers.items()}
+    return {"plan_model": plan_model, "n": len(truth), "low": int((labels == 0).sum()), "figures": figs}
 
 
 def main(argv: list[str]) -> int:
@@ -157,7 +247,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--nerfs-per-scene", type=int, default=4)
     p.add_argument("--missions", type=Path, nargs="+", default=None, metavar="DIR",
                    help="also: mission folders (with eval/, runs/I, train/I): how each model and signal ranks their "
-                        "flight-I renders at the held-out and candidate poses, and the blends with view coverage")
+                        "flight-I renders at the held-out and candidate poses, and the blends with view coverage; "
+                        "where the oracle arm ran, the same on every candidate and what the filter keeps ('lattice')")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
     path = a.model or default_model_path()
@@ -228,6 +319,9 @@ def main(argv: list[str]) -> int:
         out["missions"] = {"per_mission": per, "mean": {
             n: {f: round(float(np.nanmean([m["figures"][n][f] for m in per])), 4) for f in ("spearman_psnr", "roc_auc")}
             for n in names}}
+        lat = [m["lattice"] for m in per if "lattice" in m]
+        if lat:
+            out["missions"]["lattice_mean"] = lattice_mean([m["figures"] for m in lat])
     # what these labels allow a scorer without the reference: one that knew PSNR and SSIM this well
     out["label_ceiling"] = [label_ceiling([r["psnr"] for r in rows], [r["ssim"] for r in rows], sd, ss)
                             for sd, ss in CEILING_SIGMAS]

@@ -6,7 +6,7 @@ in ``docs/experiments/`` (one file per question).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from flynerf.ground.nerf.model import ModelConfig
 from flynerf.ground.nerf.sampler import SamplerConfig
@@ -29,8 +29,10 @@ def _whole(name: str, v, lo: int, hi: int | None = None, what: str = "") -> None
         raise ValueError(f"{name} must be a whole number{what}, got {v!r}")
 
 
-#: the coverage weight by the evaluator's kind, where MissionConfig.coverage_weight leaves it to the evaluator
-COVERAGE_WEIGHT = {"paper": 0.75, "evidence": 0.5}
+#: the quality map's settings by the evaluator's kind, where MissionConfig leaves them (None) to the evaluator
+#: (docs/experiments/map-filter.md)
+MAP_BY_EVALUATOR = {"paper": {"coverage_weight": 0.75, "max_jump": 0.4},
+                    "evidence": {"coverage_weight": 0.0, "max_jump": 0.8}}
 
 
 def _within(name: str, v, lo: float, hi: float, what: str, open_lo=False, open_hi=False) -> None:
@@ -85,15 +87,17 @@ class MissionConfig:
     occupancy_margin_m: float = 1.0  #: obstacles are looked for in the region of interest grown by this
     coverage_weight: float | None = None
     """quality = (1 - w) x the evaluator's probability + w x view coverage (0: the evaluator alone,
-    the paper's map); None: by the evaluator, 0.75 for the paper's CNN (which alone misreads
-    scenes unlike its training data, docs/experiments/coverage-weight.md) and 0.5 for the
-    evidence model (alone it ranks better, but its near-0-or-1 map loses its low regions to the
-    filter's jump rule: docs/experiments/evidence-evaluator.md)"""
+    the paper's map); None: by the evaluator (:data:`MAP_BY_EVALUATOR`), 0.75 for the paper's CNN
+    (which alone misreads scenes unlike its training data, docs/experiments/coverage-weight.md)
+    and 0 for the evidence model (coverage only lowers its ranking: docs/experiments/map-filter.md)"""
     coverage_max_angle_deg: float | None = None
     """view coverage counts a view only within this angle of the candidate's direction (None: any);
     a better map, no better plan"""
     threshold: float = 0.7  #: below it a candidate is low quality (the paper's)
-    max_jump: float = 0.4  #: a candidate this far from its neighbours' median is an outlier, disregarded
+    max_jump: float | None = None
+    """a candidate this far from its neighbours' median is an abrupt change, disregarded; None: by
+    the evaluator, 0.4 for the paper's CNN and 0.8 for the evidence model, whose sharper map
+    would lose its true low regions to 0.4 (docs/experiments/map-filter.md)"""
     min_region: int = 2  #: low regions smaller than this many candidates are dropped
     # plan
     max_extra: int = 16  #: captures in the plan at most
@@ -176,6 +180,9 @@ class MissionConfig:
         if self.coverage_weight is not None:
             _within("coverage_weight", self.coverage_weight, 0.0, 1.0, " (0 = the evaluator alone), or None for the "
                     "evaluator's own")
+        if self.max_jump is not None:
+            _within("max_jump", self.max_jump, 0.0, 1.0, " (1: no jump rule), or None for the evaluator's own",
+                    open_lo=True)
         if self.selection not in WITHIN:
             raise ValueError(f"selection must be one of {', '.join(map(repr, WITHIN))}, got {self.selection!r}")
         if self.order not in ("2opt", "subsequent"):
@@ -189,6 +196,14 @@ class MissionConfig:
             raise ValueError(f"keep_out takes boxes of six numbers, x0,y0,z0,x1,y1,z1 with each low below its high, got {k!r}")
         if not 0.0 < self.threshold < 1.0:
             raise ValueError(f"threshold is a probability in (0, 1), got {self.threshold}")
+
+    def for_evaluator(self, kind: str) -> "MissionConfig":
+        """This config with the map settings it leaves to the evaluator (None) set for an
+        evaluator of ``kind`` ('paper' or 'evidence': :data:`MAP_BY_EVALUATOR`)."""
+        if kind not in MAP_BY_EVALUATOR:
+            raise ValueError(f"unknown evaluator kind {kind!r}: {' or '.join(map(repr, MAP_BY_EVALUATOR))}")
+        unset = {k: v for k, v in MAP_BY_EVALUATOR[kind].items() if getattr(self, k) is None}
+        return replace(self, **unset) if unset else self
 
 
 PRESETS = {

@@ -40,7 +40,7 @@ from flynerf.ground.plansend import PlanError as SendError
 from flynerf.shared.states import DroneState
 
 from . import datasets
-from .config import COVERAGE_WEIGHT, MissionConfig, keep_out_boxes
+from .config import MissionConfig, keep_out_boxes
 from .nerf import evaluator_notes, recipe, train_config, train_run
 from .report import ReportSection, write_report
 from .drone import DroneLink
@@ -74,7 +74,7 @@ class Mission:
         checkpoints); ``compute_lock``: held around every stage that is not waiting on the
         drone; ``view``: a :class:`~flynerf.ground.liveview.LiveView` shown each stage's outputs."""
         self.out = Path(out)
-        self.cfg = cfg
+        self.cfg = cfg.for_evaluator("evidence" if scorer is not None and scorer.needs_evidence else "paper")
         self.ingest = ingest
         self.session = session
         self.scorer = scorer
@@ -182,12 +182,6 @@ class Mission:
 
         self.arms.append(stage)
         return self.stage(stage, fn, checkpoints=True)
-
-    def coverage_weight(self) -> float:
-        """The quality map's weight of view coverage: the config's, or the evaluator's kind's."""
-        if self.cfg.coverage_weight is not None:
-            return self.cfg.coverage_weight
-        return COVERAGE_WEIGHT["evidence" if self.scorer is not None and self.scorer.needs_evidence else "paper"]
 
     def model(self, name: str):
         return load_run(self.out / "runs" / name, self.cfg.nerf.device)[0]
@@ -329,7 +323,7 @@ class Mission:
         if self.scorer is None:
             raise MissionError("the quality map needs an evaluator model (Scorer)")
         t = time.perf_counter()
-        w = self.coverage_weight()
+        w = self.cfg.coverage_weight
         model = self.model(self.plan_model())
         coverage = refs = None
         if w > 0 or self.scorer.needs_evidence:
@@ -356,7 +350,7 @@ class Mission:
         q = self.quality()
         low = low_regions(q.candidates, q.quality, self.cfg)
         low.save(self.out)
-        return low.summary()
+        return {**low.summary(), "max_jump": self.cfg.max_jump}
 
     def _plan(self) -> dict:
         c = self.cfg
