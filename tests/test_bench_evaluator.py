@@ -8,7 +8,7 @@ from flynerf.bench.evaluator import BLEND_WEIGHTS, blend_figures, lattice_mean
 from flynerf.ground.mission.config import MissionConfig
 from flynerf.ground.planner import CandidateConfig, candidate_grid
 
-CFG = MissionConfig(geofence_lo=(-12.0, -12.0, 1.5), geofence_hi=(12.0, 12.0, 14.0)).for_evaluator("paper")
+CFG = MissionConfig(geofence_lo=(-12.0, -12.0, 1.5), geofence_hi=(12.0, 12.0, 14.0))
 
 
 def _lattice():

@@ -146,7 +146,7 @@ def mission_figures(mission: Path, scorers: dict) -> dict:
     return out
 
 
-#: the spatial filter's ``max_jump`` values the lattice figures also try (the two kinds' defaults; 1: no jump rule)
+#: the spatial filter's ``max_jump`` values the lattice figures also try (1: no jump rule)
 JUMPS = (0.4, 0.6, 0.8, 1.0)
 
 
@@ -213,7 +213,7 @@ def lattice_figures(mission: Path, scorers: dict, width: int) -> dict:
     plan_model = json.loads((mission / "stages" / "flight_I.json").read_text()).get("plan_model", "I") \
         if (mission / "stages" / "flight_I.json").is_file() else "I"
     model, _ = load_run(mission / "runs" / plan_model)
-    cfg = MissionConfig()  # (its map settings per scorer below: each evaluator's own)
+    cfg = MissionConfig()
     refs = dataset_references(model, mission / "train" / "I")  # as the mission's map: every image of flight I
     coverage = ViewCoverage(refs.coverage.cams, refs.coverage.intrinsics, refs.coverage.depths,
                             CoverageConfig(max_angle_deg=cfg.coverage_max_angle_deg))
@@ -227,8 +227,7 @@ def lattice_figures(mission: Path, scorers: dict, width: int) -> dict:
     vc = np.array([sg["view_coverage"] for sg in signals])
     true_psnr = np.array([r["psnr"] for r in truth], float)
     labels = np.array([LabelRule()(r["psnr"], r["ssim"]) for r in truth])
-    figs = {name: blend_figures(score_inputs(sc, rgbs, stacks), vc, true_psnr, labels, qmap.candidates,
-                                cfg.for_evaluator("evidence" if sc.needs_evidence else "paper"))
+    figs = {name: blend_figures(score_inputs(sc, rgbs, stacks), vc, true_psnr, labels, qmap.candidates, cfg)
             for name, sc in scorers.items()}
     return {"plan_model": plan_model, "n": len(truth), "low": int((labels == 0).sum()), "figures": figs}
 

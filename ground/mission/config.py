@@ -31,8 +31,7 @@ def _whole(name: str, v, lo: int, hi: int | None = None, what: str = "") -> None
 
 #: the quality map's settings by the evaluator's kind, where MissionConfig leaves them (None) to the evaluator
 #: (docs/experiments/map-filter.md)
-MAP_BY_EVALUATOR = {"paper": {"coverage_weight": 0.75, "max_jump": 0.4},
-                    "evidence": {"coverage_weight": 0.0, "max_jump": 0.8}}
+MAP_BY_EVALUATOR = {"paper": {"coverage_weight": 0.75}, "evidence": {"coverage_weight": 0.5}}
 
 
 def _within(name: str, v, lo: float, hi: float, what: str, open_lo=False, open_hi=False) -> None:
@@ -89,15 +88,13 @@ class MissionConfig:
     """quality = (1 - w) x the evaluator's probability + w x view coverage (0: the evaluator alone,
     the paper's map); None: by the evaluator (:data:`MAP_BY_EVALUATOR`), 0.75 for the paper's CNN
     (which alone misreads scenes unlike its training data, docs/experiments/coverage-weight.md)
-    and 0 for the evidence model (coverage only lowers its ranking: docs/experiments/map-filter.md)"""
+    and 0.5 for the evidence model (alone it ranks better, but on courtyard the plans it made
+    trailed farthest point where the blend's led it: docs/experiments/map-filter.md)"""
     coverage_max_angle_deg: float | None = None
     """view coverage counts a view only within this angle of the candidate's direction (None: any);
     a better map, no better plan"""
     threshold: float = 0.7  #: below it a candidate is low quality (the paper's)
-    max_jump: float | None = None
-    """a candidate this far from its neighbours' median is an abrupt change, disregarded; None: by
-    the evaluator, 0.4 for the paper's CNN and 0.8 for the evidence model, whose sharper map
-    would lose its true low regions to 0.4 (docs/experiments/map-filter.md)"""
+    max_jump: float = 0.4  #: a candidate this far from its neighbours' median is an outlier, disregarded
     min_region: int = 2  #: low regions smaller than this many candidates are dropped
     # plan
     max_extra: int = 16  #: captures in the plan at most
@@ -180,9 +177,7 @@ class MissionConfig:
         if self.coverage_weight is not None:
             _within("coverage_weight", self.coverage_weight, 0.0, 1.0, " (0 = the evaluator alone), or None for the "
                     "evaluator's own")
-        if self.max_jump is not None:
-            _within("max_jump", self.max_jump, 0.0, 1.0, " (1: no jump rule), or None for the evaluator's own",
-                    open_lo=True)
+        _within("max_jump", self.max_jump, 0.0, 1.0, " (1: no jump rule)", open_lo=True)
         if self.selection not in WITHIN:
             raise ValueError(f"selection must be one of {', '.join(map(repr, WITHIN))}, got {self.selection!r}")
         if self.order not in ("2opt", "subsequent"):

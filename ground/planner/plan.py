@@ -101,8 +101,6 @@ class Plan:
 
 def low_regions(cands: Candidates, quality: np.ndarray, cfg) -> LowRegions:
     """The spatial filter over the candidate lattice (threshold, abrupt changes, region size)."""
-    if cfg.max_jump is None:
-        raise ValueError("max_jump is left to the evaluator: set it, or the config for_evaluator(kind)")
     r = spatial_filter(cands.grid(quality), FilterConfig(cfg.threshold, cfg.max_jump, cfg.min_region))
     at = tuple(cands.index.T)
     return LowRegions(r.low[at], r.outlier[at], r.regions[at], int(r.below[at].sum()), r.n_regions)

@@ -195,19 +195,14 @@ def test_mission_refuses_a_coverage_weight_outside_0_1():
     with pytest.raises(ValueError, match=r"max_jump must lie in \(0, 1\]"):
         MissionConfig(max_jump=0.0)
     assert preset("default", coverage_weight=0.0).coverage_weight == 0.0
-    assert MissionConfig().coverage_weight is None and MissionConfig().max_jump is None  # the evaluator's own
+    assert MissionConfig().coverage_weight is None  # the evaluator's own
 
 
 def test_the_map_settings_left_to_the_evaluator_are_its_kinds_and_a_set_one_stays():
     from flynerf.ground.mission.config import MAP_BY_EVALUATOR, MissionConfig
-    from flynerf.ground.planner import low_regions
 
-    for kind, want in MAP_BY_EVALUATOR.items():
-        c = MissionConfig().for_evaluator(kind)
-        assert (c.coverage_weight, c.max_jump) == (want["coverage_weight"], want["max_jump"])
+    assert MissionConfig().for_evaluator("paper").coverage_weight == MAP_BY_EVALUATOR["paper"]["coverage_weight"]
+    assert MissionConfig().for_evaluator("evidence").coverage_weight == MAP_BY_EVALUATOR["evidence"]["coverage_weight"]
     assert MissionConfig(coverage_weight=0.3).for_evaluator("evidence").coverage_weight == 0.3
-    assert MissionConfig(max_jump=0.5).for_evaluator("paper").max_jump == 0.5
     with pytest.raises(ValueError, match="unknown evaluator kind 'cnn'"):
         MissionConfig().for_evaluator("cnn")
-    with pytest.raises(ValueError, match="max_jump is left to the evaluator"):  # the planner never guesses it
-        low_regions(None, np.zeros(0), MissionConfig())

@@ -8,7 +8,7 @@ from flynerf.ground.mission.config import MissionConfig
 from flynerf.ground.planner import (CandidateConfig, Candidates, LowRegions, OccupancyMap, Plan, PlanError, QualityMap,
                                     candidate_grid, low_regions, plan)
 
-CFG = MissionConfig(geofence_lo=(-12.0, -12.0, 1.5), geofence_hi=(12.0, 12.0, 14.0), max_extra=6).for_evaluator("paper")
+CFG = MissionConfig(geofence_lo=(-12.0, -12.0, 1.5), geofence_hi=(12.0, 12.0, 14.0), max_extra=6)
 
 
 def _map(worst_corner=True):
