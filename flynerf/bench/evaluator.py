@@ -95,6 +95,15 @@ def _calibrated_figures(x, y, scenes) -> dict:
 BLEND_WEIGHTS = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
+def _mission_coverage(refs):
+    """The view coverage of a run's references, as the mission counts it (its default angle)."""
+    from flynerf.ground.mission import MissionConfig
+    from flynerf.ground.planner.coverage import CoverageConfig, ViewCoverage
+
+    return ViewCoverage(refs.coverage.cams, refs.coverage.intrinsics, refs.coverage.depths,
+                        CoverageConfig(max_angle_deg=MissionConfig().coverage_max_angle_deg))
+
+
 def mission_figures(mission: Path, scorers: dict) -> dict:
     """How each scorer and signal ranks the renders of a mission's flight-I NeRF at its held-out
     and candidate poses (a folder of ``flynerf experiment mission`` or ``flynerf demo``, whose
@@ -105,10 +114,8 @@ def mission_figures(mission: Path, scorers: dict) -> dict:
 
     from flynerf.ground.evaluator.labels import LabelRule, roc_auc
     from flynerf.ground.evaluator.runscore import render_evidence, run_references, score_inputs
-    from flynerf.ground.mission import MissionConfig
     from flynerf.ground.nerf.data import cameras_from_transforms
     from flynerf.ground.nerf.runfolder import load_run
-    from flynerf.ground.planner.coverage import CoverageConfig, ViewCoverage
     from flynerf.shared.geometry import cam2world_from_yaw_pitch
     from flynerf.shared.survey import load_poses
 
@@ -116,8 +123,7 @@ def mission_figures(mission: Path, scorers: dict) -> dict:
     model, body = load_run(mission / "runs" / "I")
     refs = run_references(model, body, mission / "train" / "I")
     k = cameras_from_transforms(mission / "train" / "I" / "transforms.json")[0][1]
-    cov = ViewCoverage(refs.coverage.cams, refs.coverage.intrinsics, refs.coverage.depths,
-                       CoverageConfig(max_angle_deg=MissionConfig().coverage_max_angle_deg))
+    cov = _mission_coverage(refs)
     cams, truth = [], []
     for poses, views in (("heldout_poses.json", "views_heldout_I.json"), ("candidate_poses.json", "views_candidates_I.json")):
         ps = load_poses(mission / "eval" / poses)
@@ -174,11 +180,9 @@ def blend_figures(prob, coverage, true_psnr, labels, cands, cfg) -> dict:
     for w in BLEND_WEIGHTS:
         q = (1 - w) * np.asarray(prob, float) + w * np.asarray(coverage, float)
         rho = round(float(spearmanr(q, true_psnr).statistic), 4) if np.ptp(q) > 0 else None  # (flat: no ranking)
-        by_jump = {}
-        for j in JUMPS:
-            f = kept(q, dataclasses.replace(cfg, max_jump=j))
-            by_jump[f"{j:g}"] = {k: f[k] for k in ("low_kept", "kept_truly_low", "regions")}
-        out[f"{w:g}"] = {"spearman_psnr": rho, "roc_auc": round(roc_auc(q, labels), 4), **kept(q, cfg),
+        at = {j: kept(q, dataclasses.replace(cfg, max_jump=j)) for j in {cfg.max_jump, *JUMPS}}  # each filter once
+        by_jump = {f"{j:g}": {k: at[j][k] for k in ("low_kept", "kept_truly_low", "regions")} for j in JUMPS}
+        out[f"{w:g}"] = {"spearman_psnr": rho, "roc_auc": round(roc_auc(q, labels), 4), **at[cfg.max_jump],
                          "truly_low": int(truly_low.sum()), "by_max_jump": by_jump}
     return out
 
@@ -206,17 +210,14 @@ def lattice_figures(mission: Path, scorers: dict, width: int) -> dict:
     from flynerf.ground.mission import MissionConfig
     from flynerf.ground.nerf.data import cameras_from_transforms
     from flynerf.ground.nerf.runfolder import load_run
-    from flynerf.ground.planner.coverage import CoverageConfig, ViewCoverage
     from flynerf.ground.planner.quality import QualityMap
     from flynerf.shared.geometry import cam2world_from_yaw_pitch
 
     plan_model = json.loads((mission / "stages" / "flight_I.json").read_text()).get("plan_model", "I") \
         if (mission / "stages" / "flight_I.json").is_file() else "I"
     model, _ = load_run(mission / "runs" / plan_model)
-    cfg = MissionConfig()
     refs = dataset_references(model, mission / "train" / "I")  # as the mission's map: every image of flight I
-    coverage = ViewCoverage(refs.coverage.cams, refs.coverage.intrinsics, refs.coverage.depths,
-                            CoverageConfig(max_angle_deg=cfg.coverage_max_angle_deg))
+    coverage = _mission_coverage(refs)
     qmap = QualityMap.load(mission / "quality")
     truth = json.loads((mission / "quality" / "oracle.json").read_text())["candidates"]
     if len(truth) != len(qmap):
@@ -227,7 +228,8 @@ def lattice_figures(mission: Path, scorers: dict, width: int) -> dict:
     vc = np.array([sg["view_coverage"] for sg in signals])
     true_psnr = np.array([r["psnr"] for r in truth], float)
     labels = np.array([LabelRule()(r["psnr"], r["ssim"]) for r in truth])
-    figs = {name: blend_figures(score_inputs(sc, rgbs, stacks), vc, true_psnr, labels, qmap.candidates, cfg)
+    figs = {name: blend_figures(score_inputs(sc, rgbs, stacks), vc, true_psnr, labels, qmap.candidates,
+                                MissionConfig())
             for name, sc in scorers.items()}
     return {"plan_model": plan_model, "n": len(truth), "low": int((labels == 0).sum()), "figures": figs}
 
