@@ -116,6 +116,13 @@ Slots.__doc__ = """What :func:`train_forward` keeps of each sample for :func:`tr
 slope and the distance along the ray (-1 beyond the box)."""
 
 
+_JUMP_MARGIN = 1e-3
+"""How close to an empty block's far face, in steps, a sample may lie and still be stepped, not
+jumped: a sample on the face itself (up to rounding) may belong to the next block. (The jump
+once stopped a whole sample short, which cost every block crossed one more step: a quarter of
+a render's steps on the totem, docs/experiments/nerf-headroom.md.)"""
+
+
 @njit(cache=True, inline="always")
 def _ray_span(r, rays, mp):
     """Ray ``r``'s inner sample count, where its outer samples start and its sample count in all."""
@@ -133,9 +140,9 @@ def _next_sample(r, k, n_inner, te, total, rays, mp):
     march, rendering and training all step through it.
 
     Inner samples lie at ``t0 + (k + u) step``. A run of them in an empty block (``coarse``) is
-    jumped, stopping one sample short of the block's far face and never past the last inner
-    sample: every jumped sample lies in that block and would have failed the occupancy test, so
-    the samples found are the same as stepping them all. Outer samples (contracted scenes)
+    jumped to the first sample past the block's far face (:data:`_JUMP_MARGIN`) and never past
+    the last inner sample: every jumped sample lies in that block and would have failed the
+    occupancy test, so the samples found are the same as stepping them all. Outer samples (contracted scenes)
     are evenly spaced in disparity beyond the box, none in open sky."""
     o, d, t0, t1 = rays.o, rays.d, rays.t0, rays.t1
     bound, cells = mp.bound, mp.cells
@@ -159,7 +166,7 @@ def _next_sample(r, k, n_inner, te, total, rays, mp):
                                  (z, d[r, 2] * mp.inv_ext[2] * a_in, bk)):
                     if abs(dg) > 1e-12:
                         t_out = min(t_out, ((b + (1.0 if dg > 0 else 0.0)) * block_g - bound - g) / dg)
-                k_next = min(int(np.floor((t + t_out - t0[r]) / mp.step - rays.u[r])) - 1, n_inner - 1)
+                k_next = min(int(np.floor((t + t_out - t0[r]) / mp.step - rays.u[r] - _JUMP_MARGIN)), n_inner - 1)
                 if k_next > k:
                     k = k_next
                 continue

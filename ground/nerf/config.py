@@ -46,9 +46,9 @@ class TrainConfig:
     """unbounded scenes: the share of the grid's vertices, along each axis, given to the box
     of interest; the contracted world beyond it gets the rest (:class:`.model.SceneNorm`)"""
     antialias_warmup: float = 0.3
-    """where ``model.antialias_rays`` is 8, the share of the budget trained with 4 sub-pixel rays
-    first, as the default trains (0: eight from the start): eight lift a long budget, four
-    train its first minutes faster (docs/experiments/nerf-headroom.md)"""
+    """where ``model.antialias_rays`` is 8 (the default), the share of the budget trained with 4
+    sub-pixel rays first (0: eight from the start): eight lift a long budget, four train its
+    first minutes faster (docs/experiments/nerf-headroom.md)"""
     occupancy_every: int = 16
     carve: bool = True
     """carve empty space where views see the declared background (only if one is declared)"""
@@ -114,8 +114,9 @@ def config_from_dict(d: dict) -> TrainConfig:
     """The :class:`TrainConfig` that :func:`config_to_dict` wrote."""
     m = d["model"]
     f = FieldConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in m["field"].items()})
+    # (a run written before every run recorded its sub-pixel rays rendered with four)
     model = ModelConfig(field=f, sampler=SamplerConfig(**m["sampler"]),
-                        **{k: v for k, v in m.items() if k not in ("field", "sampler")})
+                        **{"antialias_rays": 4, **{k: v for k, v in m.items() if k not in ("field", "sampler")}})
     rest = {k: v for k, v in d.items() if k != "model"}
     rest.setdefault("antialias_warmup", 0.0)  # a run written before the warm-up trained its rays from the start
     return TrainConfig(model=model, **rest)

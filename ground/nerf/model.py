@@ -134,15 +134,13 @@ class ModelConfig:
     camera integrates its pixel's footprint, so one ray at the centre aliases at silhouettes
     (the totem's silhouette band: 6.5 % of its pixels, 52 % of the held-out squared error at
     30.0 dB; 43 % at 34.9 dB on its box-filtered dataset)"""
-    antialias_rays: int = 4
-    """sub-pixel rays added at an anti-aliased pixel: 2, 3, 4 or 8. Totem (Blender format,
-    100x100, pixels the mean of 4x4 samples as a path tracer's are; 2-core CPU), 180 s: 4 rays
-    35.97 dB at 48.6 views/s, 8 rays 36.09 dB at 26.1 views/s (half the steps), 3 rays 34.90 dB
-    at 54.9 views/s, none 33.22 dB; 4 it is. (On the earlier totem of one sample per pixel,
-    whose silhouettes the simulator anti-aliased with the 4-ray pattern alone, 3 and 4 rays
-    were within 0.2 dB.) A long budget pays for 8 (600 s: +0.8 dB, rendering about half as
-    fast; trained on 4 for ``TrainConfig.antialias_warmup`` of the budget first:
-    docs/experiments/nerf-headroom.md)."""
+    antialias_rays: int = 8
+    """sub-pixel rays added at an anti-aliased pixel: 2, 3, 4 or 8; eight train on four for
+    ``TrainConfig.antialias_warmup`` of the budget first. Totem (Blender format, 100x100, pixels
+    the mean of 4x4 samples as a path tracer's are; 2-core CPU): 600 s, eight +0.8 dB over four;
+    180 s, eight after the warm-up level with four or above it (+0.09, +0.78 in two pairs run
+    back to back), rendering at 23-31 views/s since the march crosses an empty block in one step
+    (docs/experiments/nerf-headroom.md). 3 rays lost 1 dB to 4 at 180 s, none 2.7 dB."""
     antialias_contrast: float = 0.05
     """colour span in a 3x3 neighbourhood above which a pixel is anti-aliased (totem: 40 % of
     the training pixels; at 0.2, 22 %, the silhouettes only, and 0.24 dB less at 180 s:
@@ -265,7 +263,12 @@ class NerfModel(torch.nn.Module):
 
     # -- rendering
 
-    def _coarse_occupancy(self, block: int = 8):
+    COARSE_BLOCK = 16
+    """The side, in occupancy cells, of the blocks whose empty runs the march jumps. The samples
+    are the same at any size; 16 rendered the totem's views 18% faster than 8 (4: 46% slower)
+    and a courtyard scene's 2% faster (docs/experiments/nerf-headroom.md)."""
+
+    def _coarse_occupancy(self, block: int = COARSE_BLOCK):
         """Occupancy of ``block``^3-cell blocks, cached per occupancy grid: the cache holds the
         grid tensor it was made from (an update replaces the tensor; an ``id`` alone could be
         reused by the new one once the old is freed)."""

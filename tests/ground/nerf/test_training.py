@@ -281,11 +281,12 @@ def test_fused_training_kernel_matches_the_torch_steps(sh_degree, contracted, op
         assert torch.allclose(a, b, atol=1e-4 * scale, rtol=1e-3), (name, float((a - b).abs().max()), scale)
 
 
-@pytest.mark.parametrize("contracted, inner_share", [(True, 0.5), (False, 0.5), (True, 0.7)])
-def test_the_fused_kernel_jumps_empty_blocks_without_losing_a_sample(contracted, inner_share, monkeypatch):
+@pytest.mark.parametrize("contracted, inner_share, block", [(True, 0.5, 8), (False, 0.5, 8), (True, 0.7, 8),
+                                                            (True, 0.5, None), (False, 0.5, None)])
+def test_the_fused_kernel_jumps_empty_blocks_without_losing_a_sample(contracted, inner_share, block, monkeypatch):
     """Training rays through a sparse field (two blobs in empty space): jumping runs of samples
-    in empty 8^3-cell blocks gives the same outputs and gradients, bit for bit, as testing every
-    sample (the block map forced all occupied)."""
+    in empty blocks (8^3 cells, or the model's own size) gives the same outputs and gradients,
+    bit for bit, as testing every sample (the block map forced all occupied)."""
     from flynerf.ground.nerf.model import NerfModel, SceneNorm
 
     cfg = ModelConfig(field=FieldConfig(res_schedule=(64,)), sampler=SamplerConfig())
@@ -298,8 +299,9 @@ def test_the_fused_kernel_jumps_empty_blocks_without_losing_a_sample(contracted,
     m.field.density.data = torch.where(inside, 6.0, -30.0).reshape(-1, 1)
     m.field.colour.data = torch.randn_like(m.field.colour)
     m.update_occupancy()
-    coarse, cells, block = m._coarse_occupancy()
+    coarse, cells, block = m._coarse_occupancy(block or m.COARSE_BLOCK)
     assert 0.005 < coarse.mean() < 0.5  # most blocks empty, some not
+    monkeypatch.setattr(m, "_coarse_occupancy", lambda: (coarse, cells, block))
     torch.manual_seed(4)
     n = 400
     o = torch.randn(n, 3) * torch.tensor([0.3, 0.3, 0.1]) + torch.tensor([0.0, -2.5, 0.4])
@@ -566,7 +568,9 @@ def test_eight_subpixel_rays_train_on_four_through_the_warmup(tiny_blender):
     tr.fit(steps=20, progress=False)
     assert tr.rays.n_sub == 8 and tr.rays.sub_d.shape[1] == 8 and tr.model.cfg.antialias_rays == 8
     assert Trainer(ds, dataclasses.replace(CFG, model=eight, antialias_warmup=0.0), log=lambda m: None).rays.n_sub == 8
-    assert Trainer(ds, CFG, log=lambda m: None).rays.n_sub == 4  # four rays: no warm-up to make
+    four = dataclasses.replace(CFG.model, antialias_rays=4)
+    assert Trainer(ds, dataclasses.replace(CFG, model=four), log=lambda m: None).rays.n_sub == 4  # no warm-up to make
+    assert TrainConfig().model.antialias_rays == 8  # the default: eight, after the warm-up
     assert Trainer(ds, dataclasses.replace(CFG, preset="scene"), log=lambda m: None).rays.n_sub is None
     with pytest.raises(ValueError, match=r"antialias_warmup must lie in \[0, 1\)"):
         TrainConfig(antialias_warmup=1.0)
@@ -576,6 +580,8 @@ def test_eight_subpixel_rays_train_on_four_through_the_warmup(tiny_blender):
     before = config_to_dict(TrainConfig())
     del before["antialias_warmup"]  # a run folder written before the warm-up trained its rays from the start
     assert config_from_dict(before).antialias_warmup == 0.0
+    del before["model"]["antialias_rays"]  # one written before the runs recorded their rays rendered with four
+    assert config_from_dict(before).model.antialias_rays == 4
 
 
 def test_the_same_seed_and_steps_train_the_same_model(tiny_scene):
