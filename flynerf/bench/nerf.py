@@ -3,7 +3,8 @@
 Prints one JSON line: held-out PSNR and SSIM (means), steps, training seconds and seconds a
 step, samples a training ray, rendering speed, image size, the number of training and held-out
 views, the device, and the process's peak resident memory (``peak_rss_mb``: loading, training
-and rendering together). ``--train-views N`` adds the PSNR and SSIM of every Nth training view
+and rendering together; the rendering speed leaves out a first view, rendered untimed, in which
+numba may compile its kernel). ``--train-views N`` adds the PSNR and SSIM of every Nth training view
 (``train_psnr``, ``train_ssim``; rendered as novel views, without their per-image colour terms):
 how well the model fits what it saw, against how well it does on what it did not.
 """
@@ -44,6 +45,7 @@ def main(argv: list[str]) -> int:
         a.seconds = 180.0
     _setup(a.device)
     from flynerf.ground.nerf.evaluate import evaluate, summary
+    from flynerf.ground.nerf.render import render_view
     from flynerf.ground.nerf.trainer import Trainer
 
     t0 = time.perf_counter()
@@ -51,6 +53,9 @@ def main(argv: list[str]) -> int:
     load_s = time.perf_counter() - t0
     tr = Trainer(ds, train_config(a), log=(lambda m: None) if a.json else None)
     info = tr.fit(seconds=a.seconds, steps=a.steps, progress=not a.json)
+    # one view first, untimed: where numba has no cached render kernel (a fresh install, an edited
+    # kernel) it compiles in the first render, which the speed would otherwise count
+    render_view(tr.model, ds.cam2world[ds.test_idx[0]], ds.intrinsics[ds.test_idx[0]])
     views, vps = evaluate(tr.model, ds)
     h, w = ds.hw
     out = {**summary(views), "steps": info["steps"], "train_s": info["train_s"], "render_views_per_s": round(vps, 2),
