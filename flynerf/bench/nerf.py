@@ -44,6 +44,7 @@ def main(argv: list[str]) -> int:
     if a.seconds is None and a.steps is None:
         a.seconds = 180.0
     _setup(a.device)
+    from flynerf.ground.nerf.data import DatasetError
     from flynerf.ground.nerf.evaluate import evaluate, summary
     from flynerf.ground.nerf.render import render_view
     from flynerf.ground.nerf.trainer import Trainer
@@ -51,7 +52,10 @@ def main(argv: list[str]) -> int:
     t0 = time.perf_counter()
     ds = load_data(a)
     load_s = time.perf_counter() - t0
-    tr = Trainer(ds, train_config(a), log=(lambda m: None) if a.json else None)
+    try:
+        tr = Trainer(ds, train_config(a), log=(lambda m: None) if a.json else None)
+    except DatasetError as e:
+        raise SystemExit(f"flynerf: {e}") from None
     info = tr.fit(seconds=a.seconds, steps=a.steps, progress=not a.json)
     # one view first, untimed: where numba has no cached render kernel (a fresh install, an edited
     # kernel) it compiles in the first render, which the speed would otherwise count

@@ -119,13 +119,17 @@ def cmd_train(argv) -> int:
     if a.steps is None and a.seconds is None:
         p.error("give --steps or --seconds")
     _setup(a.device)
+    from .data import DatasetError
     from .evaluate import evaluate, summary
     from .runfolder import resume
     from .trainer import Trainer
 
     ds = load_data(a)
     resumed = (a.out / "config.json").is_file()
-    tr = resume(a.out, ds) if resumed else Trainer(ds, train_config(a))
+    try:
+        tr = resume(a.out, ds) if resumed else Trainer(ds, train_config(a))
+    except DatasetError as e:
+        raise SystemExit(f"flynerf: {e}") from None
     if resumed:
         print(f"resuming {a.out} at step {tr.step} ({tr.elapsed_s:.0f} s done)", file=sys.stderr, flush=True)
     info = tr.fit(seconds=a.seconds, steps=a.steps, checkpoint_dir=a.out, checkpoint_every_s=a.checkpoint_every)

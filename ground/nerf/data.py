@@ -47,7 +47,8 @@ class DatasetError(ValueError):
 #: bytes a training pixel costs in all: its float32 RGB image (12), and where masks drop pixels
 #: or anti-aliasing is on an int64 index of it (8 each), with room to spare; rays are made as
 #: they are drawn (:mod:`.trainrays`). 300 frames of 960x540 peaked at 2.6 GB in all
-#: (docs/experiments/mission-size-capture.md)
+#: (docs/experiments/mission-size-capture.md). An anti-aliased capture's sub-pixel rays are
+#: checked where they are made (:meth:`.trainrays.TrainingRays._check_memory`)
 BYTES_PER_PIXEL = 32
 
 

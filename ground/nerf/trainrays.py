@@ -12,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .data import NerfDataset
+from . import data
+from .data import DatasetError, NerfDataset
 from .rays import camera_dirs, contrast_edges, subpixel_rays
 
 __all__ = ["TrainingRays"]
@@ -82,11 +83,15 @@ class TrainingRays:
         return (self.origin[j].float(), d.float(), self.images[self.image_of[j], p].float(), j)
 
     def _antialias(self, ds: NerfDataset, n_sub: int, contrast: float, log) -> None:
-        slots, subs, base = [], [], 0
-        for j, i in enumerate(ds.train_idx):
+        edges = []
+        for i in ds.train_idx:
             edge = contrast_edges(ds.images[i], contrast).reshape(-1)
             if ds.masks is not None:
                 edge &= ds.masks[i].reshape(-1)
+            edges.append(edge)
+        self._check_memory(ds, sum(int(e.sum()) for e in edges), n_sub)
+        slots, subs, base = [], [], 0
+        for edge, i in zip(edges, ds.train_idx):
             pix = np.flatnonzero(edge)
             slot = np.full(edge.size, -1, np.int64)
             slot[pix] = base + np.arange(len(pix))
@@ -98,3 +103,17 @@ class TrainingRays:
         self.sub_d = torch.from_numpy(np.concatenate(subs)).to(self.device)
         if log is not None:
             log(f"anti-aliasing {base} of {self.n} training pixels ({base / max(self.n, 1):.0%})")
+
+    def _check_memory(self, ds: NerfDataset, n_edge: int, n_sub: int) -> None:
+        """Refuse, before they are made, sub-pixel rays that would not fit in the memory left
+        (a CPU's; the dataset's own check counts the images, not these): each anti-aliased pixel
+        keeps ``n_sub`` directions (12 bytes each) and its row (8 bytes a training pixel)."""
+        if self.device.type != "cpu":
+            return
+        need, available = n_edge * n_sub * 12 + self.n * 8, data.available_memory()
+        if available is None or need <= 0.8 * available:
+            return
+        raise DatasetError(f"{ds.root}: anti-aliasing {n_edge} training pixels with {n_sub} sub-pixel rays each needs "
+                           f"about {need / 2**30:.1f} GiB more, {available / 2**30:.1f} GiB is available; load the "
+                           f"images smaller (--max-size), or train with fewer rays (--set nerf.model.antialias_rays=4) "
+                           f"or none (--antialias off)")

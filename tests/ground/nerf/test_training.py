@@ -584,6 +584,27 @@ def test_eight_subpixel_rays_train_on_four_through_the_warmup(tiny_blender):
     assert config_from_dict(before).model.antialias_rays == 4
 
 
+def test_subpixel_rays_that_would_not_fit_are_refused_before_they_are_made(tiny_blender, monkeypatch):
+    """The dataset's memory check counts its images; the sub-pixel rays an anti-aliased capture
+    keeps beside them are checked when the training rays are made, and refused in one message
+    that says what to pass."""
+    from flynerf.ground.nerf import data
+    from flynerf.ground.nerf.data import DatasetError
+
+    ds = load_dataset(tiny_blender)
+    rays = Trainer(ds, CFG, log=lambda m: None).rays  # eight rays' warm-up: four at first
+    n_edge = int((rays.sub_slot >= 0).sum())
+    need = n_edge * 4 * 12 + rays.n * 8
+    monkeypatch.setattr(data, "available_memory", lambda: int(need / 0.8) + 1)
+    assert Trainer(ds, CFG, log=lambda m: None).rays.n_sub == 4  # just fits
+    monkeypatch.setattr(data, "available_memory", lambda: int(need / 0.8) - 1000)
+    with pytest.raises(DatasetError, match=r"anti-aliasing \d+ training pixels with 4 sub-pixel rays .*"
+                                           r"--set nerf.model.antialias_rays=4.*--antialias off"):
+        Trainer(ds, CFG, log=lambda m: None)
+    off = dataclasses.replace(CFG, model=dataclasses.replace(CFG.model, antialias=False))
+    assert Trainer(ds, off, log=lambda m: None).rays.n_sub is None  # nothing to make, nothing refused
+
+
 def test_the_same_seed_and_steps_train_the_same_model(tiny_scene):
     # on a multi-core CPU: the image terms' gradient used to be summed in the threads' order,
     # and the grid Adam's all-parallel in-place sweep let a row read a neighbour another thread
