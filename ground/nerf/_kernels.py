@@ -142,8 +142,8 @@ def _next_sample(r, k, n_inner, te, total, rays, mp):
     Inner samples lie at ``t0 + (k + u) step``. A run of them in an empty block (``coarse``) is
     jumped to the first sample past the block's far face (:data:`_JUMP_MARGIN`) and never past
     the last inner sample: every jumped sample lies in that block and would have failed the
-    occupancy test, so the samples found are the same as stepping them all. Outer samples (contracted scenes)
-    are evenly spaced in disparity beyond the box, none in open sky."""
+    occupancy test, so the samples found are the same as stepping them all. Outer samples
+    (contracted scenes) are evenly spaced in disparity beyond the box, none in open sky."""
     o, d, t0, t1 = rays.o, rays.d, rays.t0, rays.t1
     bound, cells = mp.bound, mp.cells
     while k + 1 < total:

@@ -55,16 +55,19 @@ class Trainer:
         #: with a step budget, the learning-rate decay runs from this step to the budget's end (a
         #: grown run's decay starts again once every frame is in; saved with the run)
         self.decay_from = 0
-        self._rays(self._sub_rays_at(0.0))
+        # the memory checked once, for the most rays the run will reach (eight after the warm-up)
+        self._rays(self._sub_rays_at(0.0), check_sub=self._sub_rays_at(1.0))
         self._make_optim()
         self.carved_vertices = None
         if cfg.carve and ds.background is not None:
             self._carve()
 
-    def _rays(self, n_sub: int | None) -> None:
-        """The training rays, anti-aliased with ``n_sub`` sub-pixel rays (None: not anti-aliased)."""
+    def _rays(self, n_sub: int | None, check_sub: int | None = None) -> None:
+        """The training rays, anti-aliased with ``n_sub`` sub-pixel rays (None: not anti-aliased);
+        ``check_sub``: refuse them unless that many would fit (see :class:`TrainingRays`)."""
         contrast = self.model.cfg.antialias_contrast
-        self.rays = TrainingRays(self.ds, self.device, None if n_sub is None else (n_sub, contrast), self.log)
+        self.rays = TrainingRays(self.ds, self.device, None if n_sub is None else (n_sub, contrast), self.log,
+                                 check_sub=check_sub)
         self._ranges = tuple(t.cpu() for t in self.rays.image_ranges())
 
     def _sub_rays_at(self, frac: float) -> int | None:

@@ -23,9 +23,12 @@ class TrainingRays:
     """The pixels of ``ds``'s training images that may be trained on (masked-out ones are not),
     numbered image by image, row-major; :meth:`gather` gives the rays of any of them on
     ``device``. With ``antialias`` (sub-pixel rays, contrast) each high-contrast pixel also has
-    its sub-pixel rays' directions (``sub_slot``: a pixel's row in ``sub_d``, or -1)."""
+    its sub-pixel rays' directions (``sub_slot``: a pixel's row in ``sub_d``, or -1); with
+    ``check_sub`` they are refused, before they are made, where that many a pixel would not fit
+    in the memory left (:meth:`_check_memory`)."""
 
-    def __init__(self, ds: NerfDataset, device: torch.device, antialias: tuple[int, float] | None = None, log=None):
+    def __init__(self, ds: NerfDataset, device: torch.device, antialias: tuple[int, float] | None = None, log=None,
+                 check_sub: int | None = None):
         self.device = device
         idx = np.asarray(ds.train_idx)
         h, w = ds.hw
@@ -56,7 +59,7 @@ class TrainingRays:
         self.sub_slot, self.sub_d = None, None
         self.n_sub = None if antialias is None else antialias[0]  #: sub-pixel rays an anti-aliased pixel has
         if antialias is not None:
-            self._antialias(ds, *antialias, log)
+            self._antialias(ds, *antialias, log, check_sub)
 
     def __len__(self) -> int:
         return self.n
@@ -82,14 +85,15 @@ class TrainingRays:
         d = d / d.norm(dim=-1, keepdim=True)
         return (self.origin[j].float(), d.float(), self.images[self.image_of[j], p].float(), j)
 
-    def _antialias(self, ds: NerfDataset, n_sub: int, contrast: float, log) -> None:
+    def _antialias(self, ds: NerfDataset, n_sub: int, contrast: float, log, check_sub: int | None) -> None:
         edges = []
         for i in ds.train_idx:
             edge = contrast_edges(ds.images[i], contrast).reshape(-1)
             if ds.masks is not None:
                 edge &= ds.masks[i].reshape(-1)
             edges.append(edge)
-        self._check_memory(ds, sum(int(e.sum()) for e in edges), n_sub)
+        if check_sub is not None:
+            self._check_memory(ds, sum(int(e.sum()) for e in edges), check_sub)
         slots, subs, base = [], [], 0
         for edge, i in zip(edges, ds.train_idx):
             pix = np.flatnonzero(edge)

@@ -594,11 +594,15 @@ def test_subpixel_rays_that_would_not_fit_are_refused_before_they_are_made(tiny_
     ds = load_dataset(tiny_blender)
     rays = Trainer(ds, CFG, log=lambda m: None).rays  # eight rays' warm-up: four at first
     n_edge = int((rays.sub_slot >= 0).sum())
-    need = n_edge * 4 * 12 + rays.n * 8
+    need = n_edge * 8 * 12 + rays.n * 8  # checked for the eight the run reaches, at its start
     monkeypatch.setattr(data, "available_memory", lambda: int(need / 0.8) + 1)
-    assert Trainer(ds, CFG, log=lambda m: None).rays.n_sub == 4  # just fits
+    tr = Trainer(ds, CFG, log=lambda m: None)
+    assert tr.rays.n_sub == 4  # just fits
+    monkeypatch.setattr(data, "available_memory", lambda: 0)
+    tr.fit(steps=10, progress=False)  # the switch to eight is not checked again, mid-run
+    assert tr.rays.n_sub == 8
     monkeypatch.setattr(data, "available_memory", lambda: int(need / 0.8) - 1000)
-    with pytest.raises(DatasetError, match=r"anti-aliasing \d+ training pixels with 4 sub-pixel rays .*"
+    with pytest.raises(DatasetError, match=r"anti-aliasing \d+ training pixels with 8 sub-pixel rays .*"
                                            r"--set nerf.model.antialias_rays=4.*--antialias off"):
         Trainer(ds, CFG, log=lambda m: None)
     off = dataclasses.replace(CFG, model=dataclasses.replace(CFG.model, antialias=False))
