@@ -171,9 +171,12 @@ def cmd_train(argv) -> int:
 
     from .dataset import balanced, load_rows
     from .labels import soft_label
-    from .model import EvaluatorCNN, EvaluatorConfig, EvidenceCNN, EvidenceConfig, count_params
+    from scipy.special import expit
+
+    from .labels import platt
+    from .model import EvaluatorCNN, EvaluatorConfig, EvidenceCNN, EvidenceConfig, EvidenceEnsemble, count_params
     from .preprocess import Preprocess
-    from .train import fit_calibration, raw_logits, set_calibration, train_evaluator
+    from .train import raw_logits, set_calibration, train_evaluator
 
     p = argparse.ArgumentParser(prog="flynerf evaluator train", description="train the CNN, split by scene")
     p.add_argument("data", type=Path)
@@ -190,6 +193,10 @@ def cmd_train(argv) -> int:
                    help="evidence: fit the network on every training scene, and its calibration on the scores of K "
                         "more networks, each fitted without a K-th of the scenes, on the scenes it left out (not "
                         "with --calibrate-scenes)")
+    p.add_argument("--ensemble", type=int, default=1, metavar="M",
+                   help="evidence: M networks fitted from M seeds, their logits averaged, shipped as one model and "
+                        "calibrated as one (each calibration fold fits M too); the report adds each member's own "
+                        "figures, calibrated alone (default: 1, one network)")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--test-scenes", nargs="+", default=None,
                    help="held-out scenes of DATA (default: the last one; not with --test-data)")
@@ -216,6 +223,9 @@ def cmd_train(argv) -> int:
     if not 0 <= a.colour_jitter < 1 or a.shift < 0 or a.weight_decay < 0:
         raise SystemExit("flynerf evaluator train: --colour-jitter must be in [0, 1), --shift and --weight-decay "
                          "at least 0")
+    if a.ensemble < 1 or (a.ensemble > 1 and a.kind != "evidence"):
+        raise SystemExit(f"flynerf evaluator train: --ensemble takes at least 1 network, and more than 1 only with "
+                         f"--kind evidence, got {a.ensemble} with --kind {a.kind}")
     if a.soft_labels is not None and not min(a.soft_labels) > 0:
         raise SystemExit(f"flynerf evaluator train: --soft-labels takes two positive sigmas (dB, SSIM), "
                          f"got {a.soft_labels[0]:g} {a.soft_labels[1]:g}")
@@ -298,14 +308,15 @@ def cmd_train(argv) -> int:
     if not train_rows:
         raise SystemExit("no balanced training data (one class is missing)")
     if a.kind == "evidence":
-        cfg = EvidenceConfig()
+        cfg = EvidenceConfig(members=a.ensemble)
         prep = Preprocess(size=cfg.input_hw, mean=(0.5,) * 3 + (0.5,) * 4, std=(0.25,) * 3 + (0.5,) * 4,
                           inputs=("rgb", "err", "spread", "seen", "acc"))
-        net = EvidenceCNN(cfg)
+        one = dataclasses.replace(cfg, members=1)
+        make = lambda: EvidenceCNN(one)  # noqa: E731
     else:
         cfg = EvaluatorConfig()
         prep = Preprocess(size=cfg.input_hw)
-        net = EvaluatorCNN(cfg)
+        make = lambda: EvaluatorCNN(cfg)  # noqa: E731
     targets = ([r["label"] for r in train_rows] if a.soft_labels is None else
                soft_label([r["psnr"] for r in train_rows], [r["ssim"] for r in train_rows], *a.soft_labels))
     x_train = _load_inputs(a.data, train_rows, prep)
@@ -314,28 +325,45 @@ def cmd_train(argv) -> int:
         return train_evaluator(x, y, None, prep, epochs=a.epochs, seed=seed, log=lambda m: print(m, file=sys.stderr),
                                colour_jitter=a.colour_jitter, shift_px=a.shift, weight_decay=a.weight_decay, model=net)
 
-    model, losses = fit(x_train, targets, a.seed, net)
-    calibration = None
+    def fit_members(x, y, seed):  # member j from seed + 1000 j: one network is the seed's own, as before ensembles
+        fitted = [fit(x, y, seed + 1000 * j, make()) for j in range(a.ensemble)]
+        return [n for n, _ in fitted], [float(np.mean(e)) for e in zip(*(ls for _, ls in fitted))]
+
+    nets, losses = fit_members(x_train, targets, a.seed)
+    model = nets[0] if len(nets) == 1 else EvidenceEnsemble.of(nets)
+    calibration, cal_logits, cal_labels = None, None, None  # each member's raw logits where it was not fitted
     if folds:
-        logits, labels = [], []
+        per, cal_labels = [], []
         y_train, truth = np.asarray(targets, np.float32), np.array([bool(r.get("truth")) for r in train_rows])
         for k, fold in enumerate(folds):
             print(f"calibration fold {k + 1}/{len(folds)}: fitted without {', '.join(fold)}", file=sys.stderr)
             out = np.array([r["scene"] in fold for r in train_rows])
-            net_k, _ = fit(x_train[~out], y_train[~out], a.seed + 1 + k, EvidenceCNN(cfg))
-            logits.append(raw_logits(net_k, prep(x_train[out & ~truth])))
-            labels += [r["label"] for r, s in zip(train_rows, out & ~truth) if s]
-        calibration = {"scenes": sorted(s for f in folds for s in f), "folds": folds, "n": len(labels),
-                       "scale_bias": set_calibration(model, np.concatenate(logits), labels)}
+            nets_k, _ = fit_members(x_train[~out], y_train[~out], a.seed + 1 + k)
+            x_k = prep(x_train[out & ~truth])
+            per.append(np.stack([raw_logits(n, x_k) for n in nets_k]))
+            cal_labels += [r["label"] for r, s in zip(train_rows, out & ~truth) if s]
+        cal_logits = np.concatenate(per, 1)
+        calibration = {"scenes": sorted(s for f in folds for s in f), "folds": folds}
     elif calib_rows:
-        calibration = {"scenes": sorted({r["scene"] for r in calib_rows}), "n": len(calib_rows),
-                       "scale_bias": fit_calibration(model, prep(_load_inputs(a.data, calib_rows, prep)),
-                                                     [r["label"] for r in calib_rows])}
+        x_c = prep(_load_inputs(a.data, calib_rows, prep))
+        cal_logits, cal_labels = np.stack([raw_logits(n, x_c) for n in nets]), [r["label"] for r in calib_rows]
+        calibration = {"scenes": sorted({r["scene"] for r in calib_rows})}
+    if calibration is not None:  # the ensemble is calibrated as it scores: on its members' mean logit
+        calibration.update(n=len(cal_labels), scale_bias=set_calibration(model, cal_logits.mean(0), cal_labels))
+    y_test, psnr_test = np.array([r["label"] for r in test_rows]), np.array([r["psnr"] for r in test_rows])
+    x_test = prep(_load_inputs(test_root, test_rows, prep))
     with torch.no_grad():
-        x = torch.from_numpy(prep(_load_inputs(test_root, test_rows, prep)))
+        x = torch.from_numpy(x_test)
         score = torch.cat([model(x[i : i + 64]) for i in range(0, len(x), 64)]).numpy()
-    report = metrics(score, np.array([r["label"] for r in test_rows]), np.array([r["psnr"] for r in test_rows]))
+    report = metrics(score, y_test, psnr_test)
+    if len(nets) > 1:  # what each member would have been as the one network, calibrated on its own logits
+        report["members"] = []
+        for j, net in enumerate(nets):
+            sa, sb = platt(cal_logits[j], cal_labels) if cal_logits is not None else (1.0, 0.0)
+            m = metrics(expit(sa * raw_logits(net, x_test) + sb), y_test, psnr_test)
+            report["members"].append({k: m[k] for k in ("accuracy", "roc_auc", "spearman_psnr", "ece")})
     report.update(test_scenes=sorted(test), n_train=len(train_rows), params=count_params(model), losses=losses,
+                  ensemble=a.ensemble,
                   balanced=take is balanced, soft_labels=a.soft_labels,
                   augment={"flip": True, "colour_jitter": a.colour_jitter, "shift": a.shift,
                            "weight_decay": a.weight_decay},
@@ -490,6 +518,7 @@ def cmd_ship(argv) -> int:
     profiles = {r["settings"].get("sky_profile") or 0 for r in rows}  # rows without one: none, the engine's default
     kind = body.get("kind", "paper")
     cal = rep.get("calibration", {})
+    members = body["model"].get("members", 1)
     card = {"kind": kind, "nerf": json.loads(recipes.pop()) if len(recipes) == 1 else None,
             "open_sky_margin_deg": skies.pop() if len(skies) == 1 else None,
             "far_ground_m": grounds.pop() if len(grounds) == 1 else None,
@@ -514,10 +543,12 @@ def cmd_ship(argv) -> int:
                  f"\non soft targets (the chance of a high label were the PSNR and SSIM known to {soft[0]:g} dB and "
                  f"{soft[1]:g}: `labels.soft_label`)") + ",",
               *(["then Platt-calibrated out of fold: on the scores that "
-                 f"{len(cal['folds'])} more networks, each fitted without some of the training scenes,",
-                 f"gave those scenes (scale, bias {cal['scale_bias']})."] if "folds" in cal else
+                 f"{len(cal['folds'])} more {'ensembles' if members > 1 else 'networks'}, each fitted without some "
+                 "of the training scenes,", f"gave those scenes (scale, bias {cal['scale_bias']})."] if "folds" in cal else
                 ["then Platt-calibrated on training scenes it was not fitted on"
-                 + (f" ({', '.join(cal['scenes'])}: scale, bias {cal['scale_bias']})." if cal else ".")])])
+                 + (f" ({', '.join(cal['scenes'])}: scale, bias {cal['scale_bias']})." if cal else ".")]),
+              *([f"It is an ensemble of {members} such networks, each fitted from its own seed: the mean of their "
+                 "logits, calibrated as one."] if members > 1 else [])])
     lines = ["# FlyNeRF evaluator — model card", "", *about,
              "It scores a NeRF render: the probability that it is *high* quality (not SSIM < 0.7 and PSNR < 20 dB).", "",
              "## Data", "",

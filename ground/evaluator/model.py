@@ -11,12 +11,14 @@ the shipped ONNX file stays small and scoring fast.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import torch
 from torch import nn
 
-__all__ = ["EvaluatorConfig", "EvaluatorCNN", "EvidenceConfig", "EvidenceCNN", "build", "count_params"]
+__all__ = ["EvaluatorConfig", "EvaluatorCNN", "EvidenceConfig", "EvidenceCNN", "EvidenceEnsemble", "evidence_network",
+           "build", "count_params"]
 
 
 @dataclass(frozen=True)
@@ -68,6 +70,7 @@ class EvidenceConfig:
     channels: tuple[int, int, int] = (16, 32, 64)
     fc: int = 32
     dropout: float = 0.2
+    members: int = 1  #: networks of this shape whose logits are averaged (:class:`EvidenceEnsemble` when > 1)
 
 
 class EvidenceCNN(nn.Module):
@@ -103,6 +106,45 @@ class EvidenceCNN(nn.Module):
         return torch.sigmoid(self.logits(x))
 
 
+class EvidenceEnsemble(nn.Module):
+    """``cfg.members`` evidence networks, each fitted from its own seed, as one model: the mean
+    of their raw logits, then one calibration, as :class:`EvidenceCNN` has. Networks that agree
+    on the training scenes disagree where a scene is new, and their mean is the less sure
+    there; one ONNX file scores them all."""
+
+    def __init__(self, cfg: EvidenceConfig):
+        super().__init__()
+        if cfg.members < 2:
+            raise ValueError(f"an ensemble needs at least 2 members, got {cfg.members}")
+        self.cfg = cfg
+        one = EvidenceConfig(cfg.input_hw, cfg.in_channels, cfg.channels, cfg.fc, cfg.dropout)
+        self.members = nn.ModuleList(EvidenceCNN(one) for _ in range(cfg.members))
+        self.register_buffer("calibration", torch.tensor([1.0, 0.0]))
+
+    @classmethod
+    def of(cls, nets: list[EvidenceCNN]) -> "EvidenceEnsemble":
+        """The ensemble of fitted ``nets`` (their own calibrations set aside)."""
+        ens = cls(dataclasses.replace(nets[0].cfg, members=len(nets)))
+        for mine, net in zip(ens.members, nets):
+            mine.load_state_dict(net.state_dict())
+            mine.calibration.copy_(torch.tensor([1.0, 0.0]))
+        return ens.eval()
+
+    def raw_logits(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.stack([m.raw_logits(x) for m in self.members]).mean(0)
+
+    def logits(self, x: torch.Tensor) -> torch.Tensor:
+        return self.calibration[0] * self.raw_logits(x) + self.calibration[1]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.sigmoid(self.logits(x))
+
+
+def evidence_network(cfg: EvidenceConfig) -> nn.Module:
+    """One :class:`EvidenceCNN`, or an :class:`EvidenceEnsemble` where ``cfg.members`` > 1."""
+    return EvidenceEnsemble(cfg) if cfg.members > 1 else EvidenceCNN(cfg)
+
+
 def build(kind: str, body: dict) -> nn.Module:
     """A network of ``kind`` ("paper" or "evidence") from its config's fields (as a trained
     model's ``config.json`` records them)."""
@@ -110,8 +152,8 @@ def build(kind: str, body: dict) -> nn.Module:
         return EvaluatorCNN(EvaluatorConfig(tuple(body["input_hw"]), tuple(body["channels"]), tuple(body["fc"]),
                                             body["dropout"]))
     if kind == "evidence":
-        return EvidenceCNN(EvidenceConfig(tuple(body["input_hw"]), body["in_channels"], tuple(body["channels"]),
-                                          body["fc"], body["dropout"]))
+        return evidence_network(EvidenceConfig(tuple(body["input_hw"]), body["in_channels"], tuple(body["channels"]),
+                                               body["fc"], body["dropout"], body.get("members", 1)))
     raise ValueError(f"unknown evaluator kind {kind!r}: paper or evidence")
 
 

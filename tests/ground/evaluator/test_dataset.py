@@ -302,6 +302,21 @@ def test_the_evidence_model_is_fitted_on_every_scene_and_calibrated_out_of_fold(
             cmd_train([*base, "--out", str(tmp_path / "m3"), *extra])
     with pytest.raises(SystemExit, match="--calibrate-folds is for --kind evidence"):
         cmd_train([str(tmp_path / "d"), "--out", str(tmp_path / "m3"), "--calibrate-folds", "2"])
+    # an ensemble: each fold fits as many, the report gives each member's own figures, the card says so
+    assert cmd_train([*base, "--out", str(tmp_path / "e"), "--calibrate-folds", "2", "--ensemble", "2"]) == 0
+    rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rep["ensemble"] == 2 and len(rep["members"]) == 2 and rep["calibration"]["n"] == 24
+    assert all(set(m) == {"accuracy", "roc_auc", "spearman_psnr", "ece"} for m in rep["members"])
+    assert rep["params"] == 2 * json.loads((tmp_path / "m" / "config.json").read_text())["report"]["params"]
+    assert cmd_ship([str(tmp_path / "e"), "--data", str(tmp_path / "d"), "--dest", str(tmp_path / "ship2")]) == 0
+    card = (tmp_path / "ship2" / "MODEL_CARD.md").read_text()
+    assert "an ensemble of 2 such networks" in card and "2 more ensembles" in card
+    assert json.loads((tmp_path / "ship2" / "model.json").read_text())["model"]["members"] == 2
+    for extra, why in ((["--ensemble", "0"], "at least 1 network"),):
+        with pytest.raises(SystemExit, match=why):
+            cmd_train([*base, "--out", str(tmp_path / "e2"), *extra])
+    with pytest.raises(SystemExit, match="more than 1 only with --kind evidence, got 2 with --kind paper"):
+        cmd_train([str(tmp_path / "d"), "--out", str(tmp_path / "e3"), "--ensemble", "2"])
 
 
 def test_ship_records_the_sky_its_nerfs_were_trained_with(tmp_path):

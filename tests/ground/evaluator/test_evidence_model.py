@@ -10,7 +10,7 @@ import torch
 
 from flynerf.ground.evaluator.cli import ece, main as evaluator_main
 from flynerf.ground.evaluator.evidence import MODEL_INPUTS, model_input
-from flynerf.ground.evaluator.model import EvidenceCNN, EvidenceConfig
+from flynerf.ground.evaluator.model import EvidenceCNN, EvidenceConfig, EvidenceEnsemble, build
 from flynerf.ground.evaluator.onnx_io import Scorer, export_onnx, model_path
 from flynerf.ground.evaluator.preprocess import Preprocess
 from flynerf.ground.evaluator.train import fit_calibration, train_evaluator
@@ -53,6 +53,30 @@ def test_it_learns_from_the_evidence_and_its_calibration_is_honest(tmp_path):
     assert np.allclose(s.score(xt), p, atol=1e-4)
     with pytest.raises(ValueError, match=r"\(N, H, W, 7\)"):
         s.score(xt[..., :3])  # a render alone is not what it takes
+
+
+def test_an_ensemble_scores_its_members_mean_logit_and_exports_as_one_file(tmp_path):
+    """The ensemble's raw logit is its members' mean, its calibration its own; it rebuilds from
+    its config, and one ONNX file scores it as torch does."""
+    nets = []
+    for seed in (0, 1, 2):
+        torch.manual_seed(seed)
+        nets.append(EvidenceCNN(SMALL).eval())
+    nets[1].calibration.copy_(torch.tensor([3.0, -1.0]))  # a member's own calibration is set aside
+    ens = EvidenceEnsemble.of(nets)
+    x = torch.from_numpy(PREP(inputs(16, 3)[0]))
+    with torch.no_grad():
+        mean = torch.stack([n.raw_logits(x) for n in nets]).mean(0)
+        assert torch.allclose(ens.raw_logits(x), mean, atol=1e-6)
+        ens.calibration.copy_(torch.tensor([0.5, 0.25]))
+        assert torch.allclose(ens(x), torch.sigmoid(0.5 * mean + 0.25), atol=1e-6)
+        again = build("evidence", {**SMALL.__dict__, "members": 3})
+        again.load_state_dict(ens.state_dict())
+        assert torch.allclose(again.eval()(x), ens(x), atol=1e-6)
+    s = Scorer(export_onnx(ens, PREP, tmp_path / "ens.onnx"))
+    assert np.allclose(s.score(inputs(16, 3)[0]), ens(x).detach().numpy(), atol=1e-4)
+    with pytest.raises(ValueError, match="at least 2 members, got 1"):
+        EvidenceEnsemble(SMALL)
 
 
 def test_ece_is_zero_for_a_calibrated_score_and_large_for_an_overconfident_one():
