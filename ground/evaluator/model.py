@@ -117,7 +117,7 @@ class EvidenceEnsemble(nn.Module):
         if cfg.members < 2:
             raise ValueError(f"an ensemble needs at least 2 members, got {cfg.members}")
         self.cfg = cfg
-        one = EvidenceConfig(cfg.input_hw, cfg.in_channels, cfg.channels, cfg.fc, cfg.dropout)
+        one = dataclasses.replace(cfg, members=1)
         self.members = nn.ModuleList(EvidenceCNN(one) for _ in range(cfg.members))
         self.register_buffer("calibration", torch.tensor([1.0, 0.0]))
 
