@@ -236,6 +236,7 @@ def lattice_figures(mission: Path, scorers: dict, width: int) -> dict:
 
 def main(argv: list[str]) -> int:
     from flynerf.ground.evaluator import Scorer, default_model_path
+    from flynerf.ground.evaluator.cli import ci95_by_nerf
     from flynerf.ground.evaluator.dataset import generate, load_rows, plan_heldout_variants, plan_variants
     from flynerf.ground.evaluator.labels import label_ceiling
 
@@ -292,7 +293,8 @@ def main(argv: list[str]) -> int:
     out = {**out, "n_test": len(rows), "n_test_scenes": len(test_scenes), "test_scenes": test_scenes,
            "kind": "evidence" if scorer.needs_evidence else "paper",
            "params": sum(int(np.prod(t.dims)) for t in onnx.load(str(path)).graph.initializer),
-           "model_mb": round(path.stat().st_size / 1e6, 2), "low_fraction": round(float((y == 0).mean()), 3)}
+           "model_mb": round(path.stat().st_size / 1e6, 2), "low_fraction": round(float((y == 0).mean()), 3),
+           "ci95_by_nerf": ci95_by_nerf(score, y, psnrs, [r["nerf"] for r in rows])}
     if any("evidence_ms" in r for r in rows):  # the evidence maps' own cost, measured as the dataset made them
         out["evidence_ms_per_view"] = round(float(np.median([r["evidence_ms"] for r in rows if "evidence_ms" in r])), 1)
     compared = {}

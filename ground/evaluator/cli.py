@@ -62,6 +62,53 @@ def ece_if_calibrated(p: np.ndarray, bins: int = 10, draws: int = 200, seed: int
     return float(np.mean([ece(p, (rng.random(len(p)) < p).astype(float), bins) for _ in range(draws)]))
 
 
+#: how 'flynerf evaluator train --calibrate-folds' calibrates by default (docs/experiments/evidence-evaluator.md)
+FOLD_CALIBRATION = "mixture"
+
+
+def cross_fold_ece(logits, labels, folds, how: str) -> float | None:
+    """The ECE of a calibration (``how``: pooled or mixture) on scenes none of its curves saw: for
+    each calibration fold, the curves fitted on the other folds' scores score that fold; one ECE
+    over every fold's renders (None where a fold holds one class). The training side's measure
+    of which calibration carries to new scenes, read without the held-out scenes."""
+    from .labels import platt_curves, platt_curves_prob
+
+    logits, labels, folds = np.asarray(logits, float), np.asarray(labels, float), np.asarray(folds)
+    p = np.zeros(len(labels))
+    for k in np.unique(folds):
+        rest = folds != k
+        try:
+            curves = platt_curves(logits[rest], labels[rest], folds[rest] if how == "mixture" else None)
+        except ValueError:  # a fold of one class: no curve of its own
+            return None
+        p[~rest] = platt_curves_prob(curves, logits[~rest])
+    return ece(p, labels)
+
+
+def ci95_by_nerf(p, y, psnrs, nerfs, draws: int = 1000, seed: int = 0) -> dict:
+    """95% intervals of ROC AUC, Spearman with PSNR and ECE over a bootstrap of whole NeRFs (the
+    test set's NeRFs drawn again with replacement, seeded): renders of one NeRF fail together,
+    so the NeRFs, not the renders, are what another test set would draw anew. Draws that hold
+    one class only are skipped. ECE read on a resample is biased upward (binning noise), so its
+    interval says how far the figure moves with the NeRFs drawn, not where the true ECE lies."""
+    from scipy.stats import spearmanr
+
+    from .labels import roc_auc
+
+    p, y, psnrs, nerfs = np.asarray(p, float), np.asarray(y), np.asarray(psnrs, float), np.asarray(nerfs)
+    groups = [np.flatnonzero(nerfs == n) for n in np.unique(nerfs)]
+    rng = np.random.default_rng(seed)
+    got = {"roc_auc": [], "spearman_psnr": [], "ece": []}
+    for _ in range(draws):
+        i = np.concatenate([groups[g] for g in rng.integers(0, len(groups), len(groups))])
+        if 0 < y[i].sum() < len(i):
+            got["roc_auc"].append(roc_auc(p[i], y[i]))
+            got["spearman_psnr"].append(spearmanr(p[i], psnrs[i]).statistic)
+            got["ece"].append(ece(p[i], y[i]))
+    return {"n_nerfs": len(groups), "draws": len(got["ece"]),
+            **{k: [round(float(q), 4) for q in np.percentile(v, [2.5, 97.5])] if v else None for k, v in got.items()}}
+
+
 def metrics(p: np.ndarray, y: np.ndarray, psnrs: np.ndarray) -> dict:
     """Accuracy, ROC AUC (Mann-Whitney), confusion matrix, a 5-bin reliability table, and the
     Spearman correlation of the score with PSNR."""
@@ -170,10 +217,7 @@ def cmd_train(argv) -> int:
     import torch
 
     from .dataset import balanced, load_rows
-    from .labels import soft_label
-    from scipy.special import expit
-
-    from .labels import platt
+    from .labels import platt_curves, platt_curves_prob, soft_label
     from .model import EvaluatorCNN, EvaluatorConfig, EvidenceCNN, EvidenceConfig, EvidenceEnsemble, count_params
     from .preprocess import Preprocess
     from .train import raw_logits, set_calibration, train_evaluator
@@ -193,6 +237,10 @@ def cmd_train(argv) -> int:
                    help="evidence: fit the network on every training scene, and its calibration on the scores of K "
                         "more networks, each fitted without a K-th of the scenes, on the scenes it left out (not "
                         "with --calibrate-scenes)")
+    p.add_argument("--calibration", choices=("pooled", "mixture"), default=None,
+                   help="evidence, with --calibrate-folds: one Platt curve fitted on every fold's scores (pooled), or "
+                        "one a fold, their probabilities averaged (mixture: each fold is a draw of what unseen scenes "
+                        f"do to the scores; default: {FOLD_CALIBRATION}); the report reads both out of fold")
     p.add_argument("--ensemble", type=int, default=1, metavar="M",
                    help="evidence: M networks fitted from M seeds, their logits averaged, shipped as one model and "
                         "calibrated as one (each calibration fold fits M too); the report adds each member's own "
@@ -295,6 +343,9 @@ def cmd_train(argv) -> int:
             raise SystemExit(f"flynerf evaluator train: --calibrate-folds takes 2 to {len(left)} (DATA's training "
                              f"scenes), got {a.calibrate_folds}")
         folds = [left[i :: a.calibrate_folds] for i in range(a.calibrate_folds)]
+    elif a.calibration is not None:
+        raise SystemExit("flynerf evaluator train: --calibration chooses how --calibrate-folds' folds are used; "
+                         "give --calibrate-folds")
     elif a.kind == "evidence":  # its calibration is fitted on scenes it was not fitted on
         left = sorted({r["scene"] for r in train_rows})
         calib = set(a.calibrate_scenes or left[-2:])
@@ -308,10 +359,11 @@ def cmd_train(argv) -> int:
     if not train_rows:
         raise SystemExit("no balanced training data (one class is missing)")
     if a.kind == "evidence":
-        cfg = EvidenceConfig(members=a.ensemble)
+        how = (a.calibration or FOLD_CALIBRATION) if folds else "pooled"
+        cfg = EvidenceConfig(members=a.ensemble, curves=len(folds) if how == "mixture" else 1)
         prep = Preprocess(size=cfg.input_hw, mean=(0.5,) * 3 + (0.5,) * 4, std=(0.25,) * 3 + (0.5,) * 4,
                           inputs=("rgb", "err", "spread", "seen", "acc"))
-        one = dataclasses.replace(cfg, members=1)
+        one = dataclasses.replace(cfg, members=1, curves=1)
         make = lambda: EvidenceCNN(one)  # noqa: E731
     else:
         cfg = EvaluatorConfig()
@@ -331,9 +383,11 @@ def cmd_train(argv) -> int:
 
     nets, losses = fit_members(x_train, targets, a.seed)
     model = nets[0] if len(nets) == 1 else EvidenceEnsemble.of(nets)
-    calibration, cal_logits, cal_labels = None, None, None  # each member's raw logits where it was not fitted
+    if a.kind == "evidence" and cfg.curves > 1:  # room for one calibration curve a fold, as build() makes from cfg
+        model.calibration = torch.tensor([1.0, 0.0] * cfg.curves)
+    calibration, cal_logits, cal_labels, cal_fold = None, None, None, None  # raw logits where it was not fitted
     if folds:
-        per, cal_labels = [], []
+        per, cal_labels, cal_fold = [], [], []
         y_train, truth = np.asarray(targets, np.float32), np.array([bool(r.get("truth")) for r in train_rows])
         for k, fold in enumerate(folds):
             print(f"calibration fold {k + 1}/{len(folds)}: fitted without {', '.join(fold)}", file=sys.stderr)
@@ -342,14 +396,22 @@ def cmd_train(argv) -> int:
             x_k = prep(x_train[out & ~truth])
             per.append(np.stack([raw_logits(n, x_k) for n in nets_k]))
             cal_labels += [r["label"] for r, s in zip(train_rows, out & ~truth) if s]
+            cal_fold += [k] * int((out & ~truth).sum())
         cal_logits = np.concatenate(per, 1)
-        calibration = {"scenes": sorted(s for f in folds for s in f), "folds": folds}
+        calibration = {"scenes": sorted(s for f in folds for s in f), "folds": folds, "how": how,
+                       "cross_fold_ece": {h: e if e is None else round(e, 4) for h in ("pooled", "mixture")
+                                          for e in [cross_fold_ece(cal_logits.mean(0), cal_labels, cal_fold, h)]}}
     elif calib_rows:
         x_c = prep(_load_inputs(a.data, calib_rows, prep))
         cal_logits, cal_labels = np.stack([raw_logits(n, x_c) for n in nets]), [r["label"] for r in calib_rows]
         calibration = {"scenes": sorted({r["scene"] for r in calib_rows})}
+    groups = cal_fold if calibration is not None and calibration.get("how") == "mixture" else None
     if calibration is not None:  # the ensemble is calibrated as it scores: on its members' mean logit
-        calibration.update(n=len(cal_labels), scale_bias=set_calibration(model, cal_logits.mean(0), cal_labels))
+        try:
+            curves = set_calibration(model, cal_logits.mean(0), cal_labels, groups)
+        except ValueError as e:
+            raise SystemExit(f"flynerf evaluator train: {e}; give --calibration pooled or fewer folds") from None
+        calibration.update(n=len(cal_labels), scale_bias=[round(c, 5) for ab in curves for c in ab])
     y_test, psnr_test = np.array([r["label"] for r in test_rows]), np.array([r["psnr"] for r in test_rows])
     x_test = prep(_load_inputs(test_root, test_rows, prep))
     with torch.no_grad():
@@ -359,8 +421,8 @@ def cmd_train(argv) -> int:
     if len(nets) > 1:  # what each member would have been as the one network, calibrated on its own logits
         report["members"] = []
         for j, net in enumerate(nets):
-            sa, sb = platt(cal_logits[j], cal_labels) if cal_logits is not None else (1.0, 0.0)
-            m = metrics(expit(sa * raw_logits(net, x_test) + sb), y_test, psnr_test)
+            curves = [(1.0, 0.0)] if cal_logits is None else platt_curves(cal_logits[j], cal_labels, groups)
+            m = metrics(platt_curves_prob(curves, raw_logits(net, x_test)), y_test, psnr_test)
             report["members"].append({k: m[k] for k in ("accuracy", "roc_auc", "spearman_psnr", "ece")})
     report.update(test_scenes=sorted(test), n_train=len(train_rows), params=count_params(model), losses=losses,
                   ensemble=a.ensemble,
@@ -370,8 +432,7 @@ def cmd_train(argv) -> int:
                   test_data=None if a.test_data is None else str(a.test_data),
                   split="render" if a.test_renders is not None else "nerf" if a.test_nerfs is not None else "scene",
                   **({"test_nerfs": sorted(held)} if a.test_nerfs is not None else {}),
-                  **({"calibration": {**calibration, "scale_bias": [round(c, 5) for c in calibration["scale_bias"]]}}
-                     if calibration else {}))
+                  **({"calibration": calibration} if calibration else {}))
     a.out.mkdir(parents=True, exist_ok=True)
     torch.save(model.state_dict(), a.out / "model.pt")
     (a.out / "config.json").write_text(json.dumps({"kind": a.kind, "model": dataclasses.asdict(cfg),
@@ -544,7 +605,11 @@ def cmd_ship(argv) -> int:
                  f"{soft[1]:g}: `labels.soft_label`)") + ",",
               *(["then Platt-calibrated out of fold: on the scores that "
                  f"{len(cal['folds'])} more {'ensembles' if members > 1 else 'networks'}, each fitted without some "
-                 "of the training scenes,", f"gave those scenes (scale, bias {cal['scale_bias']})."] if "folds" in cal else
+                 "of the training scenes,", f"gave those scenes (scale, bias {cal['scale_bias']})."
+                 if cal.get("how", "pooled") == "pooled" else
+                 f"gave those scenes: one curve a fold, their probabilities averaged (scale, bias pairs "
+                 f"{cal['scale_bias']}; out of fold, ECE {cal['cross_fold_ece']['mixture']} against one pooled "
+                 f"curve's {cal['cross_fold_ece']['pooled']})."] if "folds" in cal else
                 ["then Platt-calibrated on training scenes it was not fitted on"
                  + (f" ({', '.join(cal['scenes'])}: scale, bias {cal['scale_bias']})." if cal else ".")]),
               *([f"It is an ensemble of {members} such networks, each fitted from its own seed: the mean of their "

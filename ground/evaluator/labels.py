@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LabelRule", "label", "label_ceiling", "platt", "roc_auc", "soft_label"]
+__all__ = ["LabelRule", "label", "label_ceiling", "platt", "platt_curves", "platt_curves_prob", "roc_auc", "soft_label"]
 
 
 @dataclass(frozen=True)
@@ -70,6 +70,30 @@ def platt(x, y) -> tuple[float, float]:
 
     a, b = minimize(nll, np.array([1.0, 0.0]), method="Nelder-Mead").x
     return float(a / sd), float(b - a * mu / sd)
+
+
+def platt_curves(x, y, groups=None) -> list[tuple[float, float]]:
+    """Platt curves of the scores ``x`` to the 0/1 labels ``y``: one, or with ``groups`` one a
+    group, in the order the groups first appear; a group of one class is refused (ValueError)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if groups is None:
+        return [platt(x, y)]
+    groups, curves = np.asarray(groups), []
+    for g in dict.fromkeys(groups.tolist()):
+        yg = y[groups == g]
+        if yg.min() == yg.max():
+            raise ValueError(f"calibration group {g} holds only {'high' if yg[0] else 'low'} renders ({len(yg)}): "
+                             "a curve cannot be fitted to one class")
+        curves.append(platt(x[groups == g], yg))
+    return curves
+
+
+def platt_curves_prob(curves, x) -> np.ndarray:
+    """The mean over ``curves`` of sigmoid(scale * x + bias): what a model calibrated with them
+    scores (:func:`~flynerf.ground.evaluator.model.calibrated_logits`)."""
+    from scipy.special import expit
+
+    return np.mean([expit(a * np.asarray(x, float) + b) for a, b in curves], 0)
 
 
 def label_ceiling(psnr_db, ssim, sigma_db: float, sigma_ssim: float, rule: LabelRule = LabelRule(),

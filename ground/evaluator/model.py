@@ -18,7 +18,7 @@ import torch
 from torch import nn
 
 __all__ = ["EvaluatorConfig", "EvaluatorCNN", "EvidenceConfig", "EvidenceCNN", "EvidenceEnsemble", "evidence_network",
-           "build", "count_params"]
+           "build", "calibrated_logits", "count_params"]
 
 
 @dataclass(frozen=True)
@@ -71,6 +71,19 @@ class EvidenceConfig:
     fc: int = 32
     dropout: float = 0.2
     members: int = 1  #: networks of this shape whose logits are averaged (:class:`EvidenceEnsemble` when > 1)
+    curves: int = 1  #: calibration curves whose probabilities are averaged (one a calibration fold's, when > 1)
+
+
+def calibrated_logits(calibration: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+    """The logit of the mean of K calibrated probabilities, sigmoid(scale_k * z + bias_k), with
+    ``calibration`` the K (scale, bias) pairs flat; for K = 1 Platt scaling, ``scale * z + bias``.
+    The mean of the curves fitted on different held-out scenes is the calibration to expect on
+    a scene none of them saw: surer where the curves agree, less sure where they part."""
+    c = calibration.view(-1, 2)
+    if c.shape[0] == 1:
+        return c[0, 0] * z + c[0, 1]
+    u = c[:, 0] * z[:, None] + c[:, 1]  # log mean sigmoid(u) - log mean sigmoid(-u): the 1/K cancels
+    return torch.logsumexp(-nn.functional.softplus(-u), 1) - torch.logsumexp(-nn.functional.softplus(u), 1)
 
 
 class EvidenceCNN(nn.Module):
@@ -79,7 +92,7 @@ class EvidenceCNN(nn.Module):
     Three 3x3 convolutions with ReLU and 2x2 max-pooling; the last one's features pooled over
     the image both by mean and by maximum (a small bad region is as telling as a broad one),
     beside each input channel's mean; one hidden layer. The output passes a calibration
-    (``scale * logit + bias``, fitted after training on scenes the network was not fitted
+    (:func:`calibrated_logits`, fitted after training on scenes the network was not fitted
     on) before the sigmoid."""
 
     def __init__(self, cfg: EvidenceConfig = EvidenceConfig()):
@@ -92,7 +105,7 @@ class EvidenceCNN(nn.Module):
         self.features = nn.Sequential(*layers)
         self.head = nn.Sequential(nn.Linear(2 * c_in + cfg.in_channels, cfg.fc), nn.ReLU(inplace=True),
                                   nn.Dropout(cfg.dropout), nn.Linear(cfg.fc, 1))
-        self.register_buffer("calibration", torch.tensor([1.0, 0.0]))
+        self.register_buffer("calibration", torch.tensor([1.0, 0.0] * cfg.curves))
 
     def raw_logits(self, x: torch.Tensor) -> torch.Tensor:
         f = self.features(x)
@@ -100,7 +113,7 @@ class EvidenceCNN(nn.Module):
         return self.head(pooled)[:, 0]
 
     def logits(self, x: torch.Tensor) -> torch.Tensor:
-        return self.calibration[0] * self.raw_logits(x) + self.calibration[1]
+        return calibrated_logits(self.calibration, self.raw_logits(x))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.sigmoid(self.logits(x))
@@ -117,24 +130,24 @@ class EvidenceEnsemble(nn.Module):
         if cfg.members < 2:
             raise ValueError(f"an ensemble needs at least 2 members, got {cfg.members}")
         self.cfg = cfg
-        one = dataclasses.replace(cfg, members=1)
+        one = dataclasses.replace(cfg, members=1, curves=1)
         self.members = nn.ModuleList(EvidenceCNN(one) for _ in range(cfg.members))
-        self.register_buffer("calibration", torch.tensor([1.0, 0.0]))
+        self.register_buffer("calibration", torch.tensor([1.0, 0.0] * cfg.curves))
 
     @classmethod
     def of(cls, nets: list[EvidenceCNN]) -> "EvidenceEnsemble":
         """The ensemble of fitted ``nets`` (their own calibrations set aside)."""
-        ens = cls(dataclasses.replace(nets[0].cfg, members=len(nets)))
+        ens = cls(dataclasses.replace(nets[0].cfg, members=len(nets), curves=1))
         for mine, net in zip(ens.members, nets):
-            mine.load_state_dict(net.state_dict())
-            mine.calibration.copy_(torch.tensor([1.0, 0.0]))
+            mine.calibration = torch.tensor([1.0, 0.0])
+            mine.load_state_dict({**net.state_dict(), "calibration": mine.calibration})
         return ens.eval()
 
     def raw_logits(self, x: torch.Tensor) -> torch.Tensor:
         return torch.stack([m.raw_logits(x) for m in self.members]).mean(0)
 
     def logits(self, x: torch.Tensor) -> torch.Tensor:
-        return self.calibration[0] * self.raw_logits(x) + self.calibration[1]
+        return calibrated_logits(self.calibration, self.raw_logits(x))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.sigmoid(self.logits(x))
@@ -153,7 +166,8 @@ def build(kind: str, body: dict) -> nn.Module:
                                             body["dropout"]))
     if kind == "evidence":
         return evidence_network(EvidenceConfig(tuple(body["input_hw"]), body["in_channels"], tuple(body["channels"]),
-                                               body["fc"], body["dropout"], body.get("members", 1)))
+                                               body["fc"], body["dropout"], body.get("members", 1),
+                                               body.get("curves", 1)))
     raise ValueError(f"unknown evaluator kind {kind!r}: paper or evidence")
 
 

@@ -89,19 +89,24 @@ def raw_logits(model, x: np.ndarray) -> np.ndarray:
         return torch.cat([model.raw_logits(torch.from_numpy(x[i : i + 256])) for i in range(0, len(x), 256)]).numpy()
 
 
-def set_calibration(model, logits: np.ndarray, labels) -> tuple[float, float]:
+def set_calibration(model, logits: np.ndarray, labels, groups=None) -> list[tuple[float, float]]:
     """Platt scaling of raw ``logits`` (of renders the network that made them was not fitted
-    on) to ``labels``: the (scale, bias), set in the model's ``calibration`` buffer and returned."""
-    from .labels import platt
+    on) to ``labels``: one (scale, bias), or with ``groups`` (each render's calibration fold)
+    one a group, their probabilities averaged (:func:`~flynerf.ground.evaluator.model.calibrated_logits`).
+    Set in the model's ``calibration`` buffer and returned."""
+    from .labels import platt_curves
 
-    a, b = platt(logits, labels)
+    curves = platt_curves(logits, labels, groups)
+    flat = torch.tensor([c for ab in curves for c in ab], dtype=model.calibration.dtype)
+    if flat.shape != model.calibration.shape:
+        raise ValueError(f"{len(curves)} calibration curves for a model built for {model.calibration.numel() // 2}")
     with torch.no_grad():
-        model.calibration.copy_(torch.tensor([a, b]))
-    return a, b
+        model.calibration.copy_(flat)
+    return curves
 
 
 def fit_calibration(model, x: np.ndarray, labels) -> tuple[float, float]:
     """Platt scaling: the (scale, bias) of the model's logits that best predict ``labels`` on
     preprocessed inputs ``x`` (renders the network was not fitted on), set in the model's
     ``calibration`` buffer and returned."""
-    return set_calibration(model, raw_logits(model, x), labels)
+    return set_calibration(model, raw_logits(model, x), labels)[0]

@@ -288,10 +288,32 @@ def test_the_evidence_model_is_fitted_on_every_scene_and_calibrated_out_of_fold(
     assert cmd_train([*base, "--out", str(tmp_path / "m"), "--calibrate-folds", "2"]) == 0
     rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert rep["n_train"] == 24 and rep["calibration"]["folds"] == [["arch_plaza"], ["containers"]]
-    assert rep["calibration"]["n"] == 24 and rep["calibration"]["scale_bias"][0] != 0
+    cal = rep["calibration"]
+    assert cal["n"] == 24 and cal["how"] == "mixture" and len(cal["scale_bias"]) == 4 and cal["scale_bias"][0] != 0
+    assert set(cal["cross_fold_ece"]) == {"pooled", "mixture"} and 0 <= cal["cross_fold_ece"]["mixture"] <= 1
+    assert json.loads((tmp_path / "m" / "config.json").read_text())["model"]["curves"] == 2
     assert cmd_ship([str(tmp_path / "m"), "--data", str(tmp_path / "d"), "--dest", str(tmp_path / "ship")]) == 0
     card = (tmp_path / "ship" / "MODEL_CARD.md").read_text()
     assert "out of fold" in card and "| arch_plaza | 12 | 6 | training, calibration out of fold |" in card
+    assert "one curve a fold, their probabilities averaged" in card
+    # one curve over every fold's scores, as before mixtures
+    assert cmd_train([*base, "--out", str(tmp_path / "p"), "--calibrate-folds", "2", "--calibration", "pooled"]) == 0
+    rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rep["calibration"]["how"] == "pooled" and len(rep["calibration"]["scale_bias"]) == 2
+    with pytest.raises(SystemExit, match="give --calibrate-folds"):
+        cmd_train([*base, "--out", str(tmp_path / "m3"), "--calibration", "mixture"])
+    # a fold of one class has no curve of its own: refused, with what to do instead
+    rows = [json.loads(line) for line in (tmp_path / "d" / "rows" / "all.jsonl").read_text().splitlines()]
+    (tmp_path / "h" / "rows").mkdir(parents=True)
+    for sub in ("renders", "evidence"):
+        (tmp_path / "h" / sub).symlink_to(tmp_path / "d" / sub)
+    (tmp_path / "h" / "rows" / "all.jsonl").write_text("".join(
+        json.dumps({**r, "label": 1 if r["scene"] == "containers" else r["label"]}) + "\n" for r in rows))
+    one_class = [str(tmp_path / "h"), *base[1:], "--calibrate-folds", "2"]
+    with pytest.raises(SystemExit, match="group 1 holds only high renders.*give --calibration pooled or fewer folds"):
+        cmd_train([*one_class, "--out", str(tmp_path / "h1")])
+    assert cmd_train([*one_class, "--out", str(tmp_path / "h2"), "--calibration", "pooled"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["calibration"]["cross_fold_ece"]["mixture"] is None
     # the default: two scenes kept out of fitting for the calibration (here one, as only two are left)
     assert cmd_train([*base, "--out", str(tmp_path / "m2"), "--calibrate-scenes", "containers"]) == 0
     rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

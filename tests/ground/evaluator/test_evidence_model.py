@@ -1,6 +1,7 @@
 """The evidence model learns from its evidence channels, is calibrated, exports to one ONNX file
 that says what it takes, and scores what a trained run renders with the run's own images."""
 
+import dataclasses
 import json
 import shutil
 
@@ -10,7 +11,8 @@ import torch
 
 from flynerf.ground.evaluator.cli import ece, main as evaluator_main
 from flynerf.ground.evaluator.evidence import MODEL_INPUTS, model_input
-from flynerf.ground.evaluator.model import EvidenceCNN, EvidenceConfig, EvidenceEnsemble, build
+from flynerf.ground.evaluator.labels import platt
+from flynerf.ground.evaluator.model import EvidenceCNN, EvidenceConfig, EvidenceEnsemble, build, calibrated_logits
 from flynerf.ground.evaluator.onnx_io import Scorer, export_onnx, model_path
 from flynerf.ground.evaluator.preprocess import Preprocess
 from flynerf.ground.evaluator.train import fit_calibration, train_evaluator
@@ -79,6 +81,36 @@ def test_an_ensemble_scores_its_members_mean_logit_and_exports_as_one_file(tmp_p
         EvidenceEnsemble(SMALL)
 
 
+def test_a_mixture_calibration_scores_the_mean_of_its_curves_and_exports_it(tmp_path):
+    """K calibration curves (one a fold): the model scores the mean of their probabilities, the
+    curves are fitted one a group, a group of one class is refused, and ONNX scores as torch."""
+    from flynerf.ground.evaluator.train import raw_logits, set_calibration
+
+    torch.manual_seed(0)
+    net = EvidenceCNN(dataclasses.replace(SMALL, curves=3)).eval()
+    x, y, _ = inputs(60, 4)
+    xp = PREP(x)
+    assert np.allclose(net(torch.from_numpy(xp)).detach().numpy(), 1 / (1 + np.exp(-raw_logits(net, xp))),
+                       atol=1e-6)  # three identity curves: the raw logit
+    groups = np.repeat([5, 2, 9], 20)
+    curves = set_calibration(net, raw_logits(net, xp), y, groups)
+    assert len(curves) == 3 and curves[1] == platt(raw_logits(net, xp)[20:40], y[20:40])  # fold 2's own curve
+    z = raw_logits(net, xp).astype(float)
+    want = np.mean([1 / (1 + np.exp(-(a * z + b))) for a, b in curves], 0)
+    with torch.no_grad():
+        assert np.allclose(net(torch.from_numpy(xp)).numpy(), want, atol=1e-5)
+        extreme = torch.tensor([-80.0, 0.0, 80.0])  # the logit of the mean stays finite far out
+        assert torch.isfinite(calibrated_logits(net.calibration, extreme)).all()
+    again = build("evidence", {**SMALL.__dict__, "curves": 3})
+    again.load_state_dict(net.state_dict())
+    s = Scorer(export_onnx(net, PREP, tmp_path / "mix.onnx"))
+    assert np.allclose(s.score(x), want, atol=1e-4)
+    with pytest.raises(ValueError, match="group 2 holds only high renders"):
+        set_calibration(net, z, np.where(groups == 2, 1, y), groups)
+    with pytest.raises(ValueError, match="3 calibration curves for a model built for 1"):
+        set_calibration(EvidenceCNN(SMALL), z, y, groups)
+
+
 def test_ece_is_zero_for_a_calibrated_score_and_large_for_an_overconfident_one():
     rng = np.random.default_rng(0)
     p = rng.uniform(0, 1, 20000)
@@ -95,6 +127,25 @@ def test_the_ece_a_calibrated_scorer_would_read_is_the_floor_of_sampling():
     assert ece_if_calibrated(sure) < 0.03 < ece_if_calibrated(unsure)  # mid-range scores: a noisier read
     assert ece_if_calibrated(np.resize(unsure, 20000)) < 0.02  # it falls as the renders grow
     assert ece_if_calibrated(unsure) == ece_if_calibrated(unsure)  # seeded
+
+
+def test_the_nerf_bootstrap_widens_where_one_nerf_is_scored_wrong():
+    from flynerf.ground.evaluator.cli import ci95_by_nerf
+
+    rng = np.random.default_rng(0)
+    nerfs = np.repeat(np.arange(12), 64)
+    y = np.repeat(rng.permutation([0] * 4 + [1] * 8), 64)
+    psnrs = np.where(y == 1, 26.0, 17.0) + rng.normal(0, 1, len(y))
+    good = np.where(y == 1, 0.9, 0.1) + rng.uniform(-0.05, 0.05, len(y))
+    ci = ci95_by_nerf(good, y, psnrs, nerfs)
+    assert ci["n_nerfs"] == 12 and 0 < ci["draws"] <= 1000 and ci["roc_auc"] == [1.0, 1.0]
+    assert ci["ece"][1] < 0.15
+    one_wrong = np.where(nerfs == np.flatnonzero(y[::64] == 0)[0], 0.9, good)  # a low NeRF scored high
+    worse = ci95_by_nerf(one_wrong, y, psnrs, nerfs)
+    assert worse["ece"][1] > ci["ece"][1] + 0.1 and worse["roc_auc"][0] < 0.9
+    assert worse == ci95_by_nerf(one_wrong, y, psnrs, nerfs)  # seeded
+    # draws of one class only are skipped, never scored
+    assert ci95_by_nerf(good[:128], np.array([1] * 64 + [0] * 64), psnrs[:128], nerfs[:128])["draws"] < 1000
 
 
 def test_soft_labels_order_renders_within_a_class_and_train():

@@ -78,6 +78,7 @@ def test_bench_evaluator_prints_the_issue_keys(tmp_path, capsys):
     for k in ("accuracy", "roc_auc", "n_test", "n_test_scenes", "spearman_psnr", "scored_per_s", "params", "model_mb"):
         assert k in out, k
     assert out["n_test"] == 2 and out["accuracy"] == 1.0 and out["roc_auc"] == 1.0
+    assert out["ci95_by_nerf"]["n_nerfs"] == 2 and out["ci95_by_nerf"]["roc_auc"] == [1.0, 1.0]
     # both renders lie far from the rule's thresholds: an estimate 1 dB / 0.03 off still labels them right
     assert [c["sigma_db"] for c in out["label_ceiling"]] == [0.5, 1.0, 2.0]
     assert out["label_ceiling"][1]["accuracy"] == 1.0
