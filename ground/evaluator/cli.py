@@ -63,7 +63,7 @@ def ece_if_calibrated(p: np.ndarray, bins: int = 10, draws: int = 200, seed: int
 
 
 #: how 'flynerf evaluator train --calibrate-folds' calibrates by default (docs/experiments/evidence-evaluator.md)
-FOLD_CALIBRATION = "mixture"
+FOLD_CALIBRATION = "pooled"
 
 
 def cross_fold_ece(logits, labels, folds, how: str) -> float | None:

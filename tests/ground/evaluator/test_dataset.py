@@ -285,7 +285,7 @@ def test_the_evidence_model_is_fitted_on_every_scene_and_calibrated_out_of_fold(
 
     _toy_dataset(tmp_path / "d", ("arch_plaza", "containers", "pillars"), evidence=True)
     base = [str(tmp_path / "d"), "--kind", "evidence", "--epochs", "2", "--test-scenes", "pillars"]
-    assert cmd_train([*base, "--out", str(tmp_path / "m"), "--calibrate-folds", "2"]) == 0
+    assert cmd_train([*base, "--out", str(tmp_path / "m"), "--calibrate-folds", "2", "--calibration", "mixture"]) == 0
     rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert rep["n_train"] == 24 and rep["calibration"]["folds"] == [["arch_plaza"], ["containers"]]
     cal = rep["calibration"]
@@ -296,10 +296,11 @@ def test_the_evidence_model_is_fitted_on_every_scene_and_calibrated_out_of_fold(
     card = (tmp_path / "ship" / "MODEL_CARD.md").read_text()
     assert "out of fold" in card and "| arch_plaza | 12 | 6 | training, calibration out of fold |" in card
     assert "one curve a fold, their probabilities averaged" in card
-    # one curve over every fold's scores, as before mixtures
-    assert cmd_train([*base, "--out", str(tmp_path / "p"), "--calibrate-folds", "2", "--calibration", "pooled"]) == 0
+    # the default: one curve over every fold's scores, as before mixtures
+    assert cmd_train([*base, "--out", str(tmp_path / "p"), "--calibrate-folds", "2"]) == 0
     rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert rep["calibration"]["how"] == "pooled" and len(rep["calibration"]["scale_bias"]) == 2
+    assert json.loads((tmp_path / "p" / "config.json").read_text())["model"]["curves"] == 1
     with pytest.raises(SystemExit, match="give --calibrate-folds"):
         cmd_train([*base, "--out", str(tmp_path / "m3"), "--calibration", "mixture"])
     # a fold of one class has no curve of its own: refused, with what to do instead
@@ -311,8 +312,8 @@ def test_the_evidence_model_is_fitted_on_every_scene_and_calibrated_out_of_fold(
         json.dumps({**r, "label": 1 if r["scene"] == "containers" else r["label"]}) + "\n" for r in rows))
     one_class = [str(tmp_path / "h"), *base[1:], "--calibrate-folds", "2"]
     with pytest.raises(SystemExit, match="group 1 holds only high renders.*give --calibration pooled or fewer folds"):
-        cmd_train([*one_class, "--out", str(tmp_path / "h1")])
-    assert cmd_train([*one_class, "--out", str(tmp_path / "h2"), "--calibration", "pooled"]) == 0
+        cmd_train([*one_class, "--out", str(tmp_path / "h1"), "--calibration", "mixture"])
+    assert cmd_train([*one_class, "--out", str(tmp_path / "h2")]) == 0
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["calibration"]["cross_fold_ece"]["mixture"] is None
     # the default: two scenes kept out of fitting for the calibration (here one, as only two are left)
     assert cmd_train([*base, "--out", str(tmp_path / "m2"), "--calibrate-scenes", "containers"]) == 0
