@@ -2,10 +2,11 @@
 
 The held-out scenes are the ones its model card names. Their renders come from ``--data``
 (a folder made by ``flynerf evaluator dataset``, with ``--heldout`` for the simulator's test
-scenes); when it holds none for those scenes, a small held-out set is generated first into the
-cache (``--nerfs-per-scene`` NeRFs of varied quality per scene, once: about two minutes a NeRF on
-a 2-core CPU), its NeRFs trained with the open sky (and the far ground) when the card says the model's were, and
-with the box of interest's share of the grid the card names.
+scenes: every render of those scenes it holds) or from a cache folder, one per kind of sky. The
+cache holds ``--nerfs-per-scene`` NeRFs of varied quality a scene (4 by default), trained with
+the open sky, far ground and box share the card says the model's were; the ones it lacks are
+trained first, about two minutes a NeRF on a 2-core CPU. ``--nerfs-per-scene`` with ``--data``
+judges that folder's share of the same plan, generated where it lacks it.
 Scoring speed is onnxruntime batch scoring including preprocessing, best of three passes.
 ``label_ceiling`` is what the held-out labels allow a scorer that never sees the ground truth:
 the accuracy and ROC AUC of one that knew each render's PSNR and SSIM up to Gaussian errors
@@ -27,6 +28,9 @@ import numpy as np
 # ``--help`` and every other command load none of it.
 
 __all__ = ["main"]
+
+#: held-out NeRFs a scene the benchmark judges on by default
+NERFS_PER_SCENE = 4
 
 #: (PSNR dB, SSIM) errors at which ``label_ceiling`` is reported
 CEILING_SIGMAS = ((0.5, 0.02), (1.0, 0.03), (2.0, 0.07))
@@ -234,10 +238,63 @@ def lattice_figures(mission: Path, scorers: dict, width: int) -> dict:
     return {"plan_model": plan_model, "n": len(truth), "low": int((labels == 0).sum()), "figures": figs}
 
 
+def heldout_plan(card: dict, nerfs_per_scene: int) -> list:
+    """The held-out NeRFs a model is judged on: ``nerfs_per_scene`` a scene of the test scenes its
+    card names, trained with the open sky, far ground, sky profile and box share the card says
+    its training NeRFs had. The plan for N is the first N a scene of the plan for more."""
+    from flynerf.ground.evaluator.dataset import plan_heldout_variants, plan_variants
+    from flynerf.sim.world import SPLITS
+
+    scenes = card["test_scenes"]
+    if set(scenes) <= set(SPLITS["test"]):  # the same set 'flynerf evaluator dataset --heldout N' makes
+        variants = plan_heldout_variants([s for s in SPLITS["test"] if s in scenes], nerfs_per_scene)
+    else:
+        variants = plan_variants(scenes, nerfs_per_scene * len(scenes), seed=4242)
+    sky, share, profile = card.get("open_sky_margin_deg"), _share(card), _profile(card)
+    if sky is not None:
+        variants = [dataclasses.replace(v, open_sky_margin_deg=sky, far_ground_m=card.get("far_ground_m")) for v in variants]
+    if share is not None:
+        variants = [dataclasses.replace(v, inner_share=share) for v in variants]
+    if profile:
+        variants = [dataclasses.replace(v, sky_profile=profile) for v in variants]
+    return variants
+
+
+def _share(card: dict) -> float | None:
+    share = card.get("inner_share")  # None (not recorded, or mixed): the engine's default
+    return None if share == 0.5 else share
+
+
+def _profile(card: dict) -> int | None:
+    return card.get("sky_profile") if card.get("open_sky_margin_deg") is not None else None  # part of the open sky
+
+
+def default_cache(card: dict) -> Path:
+    """The cache folder of the held-out renders for a model of this card: one per kind of sky."""
+    sky, ground, share, profile = card.get("open_sky_margin_deg"), card.get("far_ground_m"), _share(card), _profile(card)
+    return Path.home() / ".cache" / "flynerf" / ("evaluator-heldout" + (f"-o{sky:g}" if sky is not None else "")
+                                                + (f"-f{ground:g}" if sky is not None and ground is not None else "")
+                                                + (f"-i{share:g}" if share is not None else "")
+                                                + (f"-k{profile}" if profile else ""))
+
+
+def heldout_rows(data: Path, planned: list, progress=print) -> list[dict]:
+    """The rows of the ``planned`` NeRFs in ``data``, the ones it lacks trained first (about two
+    minutes a NeRF on a 2-core CPU); rows of other NeRFs there are left out."""
+    from flynerf.ground.evaluator.dataset import generate, load_rows, pending
+
+    todo = pending(data, planned)
+    if todo:
+        progress(f"{data}: generating {len(todo)} of the {len(planned)} held-out NeRFs (once)")
+        generate(data, planned, progress=progress)
+    names = {v.name for v in planned}
+    return [r for r in load_rows(data) if r["nerf"] in names and not r.get("truth")]
+
+
 def main(argv: list[str]) -> int:
     from flynerf.ground.evaluator import Scorer, default_model_path
     from flynerf.ground.evaluator.cli import ci95_by_nerf
-    from flynerf.ground.evaluator.dataset import generate, load_rows, plan_heldout_variants, plan_variants
+    from flynerf.ground.evaluator.dataset import load_rows
     from flynerf.ground.evaluator.labels import label_ceiling
 
     p = argparse.ArgumentParser(prog="flynerf bench evaluator", description=__doc__.split("\n\n")[0])
@@ -246,7 +303,9 @@ def main(argv: list[str]) -> int:
                    help="the paper's CNN to compare with (default: the package's, models/paper/)")
     p.add_argument("--data", type=Path, default=None,
                    help="held-out renders (default: a cache folder, generated once; one per kind of sky)")
-    p.add_argument("--nerfs-per-scene", type=int, default=4)
+    p.add_argument("--nerfs-per-scene", type=int, default=None, metavar="N",
+                   help=f"judge on N held-out NeRFs a scene, generating the ones the folder lacks (default: {NERFS_PER_SCENE} "
+                        "in the cache; every render --data holds)")
     p.add_argument("--missions", type=Path, nargs="+", default=None, metavar="DIR",
                    help="also: mission folders (with eval/, runs/I, train/I): how each model and signal ranks their "
                         "flight-I renders at the held-out and candidate poses, and the blends with view coverage; "
@@ -258,36 +317,18 @@ def main(argv: list[str]) -> int:
     test_scenes = card.get("test_scenes")
     if not test_scenes:
         raise SystemExit(f"flynerf bench evaluator: {path.parent}/model.json names no held-out scenes")
-    sky, ground = card.get("open_sky_margin_deg"), card.get("far_ground_m")
-    share = card.get("inner_share")  # None (not recorded, or mixed): the engine's default
-    profile = card.get("sky_profile") if sky is not None else None  # the sky profile is part of the open sky
-    share = None if share == 0.5 else share
-    if a.data is None:
-        a.data = Path.home() / ".cache" / "flynerf" / ("evaluator-heldout" + (f"-o{sky:g}" if sky is not None else "")
-                                                      + (f"-f{ground:g}" if sky is not None and ground is not None else "")
-                                                      + (f"-i{share:g}" if share is not None else "")
-                                                      + (f"-k{profile}" if profile else ""))
-    rows = [r for r in (load_rows(a.data) if a.data.is_dir() else []) if r["scene"] in test_scenes and not r.get("truth")]
-    if not rows:
-        print(f"no held-out renders in {a.data}: generating them (once)", file=sys.stderr)
-        from flynerf.sim.world import SPLITS
-
-        if set(test_scenes) <= set(SPLITS["test"]):  # the same set 'flynerf evaluator dataset --heldout N' makes
-            variants = plan_heldout_variants([s for s in SPLITS["test"] if s in test_scenes], a.nerfs_per_scene)
-        else:
-            variants = plan_variants(test_scenes, a.nerfs_per_scene * len(test_scenes), seed=4242)
-        if sky is not None:
-            variants = [dataclasses.replace(v, open_sky_margin_deg=sky, far_ground_m=ground) for v in variants]
-        if share is not None:
-            variants = [dataclasses.replace(v, inner_share=share) for v in variants]
-        if profile:
-            variants = [dataclasses.replace(v, sky_profile=profile) for v in variants]
-        generate(a.data, variants, progress=lambda m: print(m, file=sys.stderr, flush=True))
-        rows = [r for r in load_rows(a.data) if r["scene"] in test_scenes and not r.get("truth")]
+    if a.nerfs_per_scene is not None and a.nerfs_per_scene < 1:
+        raise SystemExit(f"flynerf bench evaluator: --nerfs-per-scene must be 1 or more, not {a.nerfs_per_scene}")
+    planned = heldout_plan(card, a.nerfs_per_scene or NERFS_PER_SCENE)
+    data = a.data or default_cache(card)
+    rows = [] if a.data is None or a.nerfs_per_scene is not None else [
+        r for r in (load_rows(data) if data.is_dir() else []) if r["scene"] in test_scenes and not r.get("truth")]
+    if not rows:  # the cache, a count asked for, or a folder with none of these scenes: the planned NeRFs
+        rows = heldout_rows(data, planned, progress=lambda m: print(m, file=sys.stderr, flush=True))
     y = np.array([r["label"] for r in rows])
     psnrs = np.array([r["psnr"] for r in rows])
     scorer = Scorer(path)
-    out, score = _model_figures(scorer, a.data, rows, y, psnrs)
+    out, score = _model_figures(scorer, data, rows, y, psnrs)
     import onnx
 
     out = {**out, "n_test": len(rows), "n_test_scenes": len(test_scenes), "test_scenes": test_scenes,
@@ -302,7 +343,7 @@ def main(argv: list[str]) -> int:
         if other.needs_evidence and not all("evidence" in r for r in rows):
             compared[kind] = "not scored: the held-out renders have no evidence maps"
             continue
-        compared[kind] = _model_figures(other, a.data, rows, y, psnrs)[0]
+        compared[kind] = _model_figures(other, data, rows, y, psnrs)[0]
     if all("signals" in r for r in rows):
         scenes = np.array([r["scene"] for r in rows])
         for name, (key, sign) in SIGNALS.items():

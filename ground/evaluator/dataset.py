@@ -61,7 +61,7 @@ from .labels import LabelRule
 # planning and reading variants and rows needs neither.
 
 __all__ = ["NerfVariant", "row_recipe", "default_recipe", "plan_variants", "plan_coverage_variants", "plan_restyled_variants", "plan_heldout_variants",
-           "generate", "add_truth_rows", "load_rows", "balanced"]
+           "generate", "pending", "add_truth_rows", "load_rows", "balanced"]
 
 
 @dataclass(frozen=True)
@@ -316,7 +316,7 @@ def generate(out: str | Path, variants: list[NerfVariant], eval_views: int = 64,
     (out / "rows").mkdir(exist_ok=True)
     t0 = time.perf_counter()
     for i, v in enumerate(variants):
-        path = out / "rows" / f"{v.name}.jsonl"
+        path = _rows_path(out, v)
         if path.is_file():
             continue
         rows = _one(v, out, eval_views, size, rule)
@@ -337,6 +337,15 @@ def generate(out: str | Path, variants: list[NerfVariant], eval_views: int = 64,
         for r in bal:
             wr.writerow([r["path"], r["label"]])
     return out / "manifest.csv"
+
+
+def _rows_path(out: Path, v: NerfVariant) -> Path:
+    return out / "rows" / f"{v.name}.jsonl"
+
+
+def pending(out: str | Path, variants: list[NerfVariant]) -> list[NerfVariant]:
+    """The variants :func:`generate` would still train into ``out``, in their order."""
+    return [v for v in variants if not _rows_path(Path(out), v).is_file()]
 
 
 def add_truth_rows(out: str | Path, size=(128, 96), progress=print) -> int:

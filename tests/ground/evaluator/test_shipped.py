@@ -82,3 +82,43 @@ def test_bench_evaluator_prints_the_issue_keys(tmp_path, capsys):
     # both renders lie far from the rule's thresholds: an estimate 1 dB / 0.03 off still labels them right
     assert [c["sigma_db"] for c in out["label_ceiling"]] == [0.5, 1.0, 2.0]
     assert out["label_ceiling"][1]["accuracy"] == 1.0
+
+
+def test_bench_evaluator_judges_the_planned_nerfs_of_a_folder(tmp_path, capsys):
+    """``--nerfs-per-scene N`` judges the first N NeRFs a scene of the held-out plan: the rows of
+    other NeRFs in the folder are left out, and a larger N lists the NeRFs still to train."""
+    import shutil
+
+    import pytest
+
+    from flynerf.bench.evaluator import heldout_plan, main
+    from flynerf.ground.evaluator.dataset import pending
+
+    model = tmp_path / "model"
+    model.mkdir()
+    shutil.copy(model_path("paper"), model / "evaluator.onnx")
+    card = {**json.loads((model_path("paper").parent / "model.json").read_text()), "test_scenes": ["courtyard"]}
+    (model / "model.json").write_text(json.dumps(card))
+    one, two = heldout_plan(card, 1), heldout_plan(card, 2)
+    assert len(one) == 1 and [v.name for v in two][:1] == [one[0].name] and len(two) == 2
+    data = tmp_path / "data"
+    (data / "renders").mkdir(parents=True)
+    (data / "rows").mkdir()
+    meta = json.loads((DATA / "heldout_nerf_renders.json").read_text())
+    rows = []
+    for kind in ("good", "bad"):
+        m = meta[kind]
+        shutil.copy(DATA / f"heldout_nerf_{kind}.png", data / m["path"])
+        rows.append({"path": m["path"], "scene": "courtyard", "nerf": one[0].name, "psnr": m["psnr"],
+                     "ssim": m["ssim"], "label": m["label"]})
+    (data / "rows" / f"{one[0].name}.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    # a NeRF of the scene outside the plan, scored wrong: every render of the folder would count it
+    (data / "rows" / "courtyard-other.jsonl").write_text(json.dumps({**rows[0], "nerf": "courtyard-other", "label": 0}) + "\n")
+    assert [v.name for v in pending(data, two)] == [two[1].name]
+    assert main(["--data", str(data), "--json", "--model", str(model / "evaluator.onnx")]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["n_test"] == 3
+    assert main(["--data", str(data), "--nerfs-per-scene", "1", "--json", "--model", str(model / "evaluator.onnx")]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["n_test"] == 2 and out["accuracy"] == 1.0 and out["ci95_by_nerf"]["n_nerfs"] == 1
+    with pytest.raises(SystemExit, match="--nerfs-per-scene must be 1 or more, not 0"):
+        main(["--data", str(data), "--nerfs-per-scene", "0", "--model", str(model / "evaluator.onnx")])
