@@ -241,7 +241,7 @@ def lattice_figures(mission: Path, scorers: dict, width: int) -> dict:
 def heldout_plan(card: dict, nerfs_per_scene: int) -> list:
     """The held-out NeRFs a model is judged on: ``nerfs_per_scene`` a scene of the test scenes its
     card names, trained with the open sky, far ground, sky profile and box share the card says
-    its training NeRFs had. The plan for N is the first N a scene of the plan for more."""
+    its training NeRFs had. The plan for N is part of the plan for any larger N, so a cache grows."""
     from flynerf.ground.evaluator.dataset import plan_heldout_variants, plan_variants
     from flynerf.sim.world import SPLITS
 

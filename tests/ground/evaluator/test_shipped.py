@@ -85,8 +85,8 @@ def test_bench_evaluator_prints_the_issue_keys(tmp_path, capsys):
 
 
 def test_bench_evaluator_judges_the_planned_nerfs_of_a_folder(tmp_path, capsys):
-    """``--nerfs-per-scene N`` judges the first N NeRFs a scene of the held-out plan: the rows of
-    other NeRFs in the folder are left out, and a larger N lists the NeRFs still to train."""
+    """``--nerfs-per-scene N`` judges the held-out plan's N NeRFs a scene: the rows of other
+    NeRFs in the folder are left out, and a larger N lists the NeRFs still to train."""
     import shutil
 
     import pytest
